@@ -1,0 +1,3 @@
+from probelit.apps.cli import main
+
+raise SystemExit(main())

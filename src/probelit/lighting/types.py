@@ -1,0 +1,35 @@
+"""What the lighting stage hands to the renderer."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from probelit.probe.environment import Environment
+
+
+@dataclass
+class Light:
+    """A main light, carried separately from the SH so that small bright lamps stay sharp."""
+
+    direction: np.ndarray  # (3,) unit vector in M, from the probe towards the light
+    color: np.ndarray  # (3,) radiance integrated over its solid angle = irradiance on a facing surface
+    solid_angle: float  # steradians
+    extent_rad: float = 0.0  # angular radius of the region it stands for
+
+    def __post_init__(self) -> None:
+        self.direction = np.asarray(self.direction, np.float64).reshape(3)
+        self.color = np.asarray(self.color, np.float64).reshape(3)
+
+
+@dataclass
+class Lighting:
+    """The room's lighting at the object."""
+
+    sh: np.ndarray  # (9, 3) SH of radiance of the whole environment (CONVENTIONS basis)
+    lights: list[Light]  # strongest first
+    sh_ambient: np.ndarray | None = None  # (9, 3) SH of the environment with the lights taken out
+    env: Environment | None = None
+    confidence: float = 1.0
+    meta: dict = field(default_factory=dict)
