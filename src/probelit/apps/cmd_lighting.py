@@ -1,15 +1,111 @@
-"""`probelit lighting` (not built yet)."""
+"""`probelit lighting FRAME --camera CAM --rig RIG --json L.json [--env ENV.hdr] [--report R.png]`
+
+Recover the room's lighting from one frame: find the marker and its pose, unwrap the mirror
+ball, and write the lighting JSON (CONVENTIONS.md), the environment map and a report image.
+With no marker in the frame the JSON is still written (marker_found false) and the command
+fails with exit status 2.
+"""
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
+import numpy as np
+
+from probelit.apps.cli import add_bracket_option
+from probelit.core.color import decode_8bit
 from probelit.core.errors import ProbelitError
+from probelit.lighting.estimate import LIGHT_METHODS
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    pass
+    p.add_argument("frame", metavar="FRAME", help="the camera frame (PNG, JPEG ...)")
+    p.add_argument("--camera", required=True, metavar="CAM", help="camera file (OpenCV YAML/JSON or camera_para.dat)")
+    p.add_argument("--rig", required=True, metavar="RIG", help="rig file (YAML): marker and mirror ball")
+    p.add_argument("--json", metavar="L.json", default=None, help="write the lighting JSON here")
+    p.add_argument("--env", metavar="ENV.hdr", default=None, help="write the unwrapped map (.hdr, .exr, .png)")
+    p.add_argument("--report", metavar="R.png", default=None, help="write the lighting report image")
+    p.add_argument("--lights", choices=LIGHT_METHODS, default="median_cut",
+                   help="light finder: median_cut (default, up to 4 lights) or seed (brightest region)")
+    add_bracket_option(p)
+
+
+def merge_brackets(frames_bgr: list[np.ndarray], names: list[str]) -> np.ndarray:
+    """Linear RGB (H, W, 3) of the first frame's exposure from several 8-bit exposures of one view.
+
+    Uses the probe stage's HDR merge when it has one; otherwise each bracket's exposure relative
+    to the first is the median ratio over pixels well exposed in both, and the frames are
+    averaged with hat weights (low at black and at the clip level) in the first frame's units.
+    """
+    try:
+        from probelit.probe.hdr import merge_brackets as probe_merge  # the probe stage's, if built
+    except ImportError:
+        probe_merge = None
+    if probe_merge is not None:
+        return probe_merge(frames_bgr)
+    base = frames_bgr[0]
+    for f, n in zip(frames_bgr[1:], names[1:]):
+        if f.shape != base.shape:
+            raise ProbelitError(f"{n}: bracket of size {f.shape[1]}x{f.shape[0]}, the frame is "
+                                f"{base.shape[1]}x{base.shape[0]}")
+    lin = [decode_8bit(f) for f in frames_bgr]
+    num = np.zeros_like(lin[0])
+    den = np.zeros_like(lin[0])
+    for f, n in zip(lin, names):
+        ok = (lin[0] > 0.02) & (lin[0] < 0.9) & (f > 0.02) & (f < 0.9)
+        if ok.sum() < 100:
+            raise ProbelitError(f"{n}: too few pixels well exposed in both it and the frame to merge")
+        k = float(np.median(f[ok] / lin[0][ok]))  # this bracket's exposure / the frame's
+        w = np.clip(1.0 - np.abs(2.0 * f - 1.0), 0.02, None)  # hat weight on the linear value
+        w = np.where(f >= 0.999, 1e-6, w)  # clipped values say only "at least"
+        num += w * f / k
+        den += w
+    return num / den
 
 
 def run(args: argparse.Namespace) -> int:
-    raise ProbelitError("'lighting' is not built yet")
+    from probelit.io.camera_file import camera_for_frame, load_camera
+    from probelit.io.frames import read_image
+    from probelit.io.rig_file import load_rig
+    from probelit.lighting.estimate import estimate_lighting
+    from probelit.lighting.json_io import write_lighting_json
+    from probelit.tracking.detect import detect_marker
+
+    frame = read_image(args.frame)
+    camera = load_camera(args.camera)
+    rig = load_rig(args.rig)
+    h, w = frame.shape[:2]
+    camera = camera_for_frame(camera, w, h)
+    det = detect_marker(frame, camera, rig.marker)
+    if det is None or det.pose is None:
+        if args.json:
+            write_lighting_json(args.json, None, None, None, False, None)
+        raise ProbelitError(f"{args.frame}: no {rig.marker.family} marker"
+                            f"{'' if rig.marker.id is None else f' id {rig.marker.id}'} found")
+    pose = det.pose
+    if args.brackets:
+        names = [args.frame, *args.brackets]
+        linear = merge_brackets([frame, *[read_image(b) for b in args.brackets]], names)
+    else:
+        linear = decode_8bit(frame)
+    lighting = estimate_lighting(linear, camera, rig, pose, method=args.lights)
+    obs = lighting.env.observation
+    if args.env:
+        from probelit.core.envmap import write_env
+
+        write_env(args.env, lighting.env.equirect)
+    if args.json:
+        write_lighting_json(args.json, lighting, pose, obs, True, args.env)
+    if args.report:
+        from probelit.lighting.report import write_report
+
+        write_report(args.report, lighting, frame_bgr=frame, observation=obs, pose=pose,
+                     title=f"{Path(args.frame).name}: lighting ({args.lights})")
+    parts = [f"{args.frame}: ball r = {obs.radius_px:.1f} px" if obs is not None else f"{args.frame}:"]
+    for i, L in enumerate(lighting.lights):
+        el = np.degrees(np.arcsin(np.clip(L.direction[2], -1, 1)))
+        az = np.degrees(np.arctan2(L.direction[1], L.direction[0]))
+        parts.append(f"light {i + 1} el {el:.1f} az {az:.1f} deg")
+    print(", ".join(parts))
+    return 0

@@ -1,15 +1,97 @@
-"""`probelit live` (not built yet)."""
+"""`probelit live --camera-index 0 --camera CAM --rig RIG --model MODEL`: composite live from a
+camera into a window (pygame). Keys: Esc/q quit, s save a still, r reset tracking and lighting.
+
+``--source`` reads a video or folder instead of the camera and ``--max-frames`` stops after N
+frames (for trying it out, and for tests with SDL_VIDEODRIVER=dummy).
+"""
 
 from __future__ import annotations
 
 import argparse
+import os
+import time
+from pathlib import Path
 
+from probelit.apps.cli import add_render_options
+from probelit.apps.cmd_composite import add_scene_arguments, load_scene, make_pipeline
 from probelit.core.errors import ProbelitError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    pass
+    p.add_argument("--camera-index", type=int, default=0, metavar="N", help="camera to open (default 0)")
+    add_scene_arguments(p)
+    p.add_argument("--source", default=None, metavar="INPUT",
+                   help="read a video file or folder of frames instead of the camera")
+    p.add_argument("--max-frames", type=int, default=None, metavar="N", help="stop after N frames")
+    p.add_argument("--progressive-shadow", type=int, default=8, metavar="N",
+                   help="rebuild the floor shadow N jittered lights per frame (default 8; 0 = at once)")
+    p.add_argument("--save-dir", default=".", metavar="DIR", help="where 's' saves stills (default .)")
+    add_render_options(p)
+
+
+def _hud(pygame, font, info, fps: float) -> "pygame.Surface":
+    state = "tracking" if info.found else ("held" if info.held else "marker lost")
+    if info.found and not info.composited:
+        state += ", no lighting yet"
+    text = f"{fps:5.1f} fps  {state}"
+    if info.timings_ms:
+        text += "  " + " ".join(f"{k[:5]} {v:.0f}" for k, v in info.timings_ms.items())
+    return font.render(text, True, (255, 255, 255), (0, 0, 0))
 
 
 def run(args: argparse.Namespace) -> int:
-    raise ProbelitError("'live' is not built yet")
+    from probelit.io.frames import open_camera, open_frames, write_image
+
+    camera, rig, model = load_scene(args)
+    if args.source is not None:
+        source = open_frames(args.source, max_frames=args.max_frames)
+    else:
+        source = open_camera(args.camera_index, width=camera.width, height=camera.height, max_frames=args.max_frames)
+    try:
+        os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+        import pygame
+    except ImportError as err:
+        raise ProbelitError("live: needs pygame (pip install pygame==2.6.1)") from err
+    pygame.init()
+    try:
+        try:
+            screen = pygame.display.set_mode((camera.width, camera.height))
+        except pygame.error as err:
+            raise ProbelitError(f"live: cannot open a window ({err})") from err
+        pygame.display.set_caption("probelit live")
+        font = pygame.font.Font(None, 20)
+        pipe = make_pipeline(args, camera, rig, model, fps=source.fps,
+                             lights_per_frame=args.progressive_shadow or None)
+        n, t_last, fps = 0, time.perf_counter(), 0.0
+        for frame in source:
+            quit_now = save = False
+            for ev in pygame.event.get():
+                if ev.type == pygame.QUIT or (ev.type == pygame.KEYDOWN and ev.key in (pygame.K_ESCAPE, pygame.K_q)):
+                    quit_now = True
+                elif ev.type == pygame.KEYDOWN and ev.key == pygame.K_r:
+                    pipe.tracker.reset()
+                    pipe.lighting_filter.reset()
+                elif ev.type == pygame.KEYDOWN and ev.key == pygame.K_s:
+                    save = True
+            if quit_now:
+                break
+            out, info = pipe.process(frame)
+            now = time.perf_counter()
+            fps = 0.9 * fps + 0.1 / max(now - t_last, 1e-6) if n else 0.0
+            t_last = now
+            if screen.get_size() != (out.shape[1], out.shape[0]):
+                screen = pygame.display.set_mode((out.shape[1], out.shape[0]))
+            # pygame surfaces are (width, height, RGB)
+            surf = pygame.surfarray.make_surface(out[..., ::-1].swapaxes(0, 1))
+            screen.blit(surf, (0, 0))
+            screen.blit(_hud(pygame, font, info, fps), (4, 4))
+            pygame.display.flip()
+            if save:
+                path = Path(args.save_dir) / f"probelit_live_{n:05d}.png"
+                write_image(path, out)
+                print(f"saved {path}")
+            n += 1
+        print(f"live: {n} frames")
+    finally:
+        pygame.quit()
+    return 0

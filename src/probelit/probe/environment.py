@@ -16,6 +16,8 @@ class ProbeObservation:
     visible_fraction: float  # fraction of the outline inside the frame, 0..1
     sharpness: float  # edge-sharpness measure in [0, 1]; low = blurred
     outline_px: np.ndarray | None = None  # (N, 2) points of the true perspective outline (an ellipse)
+    center_c: np.ndarray | None = None  # (3,) ball centre in the camera frame C, metres, after refinement
+    offset_px: np.ndarray | None = None  # (2,) image shift found by the edge refinement, pixels
 
 
 @dataclass

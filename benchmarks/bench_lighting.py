@@ -1,0 +1,199 @@
+"""Lighting accuracy and speed on synthetic captures from real HDRIs with added lamps.
+
+    .venv/bin/python benchmarks/bench_lighting.py [--quick]
+
+Scenes: HDRIs of ../shared/data/hdri (512 x 256), each with one lamp added (synth.add_lamps,
+3 degrees radius, irradiance 3 x the map's own floor irradiance, or more when the map's own
+sun is brighter, so that the lamp is the strongest light), seen by synth.default_camera at
+640 x 480 (ball radius about 29 px) and 1280 x 720 (about 55 px) from a random pose, with the
+true pose given.
+
+Figures, per resolution and input:
+- ``hdr``: the frame's linear radiance with sensor noise (what a bracket merge gives);
+  ``8bit``: the camera's sRGB 8-bit frame at auto exposure (the lamp clips; the probe stage
+  recovers clipped energy from the paper's irradiance).
+- light error: angle (deg) between the strongest estimated light and the lamp.
+- SH irradiance relative RMSE: E(n) from the estimated map's SH9 vs from the true map's SH9
+  (the true map x exposure, 256 x 128), over the upward normals of a 64 x 16 grid (n_z > 0),
+  solid-angle weighted: sqrt(sum w |E_est - E_true|^2 / sum w |E_true|^2); "blind from truth":
+  the texels the ball cannot show (confidence 0) taken from the truth, i.e. against the truth
+  the frame can see; "filled": as the probe filled them.
+- time of one lighting update at 640 x 480 (pose given; OMP_NUM_THREADS=1, cv2 1 thread),
+  median over frames: probe unwrap (capture_environment: extraction, 64^3 cube, 256 x 128 map)
+  and this stage (SH, lights, ambient, temporal filter).
+Targets: light error < 3 deg at 640 x 480, < 2 deg at 1280 x 720; SH RMSE < 5 %; update < 3 ms
+(this stage's share well under 1.5 ms).
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ["OMP_NUM_THREADS"] = "1"
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+cv2.setNumThreads(1)
+
+from probelit.core.color import decode_8bit, luminance  # noqa: E402
+from probelit.core.envmap import equirect_directions, equirect_solid_angles, read_env, resize_equirect  # noqa: E402
+from probelit.core.sh import sh_irradiance  # noqa: E402
+from probelit.lighting.estimate import lighting_from_env  # noqa: E402
+from probelit.lighting.sh import irradiance_sh  # noqa: E402
+from probelit.lighting.temporal import LightingFilter  # noqa: E402
+from probelit.probe.capture import capture_environment  # noqa: E402
+from probelit.synth import (Lamp, add_lamps, auto_exposure, default_camera, default_rig,  # noqa: E402
+                            floor_irradiance, random_pose, render_frame)
+
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "hdri"
+UP_N = equirect_directions(64, 32)[:16]
+UP_W = equirect_solid_angles(64, 32)[:16]
+
+
+def angle_deg(a, b) -> float:
+    return float(np.degrees(np.arccos(np.clip(np.dot(a, b), -1.0, 1.0))))
+
+
+def sh_rmse(est_map: np.ndarray, true_map: np.ndarray) -> float:
+    """Relative RMSE of SH9 irradiance over upward normals (solid-angle weighted)."""
+    Ee = sh_irradiance(irradiance_sh(est_map), UP_N)
+    Et = sh_irradiance(irradiance_sh(true_map), UP_N)
+    w = UP_W[..., None]
+    return float(np.sqrt(np.sum(w * (Ee - Et) ** 2) / np.sum(w * Et ** 2)))
+
+
+def make_scene(path: Path, rng: np.random.Generator):
+    env0 = resize_equirect(read_env(path), 512, 256)
+    el, az = np.radians(rng.uniform(25, 70)), rng.uniform(-np.pi, np.pi)
+    d = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    irr = 3.0 * floor_irradiance(env0)
+    own = lighting_from_env(resize_equirect(env0, 256, 128)).lights
+    if own:  # keep the lamp the strongest light even next to the map's own sun
+        own_lum = float(luminance(own[0].color.astype(np.float32)))
+        irr *= max(1.0, 2.0 * own_lum / float(luminance(irr.astype(np.float32))))
+    return add_lamps(env0, [Lamp(d, irr, np.radians(3.0))]), d
+
+
+def evaluate(frames, quick: bool) -> None:
+    print(f"\n{'map':28s} {'res':>9s} {'input':>5s} {'r_px':>5s} {'light err':>9s} "
+          f"{'SH rmse (blind from truth)':>26s} {'SH rmse (filled)':>16s}")
+    rows = []
+    for name, res, fr, lamp, true_map in frames:
+        cam = fr.truth.camera
+        rig = fr.truth.rig
+        for kind in ("hdr", "8bit"):
+            if kind == "hdr":
+                rng = np.random.default_rng(1)
+                img = fr.linear_rgb + rng.normal(0, 0.002, fr.linear_rgb.shape).astype(np.float32)
+            else:
+                img = decode_8bit(fr.image_bgr)
+            try:
+                env = capture_environment(img, cam, rig, fr.truth.pose)
+            except Exception as err:  # noqa: BLE001 - report and go on
+                print(f"{name:28s} {res:>9s} {kind:>5s}  probe failed: {err}")
+                continue
+            L = lighting_from_env(env)
+            err = angle_deg(L.lights[0].direction, lamp) if L.lights else 180.0
+            blind = env.confidence <= 0
+            rm_t = sh_rmse(np.where(blind[..., None], true_map, env.equirect), true_map)
+            rm_f = sh_rmse(env.equirect, true_map)
+            rows.append((res, kind, err, rm_t, rm_f))
+            print(f"{name:28s} {res:>9s} {kind:>5s} {env.observation.radius_px:5.1f} {err:8.2f}d "
+                  f"{100 * rm_t:25.1f}% {100 * rm_f:15.1f}%")
+    print("\nsummary (median / max over scenes):")
+    for res in sorted({r[0] for r in rows}):
+        for kind in ("hdr", "8bit"):
+            sel = [r for r in rows if r[0] == res and r[1] == kind]
+            if not sel:
+                continue
+            e = np.array([r[2] for r in sel])
+            t = np.array([r[3] for r in sel])
+            f = np.array([r[4] for r in sel])
+            target = 3.0 if res == "640x480" else 2.0
+            print(f"  {res:>9s} {kind:>5s}: light error median {np.median(e):5.2f} deg, max {e.max():6.2f} deg "
+                  f"(target < {target:.0f}: {'met' if e.max() < target else 'NOT met'} on every scene, "
+                  f"{np.mean(e < target) * 100:.0f} % of scenes); SH rmse median {100 * np.median(t):.1f} %, "
+                  f"max {100 * t.max():.1f} % (target < 5 %: {np.mean(t < 0.05) * 100:.0f} % of scenes); "
+                  f"filled median {100 * np.median(f):.1f} %")
+
+
+def timing(frames640, n_iter: int) -> None:
+    """Median time of one update at 640 x 480, pose given, on one core."""
+    from probelit.lighting.lights import find_lights
+
+    filt = LightingFilter()
+    t_probe, t_stage, t_filter, t_sh, t_find = [], [], [], [], []
+    inputs = [(decode_8bit(fr.image_bgr), fr.truth) for fr in frames640]
+    for i in range(n_iter):
+        img, truth = inputs[i % len(inputs)]
+        t0 = time.perf_counter()
+        env = capture_environment(img, truth.camera, truth.rig, truth.pose)
+        t1 = time.perf_counter()
+        L = lighting_from_env(env)
+        t2 = time.perf_counter()
+        filt.update(L)
+        t3 = time.perf_counter()
+        irradiance_sh(env.equirect)
+        t4 = time.perf_counter()
+        find_lights(env.equirect)
+        t5 = time.perf_counter()
+        t_probe.append(t1 - t0)
+        t_stage.append(t2 - t1)
+        t_filter.append(t3 - t2)
+        t_sh.append(t4 - t3)
+        t_find.append(t5 - t4)
+    ms = lambda v: 1e3 * float(np.median(v))  # noqa: E731
+    total = ms(t_probe) + ms(t_stage) + ms(t_filter)
+    print(f"\none lighting update at 640x480, pose given, 1 thread, median over {n_iter} frames:")
+    print(f"  probe unwrap (capture_environment)         {ms(t_probe):6.2f} ms")
+    print(f"  lighting_from_env (SH, lights, ambient)    {ms(t_stage):6.2f} ms"
+          f"   (SH projection {ms(t_sh):.2f} ms, median cut + merge {ms(t_find):.2f} ms)")
+    print(f"  LightingFilter.update                      {ms(t_filter):6.2f} ms")
+    print(f"  total                                      {total:6.2f} ms   (target < 3 ms: "
+          f"{'met' if total < 3 else 'NOT met'}); this stage {ms(t_stage) + ms(t_filter):.2f} ms "
+          f"(aim well under 1.5 ms)")
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="3 maps, 640x480 only")
+    args = ap.parse_args(argv)
+    if not DATA.is_dir():
+        print(f"shared data not found: {DATA}; nothing to measure")
+        return 1
+    paths = sorted(p for p in DATA.rglob("*") if p.suffix in (".hdr", ".exr"))
+    paths = paths[::7] if args.quick else paths[::2]
+    rig = default_rig()
+    rng = np.random.default_rng(7)
+    resolutions = [(640, 480)] if args.quick else [(640, 480), (1280, 720)]
+    frames, frames640 = [], []
+    t0 = time.time()
+    for p in paths:
+        env, lamp = make_scene(p, rng)
+        exposure = auto_exposure(env, rig.paper_albedo)
+        cam640 = default_camera(640, 480)
+        pose = random_pose(rng, distance_range=(0.42, 0.48), elevation_deg_range=(30, 60), camera=cam640, rig=rig)
+        true_map = resize_equirect(env, 256, 128) * np.float32(exposure)
+        for w, h in resolutions:
+            cam = default_camera(w, h)
+            fr = render_frame(cam, rig, pose, env, exposure=exposure, noise_std=0.002, supersample=2,
+                              seed=int(rng.integers(1 << 30)))
+            frames.append((p.name, f"{w}x{h}", fr, lamp, true_map))
+            if w == 640:
+                frames640.append(fr)
+    print(f"rendered {len(frames)} synthetic frames in {time.time() - t0:.0f} s")
+    evaluate(frames, args.quick)
+    timing(frames640, 60 if args.quick else 200)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,123 @@
+"""Render-stage speed: ``.venv/bin/python benchmarks/bench_render.py [--frames N]``.
+
+A ~20k-triangle model (Keenan Crane's spot subdivided once, or an icosphere when the shared
+data is absent) with everything on: pbr (or seed) shading, the prefiltered environment
+rebuilt every frame (set_lighting), soft self-shadows from two lights, MSAA 4, per-vertex AO
+(baked at load), and read-back of the object's rectangle and of the whole layer. Prints the
+median frame time / FPS over N frames (default 200) at 640x480 and 1280x720, and the median
+time of each part, so it is clear where the time goes. Targets (2-core machine, llvmpipe):
+>= 30 FPS at 640x480, >= 20 FPS at 1280x720 for the render stage (pbr, rectangle read-back).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+os.environ.setdefault("LP_NUM_THREADS", str(os.cpu_count() or 2))
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+import trimesh  # noqa: E402
+
+from probelit.core.envmap import equirect_directions, equirect_solid_angles, read_env  # noqa: E402
+from probelit.core.sh import project_sh  # noqa: E402
+from probelit.core.types import Camera, Pose  # noqa: E402
+from probelit.lighting.types import Light, Lighting  # noqa: E402
+from probelit.probe.environment import Environment  # noqa: E402
+from probelit.render.model import Material, Model, load_model  # noqa: E402
+from probelit.render.renderer import Renderer  # noqa: E402
+
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+
+
+def bench_model() -> Model:
+    spot = DATA / "models" / "spot.obj"
+    if spot.is_file():
+        m = trimesh.load(str(spot), force="mesh")
+        m = m.subdivide()
+        m.apply_transform(np.array([[1, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1.0]]))  # y-up -> M
+        m.apply_scale(0.1)
+        m.apply_translation((0, 0, -m.bounds[0, 2]))  # stand on the floor
+        return Model.from_trimesh(m, Material.metallic_roughness((0.8, 0.6, 0.5, 1), 0.0, 0.4))
+    m = trimesh.creation.icosphere(subdivisions=5, radius=0.05)
+    m.apply_translation((0, 0, 0.05))
+    return Model.from_trimesh(m, Material.metallic_roughness((0.8, 0.6, 0.5, 1), 0.0, 0.4))
+
+
+def bench_lighting() -> Lighting:
+    hdr = DATA / "hdri" / "polyhaven_1k" / "lebombo_1k.hdr"
+    if hdr.is_file():
+        env = read_env(hdr)
+    else:
+        d = equirect_directions(1024, 512)
+        env = (0.3 + 0.7 * np.clip(d[..., 2:3], 0, 1) * np.ones(3)).astype(np.float32)
+    env = cv2.resize(env, (512, 256), interpolation=cv2.INTER_AREA)
+    h, w = env.shape[:2]
+    sh = project_sh(env, equirect_directions(w, h), equirect_solid_angles(w, h))
+    lights = [Light(np.array([0.5, 0.3, 0.81]) / np.linalg.norm([0.5, 0.3, 0.81]), np.array([1.0, 0.95, 0.9]), 0.01),
+              Light(np.array([-0.6, 0.2, 0.77]) / np.linalg.norm([-0.6, 0.2, 0.77]), np.array([0.3, 0.3, 0.35]), 0.05)]
+    e = Environment(env, np.ones((h, w), np.float32), np.zeros((h, w), bool))
+    return Lighting(sh=sh, lights=lights, env=e)
+
+
+def run(width: int, height: int, shading: str, frames: int, model: Model, lighting: Lighting) -> dict:
+    cam = Camera.from_fov(width, height, 60.0)
+    r = Renderer(cam, shading=shading, msaa=4)
+    r.set_model(model)
+    r.set_lighting(lighting)
+    lo, hi = model.bounds_m
+    c = (lo + hi) / 2
+    size = float(np.linalg.norm(hi - lo))
+    parts = {k: [] for k in ("lighting (env+prefilter+shadow maps)", "render+resolve", "read rect", "read full", "frame")}
+    ctx = r.ctx
+    for i in range(frames + 5):
+        a = 2 * np.pi * i / 120
+        pose = Pose.look_at(c + size * np.array([1.6 * np.cos(a), 1.6 * np.sin(a), 0.9]), c)
+        t0 = time.perf_counter()
+        r.set_lighting(lighting)
+        ctx.finish()
+        t1 = time.perf_counter()
+        layer = r.render(pose)
+        ctx.finish()
+        t2 = time.perf_counter()
+        layer.read_rect()
+        t3 = time.perf_counter()
+        layer.read()
+        t4 = time.perf_counter()
+        if i >= 5:  # warm-up
+            parts["lighting (env+prefilter+shadow maps)"].append(t1 - t0)
+            parts["render+resolve"].append(t2 - t1)
+            parts["read rect"].append(t3 - t2)
+            parts["read full"].append(t4 - t3)
+            parts["frame"].append(t3 - t0)
+    rect = layer.rect
+    r.release()
+    out = {k: 1000 * float(np.median(v)) for k, v in parts.items()}
+    out["frame+full read"] = out["frame"] + out["read full"]
+    out["rect"] = rect
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=200)
+    args = ap.parse_args()
+    model, lighting = bench_model(), bench_lighting()
+    print(f"model: {model.n_triangles} triangles; LP_NUM_THREADS={os.environ.get('LP_NUM_THREADS')}; "
+          f"{args.frames} frames, medians")
+    for shading in ("pbr", "seed"):
+        for w, h, target in ((640, 480, 30), (1280, 720, 20)):
+            res = run(w, h, shading, args.frames, model, lighting)
+            fps = 1000 / res["frame"]
+            print(f"{shading:4s} {w}x{h}: {fps:6.1f} FPS render stage (target {target}: "
+                  f"{'met' if fps >= target else 'MISSED'}), {1000 / res['frame+full read']:6.1f} FPS with full read-back")
+            for k in ("lighting (env+prefilter+shadow maps)", "render+resolve", "read rect", "read full"):
+                print(f"      {k:38s} {res[k]:7.2f} ms")
+            print(f"      object rectangle {res['rect']}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,210 @@
+"""Probe-stage benchmarks: per-frame update speed and offline unwrap speed/accuracy.
+
+    .venv/bin/python benchmarks/bench_unwrap.py [--frames N] [--skip-skylibs]
+
+Times are CPU time of the (single) working thread (time.thread_time), so that a busy shared
+machine does not inflate them; cv2 runs with one thread and the process is pinned to one CPU.
+
+1. Per-frame probe update at 640x480 on one core:
+   extraction (pose -> ball, edge refinement, sharpness), maps, remap to a 256x128 equirect,
+   fill, clipped-energy recovery, 64x64 cube faces; median time per stage over N frames of a
+   synthetic orbit. Target: under 1.5 ms in all.
+2. Offline unwrap of a 512x512 orthographic mirror-ball photo to a 1024x512 equirect: ours
+   (probelit.probe.formats.convert) against skylibs' ``EnvironmentMap(img, 'sphere')
+   .convertTo('latlong', 512)``, both compared with the analytic environment the synthetic ball
+   was rendered from (skylibs' latlong axes aligned to ours first). Target: at least 30x faster
+   at equal accuracy.
+3. Clipped-energy recovery: upper-hemisphere irradiance error against the unclipped truth with
+   and without the paper-based recovery, on synthetic frames with clipped lamps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import cv2
+import numpy as np
+
+from probelit.core.color import decode_8bit
+from probelit.core.envmap import equirect_directions, resize_equirect
+from probelit.probe import capture as cap
+from probelit.probe.cube import equirect_to_cube
+from probelit.probe.extract import locate_probe
+from probelit.probe.fill import fill_holes
+from probelit.probe.paper import paper_irradiance, recover_clipped_energy
+from probelit.probe.unwrap import BallView, equirect_maps
+
+
+def clock() -> float:
+    """CPU time of this thread, seconds: on a shared machine, wall time would count the time
+    other processes hold the core (cv2 runs single-threaded here, so all work is this thread's)."""
+    return time.thread_time()
+
+
+def pin_one_core() -> None:
+    cv2.setNumThreads(1)
+    try:
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    except (AttributeError, OSError):
+        pass
+
+
+def bench_per_frame(n_frames: int) -> None:
+    from probelit.synth import Lamp, add_lamps, auto_exposure, default_camera, default_rig, orbit_pose, \
+        procedural_room_env, render_frame
+
+    cam, rig = default_camera(), default_rig()
+    env = add_lamps(procedural_room_env(256, 128, seed=3), [Lamp([0.3, 0.2, 0.93], [3.0, 2.8, 2.5], 0.05)])
+    exp = auto_exposure(env)
+    frames = []
+    for i in range(3):
+        pose = orbit_pose(0.45, 45 + 5 * i, -60 + 40 * i, (0, 0.05, 0))
+        fr = render_frame(cam, rig, pose, env, exposure=exp, seed=i, supersample=1)
+        frames.append((decode_8bit(fr.image_bgr), pose))
+    for lin, pose in frames:  # warm caches (tables, grids)
+        cap.capture_environment(lin, cam, rig, pose)
+    stages = {k: [] for k in ("extract", "maps", "remap", "fill", "recover", "cube", "total", "capture_environment")}
+    for i in range(n_frames):
+        lin, pose = frames[i % len(frames)]
+        t0 = clock()
+        obs = locate_probe(lin, cam, rig, pose)
+        t1 = clock()
+        view = BallView.from_pose(cam, rig, pose, center_c=obs.center_c)
+        blind = cap.blind_spot_deg(view, obs.radius_px)
+        maps = equirect_maps(view, 256, 128, 4, max_gamma_deg=180.0 - blind)
+        cg = maps.cos_gamma
+        seen = maps.valid & (cg > np.float32(np.cos(np.radians(180 - blind)))) & (cg < np.float32(np.cos(np.radians(8.0))))
+        t2 = clock()
+        sample = cap.sample_frame(lin, maps.map_x, maps.map_y)
+        clipped_rgb = (sample >= 0.999) & seen[..., None]
+        radiance = sample * (1.0 / view.reflectance).astype(np.float32)
+        t3 = clock()
+        envm = fill_holes(radiance, seen)
+        clipped = clipped_rgb.any(axis=-1)
+        t4 = clock()
+        lights = cap.light_directions(clipped)
+        E_obs, _ = paper_irradiance(lin, cam, rig, pose, ball_center_px=obs.center_px, ball_radius_px=obs.radius_px,
+                                    light_dirs_m=lights)
+        if E_obs is not None:
+            envm, _, _ = recover_clipped_energy(envm, clipped_rgb, E_obs)
+        t5 = clock()
+        equirect_to_cube(envm, 64)
+        np.where(seen, maps.confidence, np.float32(0))
+        t6 = clock()
+        cap.capture_environment(lin, cam, rig, pose)
+        t7 = clock()
+        for k, v in zip(stages, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5, t6 - t0, t7 - t6)):
+            stages[k].append(1e3 * v)
+    print(f"per-frame probe update, 640x480 frame, 256x128 equirect + 6x64x64 cube, one core, median of {n_frames}:")
+    for k, v in stages.items():
+        print(f"  {k:20s} {np.median(v):7.3f} ms   (p10 {np.percentile(v, 10):.3f}, p90 {np.percentile(v, 90):.3f})")
+    print(f"  target: total under 1.5 ms -> {'met' if np.median(stages['capture_environment']) < 1.5 else 'NOT met'}"
+          " (capture_environment, median)")
+
+
+def _analytic_env(d: np.ndarray) -> np.ndarray:
+    """A smooth, asymmetric analytic environment (..., 3) of directions in M, with a sharp-ish
+    bright spot, so both orientation and resolution errors show."""
+    x, y, z = d[..., 0], d[..., 1], d[..., 2]
+    base = np.stack([0.5 + 0.3 * x + 0.1 * z, 0.4 + 0.25 * y + 0.2 * z * z, 0.3 + 0.2 * z + 0.1 * x * y], -1)
+    spot = np.exp((d @ np.array([0.48, 0.6, 0.64]) - 1.0) / 0.002)[..., None] * np.array([2.0, 1.8, 1.5])
+    stripes = 0.1 * np.sin(12 * np.arctan2(y, x))[..., None] * np.clip(1 - z * z, 0, 1)[..., None]
+    return (base + spot + stripes).astype(np.float32)
+
+
+def _render_ortho_ball(size: int, ss: int = 4) -> np.ndarray:
+    """A size x size orthographic mirror-ball photo of the analytic environment (our ball format),
+    ray-traced with ss x ss supersampling."""
+    from probelit.probe.formats import format_directions
+
+    d, inside = format_directions("ball", size * ss, size * ss)
+    img = np.where(inside[..., None], _analytic_env(d), 0.0).astype(np.float32)
+    return cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
+
+
+def bench_vs_skylibs(repeats: int = 5) -> None:
+    from probelit.probe.formats import B_TO_M, convert
+
+    ball = _render_ortho_ball(512)
+    truth = _analytic_env(equirect_directions(1024, 512))
+    dirs = equirect_directions(1024, 512)
+    ts = []
+    for _ in range(repeats):
+        t = clock()
+        ours = convert(ball, "ball", "equirect", 1024)
+        ts.append(clock() - t)
+    t_ours = min(ts)
+    try:
+        import envmap as skylibs  # skylibs==0.7.7 (benchmark-only dependency)
+    except ImportError:
+        print("skylibs not installed (pip install skylibs==0.7.7): comparison skipped")
+        return
+    ts = []
+    for _ in range(max(2, repeats // 2)):
+        t = clock()
+        e = skylibs.EnvironmentMap(ball.copy(), "sphere")
+        e = e.convertTo("latlong", 512)
+        ts.append(clock() - t)
+    t_sky = min(ts)
+    sky = np.asarray(e.data, np.float32)[..., :3]
+    # skylibs' latlong: find the rotation/flip of its axes onto ours by its own world vectors.
+    sh, sw = sky.shape[:2]
+    ex, ey, ez, valid = skylibs.EnvironmentMap(np.zeros((sh, sw, 3)), "latlong").worldCoordinates()
+    # skylibs' world frame for the sphere format is the ball frame (x right, y up, z to the camera):
+    # our M direction of each skylibs latlong pixel is B_TO_M @ (x, y, z).
+    d_sky = np.stack([ex, ey, ez], -1) @ B_TO_M.T
+    truth_sky = _analytic_env(d_sky)
+    # Accuracy where both are meaningful: 150 degrees around the ball's centre direction.
+    cam_dir = B_TO_M @ np.array([0.0, 0.0, 1.0])
+    sel_ours = dirs @ cam_dir > np.cos(np.radians(150))
+    sel_sky = d_sky @ cam_dir > np.cos(np.radians(150))
+    err_ours = np.abs(ours - truth)[sel_ours].mean()
+    err_sky = np.abs(sky - truth_sky)[sel_sky].mean()
+    print("offline unwrap, 512x512 ball photo -> 1024x512 equirect (best of runs):")
+    print(f"  ours    {1e3 * t_ours:8.1f} ms   mean abs error vs analytic {err_ours:.4f}")
+    print(f"  skylibs {1e3 * t_sky:8.1f} ms   mean abs error vs analytic {err_sky:.4f}   (axes aligned)")
+    print(f"  speed ratio {t_sky / t_ours:.1f}x (target >= 30x); error ratio ours/skylibs {err_ours / err_sky:.2f}")
+
+
+def bench_energy(n: int = 4) -> None:
+    from probelit.synth import Lamp, add_lamps, auto_exposure, default_camera, default_rig, irradiance, \
+        orbit_pose, procedural_room_env, render_frame
+
+    cam, rig = default_camera(), default_rig()
+    normals = np.array([[0, 0, 1], [0.5, 0, 0.866], [-0.5, 0, 0.866], [0, 0.5, 0.866], [0, -0.5, 0.866],
+                        [0.7, 0.7, 0.2], [-0.6, 0.3, 0.74]])
+    before, after = [], []
+    for i in range(n):
+        env = add_lamps(procedural_room_env(256, 128, seed=10 + i),
+                        [Lamp([0.3 - 0.2 * i, 0.2, 0.93], [3.0, 2.8, 2.5], 0.05), Lamp([-0.6, 0.5, 0.6], [1.0, 1.0, 1.1], 0.04)])
+        exp = auto_exposure(env)
+        pose = orbit_pose(0.45, 40 + 6 * i, -70 + 35 * i, (0, 0.05, 0))
+        fr = render_frame(cam, rig, pose, env, exposure=exp, seed=i, supersample=1)
+        lin = decode_8bit(fr.image_bgr)
+        e0 = cap.capture_environment(lin, cam, rig, pose, recover_clipped=False)
+        e1 = cap.capture_environment(lin, cam, rig, pose)
+        for nrm in normals:
+            t = irradiance(env, nrm) * exp
+            before.append(np.abs(irradiance(e0.equirect, nrm) - t).mean() / t.mean())
+            after.append(np.abs(irradiance(e1.equirect, nrm) - t).mean() / t.mean())
+    print(f"clipped-energy recovery, {n} synthetic frames with clipped lamps, {len(normals)} upward normals:")
+    print(f"  relative irradiance error without recovery {np.mean(before):.3f}, with {np.mean(after):.3f} "
+          f"(ratio {np.mean(after) / np.mean(before):.3f}; target <= 0.5)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--frames", type=int, default=200)
+    ap.add_argument("--skip-skylibs", action="store_true")
+    args = ap.parse_args()
+    pin_one_core()
+    bench_per_frame(args.frames)
+    if not args.skip_skylibs:
+        bench_vs_skylibs()
+    bench_energy()
+
+
+if __name__ == "__main__":
+    main()

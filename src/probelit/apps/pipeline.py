@@ -1,0 +1,200 @@
+"""The per-frame pipeline: tracking -> lighting -> renderer -> floor shadow -> composite.
+
+    pipe = ARPipeline(camera, rig, model)
+    for frame in frames:
+        out, info = pipe.process(frame)
+
+Per frame: the marker tracker gives the pose (filtered; held a few frames when lost); the
+lighting is estimated from the mirror ball every frame and folded into a temporal filter; the
+renderer's lighting is replaced only when the filtered lighting has changed beyond a tolerance
+(it rebuilds environment cubes and shadow maps); the floor shadow is cached the same way
+(:class:`~probelit.render.floor_shadow.FloorShadowCaster`); then the object and its shadow are
+composited into the frame. When the marker is missing, or no lighting has been seen yet, the
+frame passes through untouched.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from probelit.core.errors import ProbelitError
+from probelit.core.types import Camera, Pose, Rig
+from probelit.lighting.types import Lighting
+
+
+@dataclass
+class FrameInfo:
+    """What happened to one frame.
+
+    ``pose``: the tracked pose (None when missing); ``found``: marker seen in
+    this frame (``held``: the last pose was reused); ``lighting``: the filtered lighting used;
+    ``lighting_error``: why this frame's probe gave no lighting (None when it did);
+    ``renderer_relit`` / ``shadow_rebuilt``: whether this frame replaced the renderer's lighting
+    / rebuilt the floor shadow; ``composited``: the object was drawn; ``timings_ms`` per stage.
+    """
+
+    index: int
+    pose: Pose | None = None
+    found: bool = False
+    held: bool = False
+    lighting: Lighting | None = None
+    lighting_error: str | None = None
+    renderer_relit: bool = False
+    shadow_rebuilt: bool = False
+    composited: bool = False
+    timings_ms: dict = field(default_factory=dict)
+
+
+def lighting_changed(a: Lighting | None, b: Lighting | None, *, sh_tol: float = 0.02,
+                     direction_tol_deg: float = 2.0, color_tol: float = 0.05) -> bool:
+    """Whether ``a`` differs from ``b`` enough to re-light the renderer: relative SH irradiance
+    change above ``sh_tol``, a different number of lights, a light turned more than
+    ``direction_tol_deg`` or its colour changed by more than ``color_tol`` (relative)."""
+    if a is None or b is None:
+        return a is not b
+    from probelit.lighting.temporal import irradiance_change
+
+    if irradiance_change(a.sh, b.sh) > sh_tol or len(a.lights) != len(b.lights):
+        return True
+    cos_tol = np.cos(np.radians(direction_tol_deg))
+    for la, lb in zip(a.lights, b.lights):
+        if float(la.direction @ lb.direction) < cos_tol:
+            return True
+        if np.linalg.norm(la.color - lb.color) > color_tol * max(np.linalg.norm(lb.color), 1e-9):
+            return True
+    return False
+
+
+class ARPipeline:
+    """Composites ``model`` into frames of ``camera`` showing ``rig``.
+
+    ``model``: a :class:`probelit.render.model.Model` already placed in M. ``shading``: 'pbr' or
+    'seed'. ``lighting``: a fixed Lighting to use instead of estimating it from the probe.
+    ``light_grid``/``ambient_grid``/``shadow_resolution``/``lights_per_frame``: floor shadow
+    (see :class:`~probelit.render.floor_shadow.FloorShadowCaster`). ``response``: inverse camera
+    response (256, 3) for decoding/encoding; default sRGB. ``fps``: frame rate for the filters.
+    Frames of another size than the camera's get the camera rescaled to them.
+    """
+
+    def __init__(self, camera: Camera, rig: Rig, model, *, shading: str = "pbr", msaa: int = 4,
+                 ctx=None, lighting: Lighting | None = None, light_grid: int = 5, ambient_grid: int = 8,
+                 shadow_resolution: int = 384, lights_per_frame: int | None = None,
+                 response: np.ndarray | None = None, fps: float = 30.0, hold_frames: int = 5,
+                 lighting_kw: dict | None = None) -> None:
+        from probelit.lighting.temporal import LightingFilter
+        from probelit.render.context import gl_context
+        from probelit.render.floor_shadow import FloorShadowCaster
+
+        self.camera, self.rig, self.model = camera, rig, model
+        self.ctx = ctx or gl_context()
+        self.shading, self.msaa, self.response, self.fps = shading, msaa, response, fps
+        self.hold_frames = hold_frames
+        self.fixed_lighting = lighting
+        self.lighting_kw = dict(lighting_kw or {})
+        self.lighting_filter = LightingFilter()
+        self.shadow_caster = FloorShadowCaster(self.ctx, light_grid=light_grid, ambient_grid=ambient_grid,
+                                               resolution=shadow_resolution, lights_per_frame=lights_per_frame)
+        self.shadow_caster.set_model(model)
+        self.renderer = None
+        self.compositor = None
+        self.tracker = None
+        self._frame_size: tuple[int, int] | None = None
+        self._renderer_lighting: Lighting | None = None
+        self.lighting: Lighting | None = None  # the filtered lighting, latest
+        self.frames = 0
+        self._setup(camera)
+
+    def _setup(self, camera: Camera) -> None:
+        """Camera-dependent stages (rebuilt when the frame size changes)."""
+        from probelit.composite.differential import Compositor
+        from probelit.render.renderer import Renderer
+        from probelit.tracking.tracker import MarkerTracker
+
+        for stage in (self.renderer, self.compositor):
+            if stage is not None:
+                stage.release()
+        self.camera = camera
+        self.tracker = MarkerTracker(camera, self.rig.marker, hold_frames=self.hold_frames, fps=self.fps)
+        self.renderer = Renderer(camera, shading=self.shading, msaa=self.msaa, ctx=self.ctx)
+        self.renderer.set_model(self.model)
+        self.compositor = Compositor(camera, self.ctx, response=self.response)
+        self._renderer_lighting = None
+        self._frame_size = (camera.width, camera.height)
+
+    def _check_frame(self, frame_bgr: np.ndarray) -> np.ndarray:
+        f = np.asarray(frame_bgr)
+        if f.ndim != 3 or f.shape[2] != 3 or f.dtype != np.uint8:
+            raise ProbelitError(f"frame {self.frames}: a BGR 8-bit image is needed, not {f.dtype} {f.shape}")
+        if (f.shape[1], f.shape[0]) != self._frame_size:
+            from probelit.io.camera_file import camera_for_frame
+
+            self._setup(camera_for_frame(self.camera, f.shape[1], f.shape[0]))
+        return f
+
+    def estimate(self, frame_bgr: np.ndarray, pose: Pose, stable: bool) -> tuple[Lighting | None, str | None]:
+        """This frame's raw lighting from the probe (None and the reason when unusable)."""
+        from probelit.lighting.estimate import estimate_lighting
+
+        try:
+            return estimate_lighting(frame_bgr, self.camera, self.rig, pose, pose_stable=stable,
+                                     **self.lighting_kw), None
+        except ProbelitError as err:  # the ball is cut, too small, blurred...: keep the last
+            return None, str(err)
+
+    def process(self, frame_bgr: np.ndarray, timestamp_s: float | None = None) -> tuple[np.ndarray, FrameInfo]:
+        """Composite one BGR uint8 frame; returns (the frame out, its FrameInfo)."""
+        frame = self._check_frame(frame_bgr)
+        info = FrameInfo(self.frames)
+        self.frames += 1
+        t = {}
+        t0 = time.perf_counter()
+        tracked = self.tracker.update(frame, timestamp_s)
+        t["tracking"] = 1e3 * (time.perf_counter() - t0)
+        info.found, info.held = bool(tracked.found), bool(tracked.held)
+        pose = info.pose = tracked.pose
+        if pose is None:
+            info.timings_ms = t
+            return frame.copy(), info
+
+        t0 = time.perf_counter()
+        if self.fixed_lighting is not None:
+            self.lighting = self.fixed_lighting
+        elif tracked.found:
+            raw, err = self.estimate(frame, tracked.raw_pose or pose, bool(tracked.stable))
+            info.lighting_error = err
+            if raw is not None:
+                self.lighting = self.lighting_filter.update(raw, pose_stable=bool(tracked.stable))
+        t["lighting"] = 1e3 * (time.perf_counter() - t0)
+        info.lighting = self.lighting
+        if self.lighting is None:  # nothing to light the object with yet
+            info.timings_ms = t
+            return frame.copy(), info
+
+        t0 = time.perf_counter()
+        if self._renderer_lighting is None or lighting_changed(self.lighting, self._renderer_lighting):
+            self.renderer.set_lighting(self.lighting)
+            self._renderer_lighting = self.lighting
+            info.renderer_relit = True
+        layer = self.renderer.render(pose)
+        t["render"] = 1e3 * (time.perf_counter() - t0)
+
+        t0 = time.perf_counter()
+        before = self.shadow_caster.rebuilds
+        shadow = self.shadow_caster.update(self.lighting)
+        info.shadow_rebuilt = self.shadow_caster.rebuilds != before
+        t["floor_shadow"] = 1e3 * (time.perf_counter() - t0)
+
+        t0 = time.perf_counter()
+        out = self.compositor.composite(frame, pose, layer, shadow)
+        t["composite"] = 1e3 * (time.perf_counter() - t0)
+        info.composited = True
+        info.timings_ms = t
+        return out, info
+
+    def release(self) -> None:
+        for stage in (self.renderer, self.compositor, self.shadow_caster):
+            if stage is not None:
+                stage.release()

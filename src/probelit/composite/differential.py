@@ -1,0 +1,184 @@
+"""Differential compositing (Debevec 1998) of the object and its floor shadow into a frame.
+
+The real floor keeps its own colour and texture: each frame pixel that sees the floor inside
+the shadow's square is decoded to linear camera units (sRGB, or the camera response), multiplied
+by the floor-shadow ratio (irradiance with / without the object), the renderer's premultiplied
+object layer is blended over, and the result is encoded back to 8 bits. Pixels with neither
+object nor shadow are copied through bit-exact.
+
+The floor point each pixel sees is found by casting the pixel's ray (undistorted with the
+camera's distortion, so it matches the renderer, which distorts its result) onto z = 0: the
+same as drawing the floor-shadow square with the camera's projection and view, in one pass.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import moderngl
+import numpy as np
+
+from probelit.core.color import _SRGB_LUT
+from probelit.core.types import Camera, Pose
+
+_HERE = Path(__file__).resolve().parent
+
+
+def pixel_rays(camera: Camera) -> np.ndarray:
+    """(H, W, 2) float32 undistorted normalised camera coordinates (x/z, y/z) of every pixel
+    centre (OpenCV: integer pixel coordinates)."""
+    u, v = np.meshgrid(np.arange(camera.width, dtype=np.float64), np.arange(camera.height, dtype=np.float64))
+    if camera.has_distortion:
+        pts = np.stack([u.ravel(), v.ravel()], 1).reshape(-1, 1, 2)
+        xy = cv2.undistortPoints(pts, camera.K, camera.dist).reshape(camera.height, camera.width, 2)
+        return xy.astype(np.float32)
+    Kinv = np.linalg.inv(camera.K)
+    p = np.stack([u, v, np.ones_like(u)], -1) @ Kinv.T
+    return (p[..., :2] / p[..., 2:3]).astype(np.float32)
+
+
+class Compositor:
+    """Composites into frames of one camera on a GL context.
+
+    ``response``: optional (256, 3) or (256,) inverse camera response (linear value of each
+    8-bit code, RGB, increasing); default sRGB. Frames are BGR uint8 (H, W, 3) at the camera's
+    size.
+    """
+
+    def __init__(self, camera: Camera, ctx: moderngl.Context | None = None, *,
+                 response: np.ndarray | None = None) -> None:
+        if ctx is None:
+            from probelit.render.context import gl_context
+
+            ctx = gl_context()
+        self.ctx, self.camera = ctx, camera
+        W, H = camera.width, camera.height
+        fs = (_HERE / "differential_fs.glsl").read_text()
+        if response is not None:  # the response's inverse by search: only compiled when needed
+            head, _, rest = fs.partition("\n")
+            fs = f"{head}\n#define ENCODE_LUT 1\n{rest}"
+        self._prog = ctx.program(vertex_shader=(_HERE / "differential_vs.glsl").read_text(), fragment_shader=fs)
+        self._quad = ctx.vertex_array(self._prog, [])
+        self._frame = ctx.texture((W, H), 3, dtype="f1", alignment=1)
+        self._rays = ctx.texture((W, H), 2, pixel_rays(camera).tobytes(), dtype="f4")
+        lut = _SRGB_LUT if response is None else np.asarray(response, np.float32)
+        lut = np.repeat(lut[:, None], 3, 1) if lut.ndim == 1 else lut
+        self._lut = ctx.texture((256, 1), 3, np.ascontiguousarray(lut, np.float32).tobytes(), dtype="f4")
+        self._layer_np = None  # texture for layers handed over as arrays
+        self._dummy = ctx.texture((1, 1), 4, np.zeros(4, np.float32).tobytes(), dtype="f4")
+        for t in (self._frame, self._rays, self._lut, self._dummy):
+            t.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        self._out = ctx.texture((W, H), 4, dtype="f1")
+        self._fbo = ctx.framebuffer([self._out])
+
+    def _layer_texture(self, object_layer) -> tuple[moderngl.Texture | None, bool]:
+        """(texture, stored bottom-up) of an ObjectLayer, a moderngl texture or an array."""
+        if object_layer is None:
+            return None, False
+        tex = getattr(object_layer, "texture", object_layer)
+        flip = bool(getattr(object_layer, "flipped_y", False))
+        if isinstance(tex, moderngl.Texture):
+            return tex, flip
+        a = np.ascontiguousarray(np.asarray(tex, np.float32))
+        H, W = self.camera.height, self.camera.width
+        if a.shape != (H, W, 4):
+            raise ValueError(f"object layer must be ({H}, {W}, 4) premultiplied RGBA, not {a.shape}")
+        if self._layer_np is None:
+            self._layer_np = self.ctx.texture((W, H), 4, dtype="f4")
+            self._layer_np.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        self._layer_np.write(a.tobytes())
+        return self._layer_np, False
+
+    def composite(self, frame_bgr: np.ndarray, pose: Pose | None, object_layer=None,
+                  floor_shadow=None) -> np.ndarray:
+        """The composited BGR uint8 frame (H, W, 3).
+
+        ``pose`` marker-to-camera; ``object_layer`` the renderer's ObjectLayer (``.texture``
+        premultiplied linear RGBA at frame size, row 0 = top) or an (H, W, 4) float array;
+        ``floor_shadow`` a :class:`probelit.render.floor_shadow.FloorShadow`. Either may be None.
+        """
+        frame = np.ascontiguousarray(frame_bgr, np.uint8)
+        H, W = self.camera.height, self.camera.width
+        if frame.shape != (H, W, 3):
+            raise ValueError(f"frame must be ({H}, {W}, 3) BGR uint8 like the camera, not {frame.shape}")
+        if pose is None:
+            return frame.copy()
+        self._frame.write(frame.tobytes())
+        layer, flip = self._layer_texture(object_layer)
+        p = self._prog
+        self._frame.use(0)
+        self._rays.use(1)
+        (layer or self._dummy).use(2)
+        (floor_shadow.texture if floor_shadow is not None else self._dummy).use(3)
+        self._lut.use(4)
+        for name, unit in (("u_frame", 0), ("u_rays", 1), ("u_layer", 2), ("u_ratio", 3), ("u_lut", 4)):
+            p[name].value = unit
+        p["u_has_layer"].value = layer is not None
+        p["u_layer_flip"].value = flip
+        p["u_has_shadow"].value = floor_shadow is not None
+        Rcm = pose.R.T
+        p["u_cam_to_m"].write(np.ascontiguousarray(Rcm.T, np.float32).tobytes())  # column-major
+        p["u_eye"].value = tuple(float(v) for v in pose.camera_center_m)
+        rect = floor_shadow.rect_m if floor_shadow is not None else (0.0, 0.0, 1.0, 1.0)
+        p["u_rect"].value = tuple(float(v) for v in rect)
+        region = self.region(pose, object_layer, floor_shadow)
+        out = frame.copy()
+        if region is None:
+            return out
+        x0, y0, x1, y1 = region
+        self.ctx.enable_only(moderngl.NOTHING)
+        self._fbo.use()
+        self._fbo.scissor = (x0, y0, x1 - x0, y1 - y0)
+        self._quad.render(moderngl.TRIANGLES, vertices=3)
+        self._fbo.scissor = None
+        data = self._fbo.read(viewport=(x0, y0, x1 - x0, y1 - y0), components=3, alignment=1)
+        out[y0:y1, x0:x1] = np.frombuffer(data, np.uint8).reshape(y1 - y0, x1 - x0, 3)
+        return out
+
+    def region(self, pose: Pose, object_layer=None, floor_shadow=None) -> tuple[int, int, int, int] | None:
+        """Pixel rectangle (x0, y0, x1, y1), exclusive end, that can change: the object layer's
+        rectangle and the floor-shadow square's image; None when nothing can."""
+        W, H = self.camera.width, self.camera.height
+        boxes = []
+        if object_layer is not None:
+            rect = getattr(object_layer, "rect", "unknown")
+            if rect == "unknown":  # an array or bare texture: anywhere
+                boxes.append((0, 0, W, H))
+            elif rect is not None:
+                boxes.append(tuple(int(v) for v in rect))
+        if floor_shadow is not None:
+            boxes.append(self._floor_rect_box(pose, floor_shadow.rect_m))
+        boxes = [b for b in boxes if b is not None]
+        if not boxes:
+            return None
+        b = np.array(boxes)
+        x0, y0 = max(int(b[:, 0].min()), 0), max(int(b[:, 1].min()), 0)
+        x1, y1 = min(int(b[:, 2].max()), W), min(int(b[:, 3].max()), H)
+        return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
+
+    def _floor_rect_box(self, pose: Pose, rect_m) -> tuple[int, int, int, int] | None:
+        """Pixel bounds of the floor square (z = 0) through the camera, with distortion."""
+        W, H = self.camera.width, self.camera.height
+        x0, y0, x1, y1 = (float(v) for v in rect_m)
+        s = np.linspace(0.0, 1.0, 17)
+        edge = np.concatenate([np.c_[x0 + (x1 - x0) * s, np.full_like(s, y0)],
+                               np.c_[x0 + (x1 - x0) * s, np.full_like(s, y1)],
+                               np.c_[np.full_like(s, x0), y0 + (y1 - y0) * s],
+                               np.c_[np.full_like(s, x1), y0 + (y1 - y0) * s]])
+        P = np.c_[edge, np.zeros(len(edge))]
+        if np.any(pose.to_camera(P)[:, 2] <= 1e-3):  # partly behind the camera: anywhere
+            return (0, 0, W, H)
+        uv, _ = cv2.projectPoints(P, pose.rvec, pose.t, self.camera.K, self.camera.dist)
+        uv = uv.reshape(-1, 2)
+        if not np.all(np.isfinite(uv)):
+            return (0, 0, W, H)
+        lo, hi = np.floor(uv.min(0)) - 2, np.ceil(uv.max(0)) + 3
+        if hi[0] <= 0 or hi[1] <= 0 or lo[0] >= W or lo[1] >= H:
+            return None
+        return (int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
+
+    def release(self) -> None:
+        for obj in (self._fbo, self._out, self._frame, self._rays, self._lut, self._dummy, self._layer_np):
+            if obj is not None:
+                obj.release()

@@ -1,0 +1,98 @@
+"""The room's lighting from one frame (through the probe stage) or from a user's own map."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from probelit.core.color import decode_8bit
+from probelit.core.errors import ProbelitError
+from probelit.core.types import Camera, Pose, Rig
+from probelit.lighting.lights import find_lights, upper_hemisphere_energy
+from probelit.lighting.sh import irradiance_sh, sh_ambient_from_lights
+from probelit.lighting.types import Lighting
+from probelit.probe.environment import Environment
+
+__all__ = ["lighting_from_env", "estimate_lighting", "observation_confidence", "LIGHT_METHODS"]
+
+LIGHT_METHODS = ("median_cut", "seed")
+
+
+def observation_confidence(env: Environment | None, *, pose_stable: bool = True,
+                           radius_ref_px: float = 30.0) -> float:
+    """Confidence in [0, 1] of one frame's probe view.
+
+    The product of: ball size (radius_px / ``radius_ref_px``, capped at 1: a small ball sees
+    the room coarsely), edge sharpness (motion blur), the visible fraction of the outline, the
+    mean confidence of the unwrapped map (blind spot and gaps), and 0.3 when the pose is not
+    stable (the camera moves fast, so the pose and the ball crop may disagree).
+    """
+    if env is None:
+        return 1.0
+    c = 1.0 if env.confidence is None else min(1.0, max(0.0, float(np.mean(env.confidence))))
+    obs = env.observation
+    if obs is not None:
+        c *= min(1.0, max(0.0, float(obs.radius_px / radius_ref_px)))
+        c *= min(1.0, max(0.0, float(obs.sharpness)))
+        c *= min(1.0, max(0.0, float(obs.visible_fraction)))
+    if not pose_stable:
+        c *= 0.3
+    return c
+
+
+def lighting_from_env(env: np.ndarray | Environment, *, method: str = "median_cut",
+                      max_lights: int = 4, pose_stable: bool = True, **light_kw) -> Lighting:
+    """Lighting (SH, main lights, ambient SH) of an equirect map (H, W, 3) or an Environment.
+
+    ``method``: 'median_cut' (default; up to ``max_lights`` lights) or 'seed' (the original's
+    brightest region, one light). ``light_kw`` go to the light finder.
+    """
+    if method not in LIGHT_METHODS:
+        raise ProbelitError(f"--lights {method!r}: unknown method (use {' or '.join(LIGHT_METHODS)})")
+    environment = env if isinstance(env, Environment) else None
+    eq = np.asarray(environment.equirect if environment is not None else env, np.float32)
+    if eq.ndim != 3 or eq.shape[2] != 3 or eq.shape[1] != 2 * eq.shape[0]:
+        raise ProbelitError(f"environment map of shape {eq.shape}: expected a 2:1 RGB equirect map")
+    # One pass detects NaN/inf; a copy is made only when the map needs cleaning.
+    if not np.isfinite(float(eq.sum())) or float(eq.min()) < 0.0:
+        eq = np.maximum(np.nan_to_num(eq, nan=0.0, posinf=0.0, neginf=0.0), 0.0)
+    sh = irradiance_sh(eq)
+    if method == "median_cut":
+        lights = find_lights(eq, "median_cut", max_lights=max_lights, **light_kw)
+    else:
+        lights = find_lights(eq, "seed", **light_kw)
+    meta = {"method": method, "upper_energy": upper_hemisphere_energy(eq)}
+    if environment is not None:
+        meta.update({k: v for k, v in environment.meta.items() if k != "cube_faces"})
+    return Lighting(sh=sh, lights=lights, sh_ambient=sh_ambient_from_lights(sh, lights),
+                    env=environment if environment is not None else Environment(
+                        eq, np.ones(eq.shape[:2], np.float32), np.zeros(eq.shape[:2], bool)),
+                    confidence=observation_confidence(environment, pose_stable=pose_stable),
+                    meta=meta)
+
+
+def _frame_linear(frame: np.ndarray) -> np.ndarray:
+    """BGR uint8 (decoded with sRGB) or linear RGB float (H, W, 3) to linear RGB float32."""
+    a = np.asarray(frame)
+    if a.ndim != 3 or a.shape[2] != 3:
+        raise ProbelitError(f"frame of shape {a.shape}: expected an (H, W, 3) image")
+    if a.dtype == np.uint8:
+        return decode_8bit(a)
+    return np.asarray(a, np.float32)
+
+
+def estimate_lighting(frame_bgr_or_linear: np.ndarray, camera: Camera, rig: Rig, pose: Pose, *,
+                      method: str = "median_cut", max_lights: int = 4, width: int = 256,
+                      height: int = 128, cube_size: int = 64, recover_clipped: bool = True,
+                      pose_stable: bool = True, **light_kw) -> Lighting:
+    """The lighting at the marker from one frame with a known pose.
+
+    ``frame_bgr_or_linear``: a BGR uint8 frame (sRGB-decoded) or linear RGB float32 (H, W, 3).
+    The probe stage unwraps the mirror ball (``width`` x ``height`` map, ``cube_size`` faces);
+    raises the probe's ProbeRejected (a ProbelitError) when the ball cannot be used.
+    """
+    from probelit.probe.capture import capture_environment
+
+    env = capture_environment(_frame_linear(frame_bgr_or_linear), camera, rig, pose, width=width,
+                              height=height, cube_size=cube_size, recover_clipped=recover_clipped)
+    return lighting_from_env(env, method=method, max_lights=max_lights, pose_stable=pose_stable,
+                             **light_kw)

@@ -1,0 +1,301 @@
+"""Shadow-casting light sources found in an equirect radiance map (upper hemisphere, z > 0).
+
+Two finders:
+
+- ``seed``: the original system's brightest-region finder: threshold the upper hemisphere's
+  luminance at a fraction of its maximum and take the brightest connected region as one light.
+- ``median_cut`` (Debevec 2005, "A Median Cut Algorithm for Light Probe Sampling"): split the
+  map's luminance x solid angle recursively into 2^k boxes of equal energy (summed-area table),
+  then merge neighbouring boxes into a few main lights (greedy clusters by angular distance,
+  seeded at the densest box) and keep the strongest that stand out from the sky.
+
+Every Light carries direction (unit, M), color = radiance integrated over its region (the
+irradiance it gives a surface facing it, RGB), solid_angle (sr) and extent_rad (angular radius),
+strongest first. Statistics are accumulated from the full-resolution map, so directions are
+finer than the coarse grid the cuts are made on.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+import cv2
+
+from probelit.core.color import luminance
+from probelit.core.envmap import equirect_directions, equirect_solid_angles
+from probelit.lighting.types import Light
+
+__all__ = [
+    "MedianCutRegions",
+    "median_cut",
+    "median_cut_lights",
+    "seed_brightest_light",
+    "find_lights",
+    "upper_hemisphere_energy",
+]
+
+_LUM = np.array([0.2126, 0.7152, 0.0722], np.float32)
+
+
+@lru_cache(maxsize=8)
+def _pixel_geometry(width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """Directions (H/2, W, 3) and solid angles (H/2, W) of the upper-hemisphere rows."""
+    d = np.ascontiguousarray(equirect_directions(width, height)[: height // 2])
+    w = np.ascontiguousarray(equirect_solid_angles(width, height)[: height // 2])
+    d.setflags(write=False)
+    w.setflags(write=False)
+    return d, w
+
+
+@lru_cache(maxsize=8)
+def _moment_planes(width: int, height: int) -> tuple[np.ndarray, ...]:
+    """Contiguous (H/2, W, 3) solid angles and (H/2, W) x, y, z planes (contiguous is faster)."""
+    d, w = _pixel_geometry(width, height)
+    w3 = np.ascontiguousarray(np.repeat(w[..., None], 3, axis=2))
+    return (w3, *(np.ascontiguousarray(d[..., i]) for i in range(3)))
+
+
+def _upper_moments(env: np.ndarray, block: int) -> np.ndarray:
+    """(h, w, 7) per coarse cell sums over the upper-hemisphere pixels it covers.
+
+    Channels: RGB radiance x dω (3), luminance x dω x direction (3), luminance x dω (1).
+    ``block`` full-resolution pixels per coarse cell along each axis. The direction moment is
+    built per full-resolution pixel, so centroids are finer than the coarse cells.
+    """
+    H, W = env.shape[:2]
+    w3, dx, dy, dz = _moment_planes(W, H)
+    Ldw = np.ascontiguousarray(env[: H // 2], np.float32) * w3  # (H/2, W, 3)
+    lumw = Ldw @ _LUM  # (H/2, W)
+    mom = cv2.merge([lumw * dx, lumw * dy, lumw * dz, lumw])
+    if block > 1:
+        # Area resize of a block-divisible image is the block mean; times block^2 gives sums.
+        size = (W // block, (H // 2) // block)
+        Ldw = cv2.resize(Ldw, size, interpolation=cv2.INTER_AREA)
+        mom = cv2.resize(mom, size, interpolation=cv2.INTER_AREA)
+    out = np.concatenate([Ldw, mom], axis=2).astype(np.float64)
+    return out * (block * block) if block > 1 else out
+
+
+def _box_sums(sat: np.ndarray, r0, r1, c0, c1) -> np.ndarray:
+    """Sums (K, C) over half-open boxes [r0, r1) x [c0, c1) from a summed-area table (h+1, w+1, C)."""
+    return sat[r1, c1] - sat[r0, c1] - sat[r1, c0] + sat[r0, c0]
+
+
+@dataclass
+class MedianCutRegions:
+    """The boxes of a median cut of the upper hemisphere and what each one holds.
+
+    Boxes are half-open [r0, r1) x [c0, c1) in cells of the coarse grid (``block`` full pixels).
+    """
+
+    boxes: np.ndarray  # (K, 4) int: r0, r1, c0, c1
+    energy_rgb: np.ndarray  # (K, 3) radiance x solid angle summed over the box
+    energy: np.ndarray  # (K,) luminance x solid angle
+    moment: np.ndarray  # (K, 3) luminance x solid angle x direction
+    solid_angle: np.ndarray  # (K,) steradians
+    block: int  # full-resolution pixels per coarse cell
+
+    @property
+    def centroids(self) -> np.ndarray:
+        """(K, 3) unit energy centroids."""
+        n = np.linalg.norm(self.moment, axis=1, keepdims=True)
+        return self.moment / np.maximum(n, 1e-30)
+
+
+def median_cut(env_equirect: np.ndarray, levels: int = 6, *, coarse_width: int = 64) -> MedianCutRegions:
+    """Median cut of the upper hemisphere of ``env_equirect`` (H, W, 3) into up to 2^levels boxes.
+
+    The cuts are made on a ``coarse_width`` x ``coarse_width/4`` grid (area sums of the full map);
+    each box is split across its longer side, measured as an angle (the azimuthal side shrinks
+    with sin(theta)), at the position that halves its energy. Vectorised per level.
+    """
+    env = np.asarray(env_equirect, np.float32)
+    H, W = env.shape[:2]
+    block = max(1, W // coarse_width)
+    if W % block or (H // 2) % block:
+        block = 1
+    cells = _upper_moments(env, block)
+    h, w = cells.shape[:2]
+    sat = np.zeros((h + 1, w + 1, 7), np.float64)
+    sat[1:, 1:] = cells.cumsum(0).cumsum(1)
+    e_sat = sat[..., 6]
+    sin_c = np.sin(np.pi / 2 * (np.arange(h + 1) + 0.5) / h)  # cell-row sin(polar angle)
+    dth, dph = (np.pi / 2) / h, 2 * np.pi / w
+
+    r0, r1 = np.array([0]), np.array([h])
+    c0, c1 = np.array([0]), np.array([w])
+    k = np.arange(1)
+    for _ in range(levels):
+        # Column-cumulative energy of each box's row band, and row-cumulative of its column band;
+        # both are non-decreasing, so "first index reaching half" is a count of smaller entries.
+        col_cum = e_sat[r1] - e_sat[r0]  # (K, w+1)
+        row_cum = (e_sat[:, c1] - e_sat[:, c0]).T  # (K, h+1)
+        total = col_cum[k, c1] - col_cum[k, c0]
+        # (np.minimum/maximum rather than np.clip: its Python wrapper costs more than the work)
+        cut_c = np.minimum(np.maximum((col_cum < (col_cum[k, c0] + 0.5 * total)[:, None]).sum(1),
+                                      c0 + 1), c1 - 1)
+        cut_r = np.minimum(np.maximum((row_cum < (row_cum[k, r0] + 0.5 * total)[:, None]).sum(1),
+                                      r0 + 1), r1 - 1)
+        ang_w = (c1 - c0) * dph * sin_c[(r0 + r1) // 2]  # azimuthal side, as an angle
+        ang_h = (r1 - r0) * dth
+        can_c, can_r = (c1 - c0) >= 2, (r1 - r0) >= 2
+        split_c = can_c & ((ang_w >= ang_h) | ~can_r)
+        split_r = can_r & ~split_c
+        s = split_c | split_r
+        if not s.any():
+            break
+        # Children: first halves in place, second halves appended; unsplittable boxes stay.
+        b_r0 = np.where(split_r, cut_r, r0)[s]
+        b_c0 = np.where(split_c, cut_c, c0)[s]
+        r0, c0 = np.concatenate([r0, b_r0]), np.concatenate([c0, b_c0])
+        r1 = np.concatenate([np.where(split_r, cut_r, r1), r1[s]])
+        c1 = np.concatenate([np.where(split_c, cut_c, c1), c1[s]])
+        k = np.arange(len(r0))
+    sums = _box_sums(sat, r0, r1, c0, c1)
+    _, sa = _pixel_geometry(W, H)
+    sa_rows = sa[:, 0].reshape(h, block).sum(1) * block  # solid angle of one coarse cell per row
+    sa_cum = np.concatenate([[0.0], np.cumsum(sa_rows)])
+    solid = (sa_cum[r1] - sa_cum[r0]) * (c1 - c0)
+    return MedianCutRegions(np.stack([r0, r1, c0, c1], 1), sums[:, :3], sums[:, 6], sums[:, 3:6],
+                            solid, block)
+
+
+def _core_extent(env: np.ndarray, direction: np.ndarray, window_rad: float) -> float:
+    """Angular radius (rad) of the lamp at ``direction``: the disc of equal solid angle to the
+    pixels above half its peak luminance, within ``window_rad`` of it (full-resolution map).
+
+    Half-maximum area is robust to the dim sky that a merged region also holds, and gives the
+    true size of a disc blurred by the probe's optics.
+    """
+    H, W = env.shape[:2]
+    d, w = _pixel_geometry(W, H)
+    theta = float(np.arccos(min(1.0, max(-1.0, float(direction[2])))))
+    phi = float(np.arctan2(direction[1], direction[0]))
+    r0 = max(0, int(np.floor((theta - window_rad) / np.pi * H)))
+    r1 = min(H // 2, int(np.ceil((theta + window_rad) / np.pi * H)) + 1)
+    half_cols = window_rad / max(np.sin(min(theta + window_rad, np.pi / 2)), 1e-3) / (2 * np.pi) * W
+    c = (phi + np.pi) / (2 * np.pi) * W - 0.5
+    if half_cols >= W / 2 or r0 == 0:
+        cols = np.arange(W)
+    else:
+        cols = np.arange(int(np.floor(c - half_cols)), int(np.ceil(c + half_cols)) + 1) % W
+    if r1 <= r0:
+        return 0.0
+    win = env[r0:r1][:, cols] @ _LUM
+    near = d[r0:r1][:, cols] @ direction.astype(np.float32) >= np.cos(window_rad)
+    win = np.where(near, win, 0.0)
+    peak = float(win.max())
+    if peak <= 0:
+        return 0.0
+    omega = float(w[r0:r1][:, cols][win >= 0.5 * peak].sum())
+    return float(np.arccos(min(1.0, max(-1.0, 1.0 - omega / (2 * np.pi)))))
+
+
+def _light_from_sums(env: np.ndarray, energy_rgb: np.ndarray, moment: np.ndarray,
+                     window_rad: float, min_extent_rad: float) -> Light:
+    """A Light from summed radiance x dω (3,) and luminance-weighted direction moment (3,)."""
+    m = float(np.linalg.norm(moment))
+    direction = moment / max(m, 1e-30)
+    extent = max(_core_extent(env, direction, window_rad), min_extent_rad)
+    solid_angle = 2 * np.pi * (1 - np.cos(extent))
+    return Light(direction, np.maximum(energy_rgb, 0.0), float(solid_angle), float(extent))
+
+
+def median_cut_lights(env_equirect: np.ndarray, *, levels: int = 6, coarse_width: int = 64,
+                      max_lights: int = 4, merge_deg: float = 20.0, min_share: float = 0.04,
+                      min_contrast: float = 4.0,
+                      regions: MedianCutRegions | None = None) -> list[Light]:
+    """Main lights of the upper hemisphere by median cut and merging (strongest first).
+
+    Boxes are merged greedily: the densest unassigned box (energy / solid angle) seeds a light
+    and takes every unassigned box whose centroid is within ``merge_deg`` of it. A merged light
+    is kept when it carries at least ``min_share`` of the upper hemisphere's energy and its core
+    (the seed box) has a mean radiance at least ``min_contrast`` times the hemisphere's mean (a
+    lamp, not sky); the
+    strongest light is kept in any case so that there is always a shadow, soft if it is wide.
+    """
+    env = np.asarray(env_equirect, np.float32)
+    H, W = env.shape[:2]
+    reg = regions if regions is not None else median_cut(env, levels, coarse_width=coarse_width)
+    total = float(reg.energy.sum())
+    if total <= 0:
+        return []
+    cen = reg.centroids
+    density = reg.energy / np.maximum(reg.solid_angle, 1e-12)
+    mean_radiance = total / (2 * np.pi)
+    cos_merge = np.cos(np.radians(merge_deg))
+    free = reg.energy > 0
+    clusters = []
+    # Clusters come out densest first; stop once what is left could not make a light.
+    while free.any() and len(clusters) < 3 * max_lights and reg.energy[free].sum() >= min_share * total:
+        seed = int(np.argmax(np.where(free, density, -1.0)))
+        members = free & (cen @ cen[seed] >= cos_merge)
+        members[seed] = True
+        free &= ~members
+        e = float(reg.energy[members].sum())
+        # Contrast is judged on the seed (the light's core): merged neighbours dilute it.
+        clusters.append((e, float(density[seed]), members))
+    clusters.sort(key=lambda c: -c[0])
+    min_extent = 0.5 * np.pi / H  # half a pixel of the map
+    lights = []
+    for e, dens, members in clusters:
+        if lights and (e < min_share * total or dens < min_contrast * mean_radiance):
+            continue
+        lights.append(_light_from_sums(env, reg.energy_rgb[members].sum(0),
+                                       reg.moment[members].sum(0), np.radians(merge_deg), min_extent))
+        if len(lights) >= max_lights:
+            break
+    if len(lights) > 1 and (clusters[0][1] < min_contrast * mean_radiance):
+        # The strongest is only sky; when lamps were found besides it, drop it.
+        lights = lights[1:]
+    return _sorted(lights)
+
+
+def _sorted(lights: list[Light]) -> list[Light]:
+    return sorted(lights, key=lambda L: -float(luminance(L.color.astype(np.float32))))
+
+
+def seed_brightest_light(env_equirect: np.ndarray, *, threshold: float = 0.9) -> list[Light]:
+    """The seed's light: the brightest connected region of the upper hemisphere, as one light.
+
+    Pixels above ``threshold`` x the hemisphere's maximum luminance form regions
+    (8-connected); the region with the most luminance x solid angle gives the light, at its
+    energy centroid, with its integrated radiance as colour.
+    """
+    env = np.asarray(env_equirect, np.float32)
+    H, W = env.shape[:2]
+    d, w = _pixel_geometry(W, H)
+    up = env[: H // 2]
+    lum = up @ _LUM
+    peak = float(lum.max())
+    if peak <= 0:
+        return []
+    mask = (lum >= threshold * peak).astype(np.uint8)
+    n, labels = cv2.connectedComponents(mask, connectivity=8)
+    e = lum * w
+    energy = np.bincount(labels.ravel(), weights=e.ravel(), minlength=n)
+    energy[0] = 0
+    best = labels == int(np.argmax(energy))
+    Ldw = up[best] * w[best][:, None]
+    moment = (e[best][:, None] * d[best]).sum(0)
+    return [_light_from_sums(env, Ldw.sum(0), moment, np.radians(20.0), 0.5 * np.pi / H)]
+
+
+def find_lights(env_equirect: np.ndarray, method: str = "median_cut", **kw) -> list[Light]:
+    """Shadow-casting lights of a map by ``method`` 'median_cut' (default) or 'seed'."""
+    if method == "median_cut":
+        return median_cut_lights(env_equirect, **kw)
+    if method == "seed":
+        return seed_brightest_light(env_equirect, **kw)
+    raise ValueError(f"unknown light method {method!r} (median_cut or seed)")
+
+
+def upper_hemisphere_energy(env_equirect: np.ndarray) -> np.ndarray:
+    """(3,) radiance x solid angle summed over the upper hemisphere (z > 0), RGB."""
+    env = np.asarray(env_equirect, np.float32)
+    H, W = env.shape[:2]
+    _, w = _pixel_geometry(W, H)
+    return (w.reshape(1, -1) @ np.ascontiguousarray(env[: H // 2]).reshape(-1, 3))[0].astype(np.float64)

@@ -1,0 +1,118 @@
+"""The per-frame probe update: frame + pose -> environment in M (called by the lighting stage)."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+from probelit.core.envmap import equirect_directions
+from probelit.core.types import Camera, Pose, Rig
+from probelit.probe.cube import equirect_to_cube
+from probelit.probe.environment import Environment, ProbeObservation
+from probelit.probe.extract import locate_probe
+from probelit.probe.fill import fill_holes
+from probelit.probe.paper import paper_irradiance, recover_clipped_energy
+from probelit.probe.unwrap import BallView, equirect_maps, max_gamma, rim_gamma
+
+
+def blind_spot_deg(view: BallView, radius_px: float, *, blind_deg: float = 10.0, rim_px: float = 1.5,
+                   height: int = 128, lowres: int = 4) -> float:
+    """Half-angle (degrees) of the masked cone around the direction away from the camera: at
+    least ``blind_deg``; wider where the ball shows directions within ``rim_px`` pixels of its
+    outline (too compressed, mixed with the background), and clear of the directions the ball
+    cannot show at all by two map-grid steps."""
+    grid = 2.0 * lowres * 180.0 / height
+    hidden = 180.0 - np.degrees(max_gamma(view.distance_ratio)) + grid
+    rim = 180.0 - np.degrees(rim_gamma(view, radius_px, rim_px))
+    return float(max(blind_deg, hidden, rim))
+
+
+def sample_frame(frame: np.ndarray, map_x: np.ndarray, map_y: np.ndarray) -> np.ndarray:
+    """cv2.remap (bilinear) of the frame region the maps reach (less memory to touch);
+    coordinates below zero (invalid texels) read the region's corner."""
+    sel = map_x >= 0
+    if not sel.any():
+        return np.zeros((*map_x.shape, frame.shape[2]), np.float32)
+    x0, x1 = int(map_x[sel].min()), int(np.ceil(map_x.max())) + 2
+    y0, y1 = int(map_y[sel].min()), int(np.ceil(map_y.max())) + 2
+    roi = frame[y0:min(y1, frame.shape[0]), x0:min(x1, frame.shape[1])]
+    if roi.dtype != np.float32:
+        roi = roi.astype(np.float32)
+    return cv2.remap(roi, map_x - np.float32(x0), map_y - np.float32(y0), cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REPLICATE)
+
+
+@lru_cache(maxsize=4)
+def _low_dirs(width: int, height: int, k: int) -> np.ndarray:
+    return equirect_directions(width // k, height // k)
+
+
+def light_directions(clipped: np.ndarray, max_lights: int = 8, lowres: int = 4) -> np.ndarray:
+    """(<= max_lights, 3) mean directions (M) of the largest clipped regions above the horizon
+    of an equirect mask (H, W), found on a grid ``lowres`` times coarser."""
+    h, w = clipped.shape
+    k = lowres if (h % lowres == 0 and w % lowres == 0) else 1
+    low = clipped.reshape(h // k, k, w // k, k).any(axis=(1, 3)) if k > 1 else clipped
+    dirs = _low_dirs(w, h, k)
+    low &= dirs[..., 2] > 0
+    if not low.any():
+        return np.zeros((0, 3))
+    n, lab = cv2.connectedComponents(low.astype(np.uint8), connectivity=8)
+    flat = lab.ravel()
+    area = np.bincount(flat, minlength=n)[1:]
+    sums = np.stack([np.bincount(flat, weights=dirs[..., i].ravel(), minlength=n)[1:] for i in range(3)], -1)
+    sums = sums[np.argsort(-area)[:max_lights]]
+    return sums / np.maximum(np.linalg.norm(sums, axis=1, keepdims=True), 1e-12)
+
+
+def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: Pose, *,
+                        width: int = 256, height: int = 128, cube_size: int = 64,
+                        recover_clipped: bool = True, clip_level: float = 0.999,
+                        refine: bool = True, blind_deg: float = 10.0, camera_deg: float = 8.0,
+                        rim_px: float = 1.5, lowres: int = 4, observation: ProbeObservation | None = None,
+                        **locate_kwargs) -> Environment:
+    """The environment around the ball in one frame.
+
+    ``frame_linear_rgb`` (H, W, 3) float32 linear camera units (core.color.decode_8bit or the
+    HDR merge), seen by ``camera`` at marker ``pose``. Returns an :class:`Environment`:
+    ``equirect`` (height, width, 3) radiance in M divided by the ball's reflectance, holes
+    (blind spot behind the ball, the camera's own reflection, off-frame) filled;
+    ``confidence`` (height, width) in [0, 1] (frame pixels per steradian relative to the ball's
+    best-seen point; 0 where filled); ``clipped`` (height, width) bool; ``observation``;
+    ``meta``: "cube_faces" (6, n, n, 3) (order and orientation in :mod:`probelit.probe.cube`),
+    "view_dir_m" (3,) from the ball towards the camera, "blind_spot_deg", "camera_mask_deg",
+    "density_px_per_sr" (frame pixels per steradian where the confidence is 1),
+    "energy_scale" (3,) factor applied to the clipped texels above the horizon,
+    "paper_irradiance" (3,) or None, "predicted_irradiance" (3,) or None (+Z irradiance of the
+    map before recovery), "paper_samples".
+
+    Raises :class:`~probelit.probe.extract.ProbeRejected` when the ball is not usable
+    (``locate_kwargs`` go to :func:`~probelit.probe.extract.locate_probe`).
+    """
+    obs = observation or locate_probe(frame_linear_rgb, camera, rig, pose, refine=refine, **locate_kwargs)
+    view = BallView.from_pose(camera, rig, pose, center_c=obs.center_c)
+    blind = blind_spot_deg(view, obs.radius_px, blind_deg=blind_deg, rim_px=rim_px, height=height, lowres=lowres)
+    maps = equirect_maps(view, width, height, lowres, max_gamma_deg=180.0 - blind)
+    cg = maps.cos_gamma
+    seen = maps.valid & (cg > np.float32(np.cos(np.radians(180.0 - blind)))) & (cg < np.float32(np.cos(np.radians(camera_deg))))
+    sample = sample_frame(frame_linear_rgb, maps.map_x, maps.map_y)
+    clipped_rgb = (sample >= clip_level) & seen[..., None]
+    radiance = sample * (1.0 / view.reflectance).astype(np.float32)
+    env = fill_holes(radiance, seen, lowres=lowres)
+    clipped = clipped_rgb.any(axis=-1)
+    meta: dict = {"view_dir_m": view.view_dir_m, "blind_spot_deg": blind, "camera_mask_deg": camera_deg,
+                  "density_px_per_sr": maps.density_ref, "energy_scale": np.ones(3), "paper_irradiance": None,
+                  "predicted_irradiance": None, "paper_samples": 0}
+    if recover_clipped:
+        lights = light_directions(clipped, lowres=lowres)
+        E_obs, n_used = paper_irradiance(frame_linear_rgb, camera, rig, pose, ball_center_px=obs.center_px,
+                                         ball_radius_px=obs.radius_px, light_dirs_m=lights, clip_level=clip_level)
+        meta["paper_samples"] = n_used
+        if E_obs is not None:
+            env, scale, E_pred = recover_clipped_energy(env, clipped_rgb, E_obs)
+            meta.update(energy_scale=scale, paper_irradiance=E_obs, predicted_irradiance=E_pred)
+    meta["cube_faces"] = equirect_to_cube(env, cube_size)
+    confidence = np.where(seen, maps.confidence, np.float32(0.0))
+    return Environment(equirect=env, confidence=confidence, clipped=clipped, observation=obs, meta=meta)

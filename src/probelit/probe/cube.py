@@ -1,0 +1,113 @@
+"""Cube maps of the environment in M: the one face order and orientation used everywhere.
+
+Faces follow OpenGL's cube-map convention (OpenGL 4.6, table 8.19) applied to directions in
+the marker frame M, so a renderer uploads face ``k`` as ``GL_TEXTURE_CUBE_MAP_POSITIVE_X + k``
+(moderngl ``TextureCube``: the six faces concatenated in this order, each face's rows in array
+order) and samples it with ``texture(cube, d_M)`` directly:
+
+    k  face  major axis  sc    tc
+    0  +X    x           -z    -y
+    1  -X    x           +z    -y
+    2  +Y    y           +x    +z
+    3  -Y    y           +x    -z
+    4  +Z    z           +x    -y
+    5  -Z    z           -x    -y
+
+with s = (sc / |ma| + 1) / 2 and t = (tc / |ma| + 1) / 2. An (6, n, n, C) array ``faces`` holds
+texel (col, row) = (s n - 0.5, t n - 0.5) at ``faces[k, row, col]``.
+
+(The vertical cross *file* format, a picture for people, is laid out in
+:mod:`probelit.probe.formats`.)
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+from probelit.core.envmap import direction_to_equirect_px, equirect_directions
+
+FACE_NAMES = ("+X", "-X", "+Y", "-Y", "+Z", "-Z")
+
+# Per face: (major axis index, major sign, sc axis, sc sign, tc axis, tc sign).
+_FACE_AXES = (
+    (0, +1, 2, -1, 1, -1),
+    (0, -1, 2, +1, 1, -1),
+    (1, +1, 0, +1, 2, +1),
+    (1, -1, 0, +1, 2, -1),
+    (2, +1, 0, +1, 1, -1),
+    (2, -1, 0, -1, 1, -1),
+)
+
+
+def cube_directions(n: int) -> np.ndarray:
+    """(6, n, n, 3) float32 unit directions in M at the texel centres of each face."""
+    st = (np.arange(n, dtype=np.float64) + 0.5) / n * 2.0 - 1.0  # sc/|ma| (cols), tc/|ma| (rows)
+    sc, tc = np.meshgrid(st, st)  # (n, n): [row, col]
+    out = np.zeros((6, n, n, 3))
+    for k, (ma, ms, sa, ss, ta, ts) in enumerate(_FACE_AXES):
+        out[k, ..., ma] = ms
+        out[k, ..., sa] = ss * sc
+        out[k, ..., ta] = ts * tc
+    out /= np.linalg.norm(out, axis=-1, keepdims=True)
+    return out.astype(np.float32)
+
+
+def direction_to_cube(d: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Face index (...) int, continuous (col, row) texel coordinates (pixel centres at integers)
+    on an n x n face, for unit directions ``d`` (..., 3) in M."""
+    d = np.asarray(d, np.float64)
+    a = np.abs(d)
+    major = np.argmax(a, axis=-1)
+    sign = np.take_along_axis(d, major[..., None], -1)[..., 0] >= 0
+    face = 2 * major + (~sign).astype(np.int64)
+    col = np.empty(d.shape[:-1])
+    row = np.empty(d.shape[:-1])
+    for k, (ma, ms, sa, ss, ta, ts) in enumerate(_FACE_AXES):
+        sel = face == k
+        m = a[sel][:, ma]
+        col[sel] = (ss * d[sel][:, sa] / m + 1.0) * 0.5 * n - 0.5
+        row[sel] = (ts * d[sel][:, ta] / m + 1.0) * 0.5 * n - 0.5
+    return face, col.astype(np.float32), row.astype(np.float32)
+
+
+def cube_solid_angles(n: int) -> np.ndarray:
+    """(6, n, n) float32 solid angle of each texel (sums to 4 pi), exact per texel."""
+    e = np.linspace(-1.0, 1.0, n + 1)
+    X, Y = np.meshgrid(e, e)
+    # Solid angle of the rectangle [0,x]x[0,y] on the plane z=1 is atan(xy / sqrt(1+x^2+y^2)).
+    F = np.arctan2(X * Y, np.sqrt(1.0 + X * X + Y * Y))
+    w = F[1:, 1:] - F[:-1, 1:] - F[1:, :-1] + F[:-1, :-1]
+    return np.broadcast_to(w, (6, n, n)).astype(np.float32).copy()
+
+
+@lru_cache(maxsize=16)
+def _equirect_to_cube_maps(n: int, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """remap maps (6n, n) into an equirect padded by one column each side (for the seam)."""
+    col, row = direction_to_equirect_px(cube_directions(n), width, height)
+    mx = np.ascontiguousarray((col + 1.0).reshape(6 * n, n), np.float32)
+    my = np.ascontiguousarray(row.reshape(6 * n, n), np.float32)
+    return mx, my
+
+
+def equirect_to_cube(env: np.ndarray, n: int = 64) -> np.ndarray:
+    """(6, n, n, C) cube faces (order and orientation above) resampled bilinearly from an
+    equirect (H, W, C) in M. Down-sizing beyond 2x should be area-resized first by the caller."""
+    h, w = env.shape[:2]
+    mx, my = _equirect_to_cube_maps(n, w, h)
+    padded = np.concatenate([env[:, -1:], env, env[:, :1]], axis=1).astype(np.float32, copy=False)
+    out = cv2.remap(padded, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return out.reshape(6, n, n, *env.shape[2:])
+
+
+def cube_to_equirect(faces: np.ndarray, width: int = 256, height: int = 128) -> np.ndarray:
+    """(H, W, C) equirect resampled bilinearly from cube faces (6, n, n, C); texel coordinates
+    are clamped inside each face so no face bleeds into another's memory."""
+    n = faces.shape[1]
+    face, col, row = direction_to_cube(equirect_directions(width, height), n)
+    col = np.clip(col, 0.0, n - 1.0)
+    row = np.clip(row, 0.0, n - 1.0) + face.astype(np.float32) * n
+    stack = np.ascontiguousarray(faces.reshape(6 * n, n, *faces.shape[3:]), np.float32)
+    return cv2.remap(stack, col, row.astype(np.float32), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)

@@ -1,0 +1,159 @@
+"""Find the mirror ball in a frame from the marker pose, and judge whether it is usable.
+
+The ball's image is the perspective projection of a sphere: the outline is where the tangent
+cone from the camera centre touches it (an ellipse for an undistorted camera), and the
+projected centre is not the outline's centre. A small search of the centre offset against
+image edges absorbs a pixel or two of pose error.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from probelit.core.color import luminance
+from probelit.core.errors import ProbelitError
+from probelit.core.types import Camera, Pose, Rig
+from probelit.probe.environment import ProbeObservation
+from probelit.probe.unwrap import project_c
+
+
+class ProbeRejected(ProbelitError):
+    """The ball is not usable in this frame (too small, behind the camera, cut, blurred)."""
+
+
+def sphere_outline_c(center_c: np.ndarray, radius_m: float, n: int = 64) -> np.ndarray:
+    """(n, 3) points in C where the tangent cone from the camera centre touches the sphere."""
+    c = np.asarray(center_c, np.float64)
+    D = np.linalg.norm(c)
+    a = c / D
+    e = np.eye(3)[np.argmin(np.abs(a))]
+    e1 = np.cross(a, e)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(a, e1)
+    # The tangent circle: centre at a (D - r^2/D), radius r sqrt(1 - r^2/D^2).
+    ct = a * (D - radius_m ** 2 / D)
+    rt = radius_m * np.sqrt(max(1.0 - (radius_m / D) ** 2, 0.0))
+    t = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    return ct + rt * (np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2)
+
+
+def sphere_outline_px(camera: Camera, center_c: np.ndarray, radius_m: float, n: int = 64) -> np.ndarray:
+    """(n, 2) pixels of the ball's true perspective outline (with the camera's distortion)."""
+    return project_c(camera, sphere_outline_c(center_c, radius_m, n))
+
+
+def _outline_normals(outline: np.ndarray) -> np.ndarray:
+    """(n, 2) unit outward normals of a closed polygon (n, 2)."""
+    tang = np.roll(outline, -1, axis=0) - np.roll(outline, 1, axis=0)
+    nrm = np.stack([tang[:, 1], -tang[:, 0]], axis=1)
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True) + 1e-12
+    outward = np.sum(nrm * (outline - outline.mean(axis=0)), axis=1) >= 0
+    return np.where(outward[:, None], nrm, -nrm)
+
+
+def _sample(img: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Bilinear samples of a single- or multi-channel float32 image at points xy (..., 2)."""
+    shape = xy.shape[:-1]
+    m = np.ascontiguousarray(xy.reshape(-1, 1, 2), np.float32)
+    out = cv2.remap(img, m, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return out.reshape(*shape, *img.shape[2:])
+
+
+def _roi(camera: Camera, outline: np.ndarray, margin: float) -> tuple[int, int, int, int]:
+    x0 = int(np.clip(np.floor(outline[:, 0].min() - margin), 0, camera.width - 1))
+    x1 = int(np.clip(np.ceil(outline[:, 0].max() + margin) + 1, x0 + 1, camera.width))
+    y0 = int(np.clip(np.floor(outline[:, 1].min() - margin), 0, camera.height - 1))
+    y1 = int(np.clip(np.ceil(outline[:, 1].max() + margin) + 1, y0 + 1, camera.height))
+    return x0, x1, y0, y1
+
+
+def refine_offset(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, search_px: float = 2.0,
+                  step_px: float = 0.5) -> np.ndarray:
+    """(2,) image shift of the outline that maximises the mean edge strength across it.
+
+    ``gray`` is the (smoothed) image region the outline coordinates refer to. The best grid
+    offset is refined to sub-pixel by a parabola per axis; a best offset on the search border
+    means the edge is not there, and gives (0, 0).
+    """
+    gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
+    gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
+    g = np.dstack([gx, gy])
+    k = int(round(search_px / step_px))
+    offs = np.arange(-k, k + 1) * step_px
+    ox, oy = np.meshgrid(offs, offs)  # (2k+1, 2k+1)
+    pts = outline[None, None] + np.stack([ox, oy], -1)[:, :, None, :]  # (2k+1, 2k+1, n, 2)
+    gs = _sample(g, pts)  # (.., n, 2)
+    score = np.abs(np.sum(gs * normals, axis=-1)).mean(axis=-1)  # (2k+1, 2k+1)
+    iy, ix = np.unravel_index(np.argmax(score), score.shape)
+    if ix in (0, 2 * k) or iy in (0, 2 * k):
+        return np.zeros(2)
+
+    def parabola(sm, s0, sp):
+        den = sm - 2 * s0 + sp
+        return 0.0 if den >= 0 else float(np.clip(0.5 * (sm - sp) / den, -0.5, 0.5))
+
+    dx = parabola(score[iy, ix - 1], score[iy, ix], score[iy, ix + 1])
+    dy = parabola(score[iy - 1, ix], score[iy, ix], score[iy + 1, ix])
+    return np.array([offs[ix] + dx * step_px, offs[iy] + dy * step_px])
+
+
+def edge_sharpness(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, radius_px: float) -> float:
+    """Edge sharpness across the outline in [0, 1]: the steepest slope of the intensity profile
+    along the outline normal (per pixel) over the step's contrast, median over the half of the
+    outline with the most contrast. A step spread by a Gaussian of sigma px gives about
+    1 / (2.5 sigma); a crisp edge about 1. 1.0 where no part of the outline has contrast."""
+    w = float(np.clip(0.4 * radius_px, 3.0, 6.0))
+    t = np.arange(-w, w + 1e-9, 0.5)
+    prof = _sample(gray, outline[:, None, :] + t[None, :, None] * normals[:, None, :])  # (n, m)
+    band = max(2, len(t) // 4)
+    contrast = np.abs(prof[:, -band:].mean(axis=1) - prof[:, :band].mean(axis=1))
+    slope = np.abs(np.diff(prof, axis=1)).max(axis=1) / 0.5
+    scale = np.percentile(np.abs(prof), 90) + 1e-12
+    strong = contrast > max(0.05 * scale, np.median(contrast))
+    if np.count_nonzero(strong) < 4:
+        return 1.0
+    return float(np.clip(np.median(slope[strong] / contrast[strong]), 0.0, 1.0))
+
+
+def locate_probe(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: Pose, *,
+                 refine: bool = True, search_px: float = 2.0, n_outline: int = 64,
+                 min_radius_px: float = 8.0, min_visible_fraction: float = 0.9,
+                 min_sharpness: float = 0.12, check_sharpness: bool = True) -> ProbeObservation:
+    """Where the ball of ``rig`` is in a frame (H, W, 3) linear RGB, seen by ``camera`` at
+    ``pose``; raises :class:`ProbeRejected` if it is too small, behind the camera, cut by the
+    frame edge or blurred (thresholds are the keyword arguments)."""
+    r = float(rig.probe.radius_m)
+    c = pose.to_camera(rig.probe.center_m)
+    if c[2] <= r * 1.0001 or np.linalg.norm(c) <= r * 1.7:
+        raise ProbeRejected(f"mirror ball: behind or too close to the camera (centre depth {c[2]:.3f} m)")
+    outline = sphere_outline_px(camera, c, r, n_outline)
+    inside = ((outline[:, 0] >= 0) & (outline[:, 0] <= camera.width - 1)
+              & (outline[:, 1] >= 0) & (outline[:, 1] <= camera.height - 1))
+    visible = float(np.mean(inside))
+    x, y = outline[:, 0], outline[:, 1]
+    area = 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+    radius_px = float(np.sqrt(area / np.pi))
+    if radius_px < min_radius_px:
+        raise ProbeRejected(f"mirror ball: too small in the frame ({radius_px:.1f} px < {min_radius_px:g} px)")
+    if visible < min_visible_fraction:
+        raise ProbeRejected(f"mirror ball: cut by the frame edge ({100 * visible:.0f}% of its outline visible)")
+    x0, x1, y0, y1 = _roi(camera, outline, search_px + 8.0)
+    roi = np.ascontiguousarray(frame_linear_rgb[y0:y1, x0:x1], np.float32)
+    gray = cv2.GaussianBlur(luminance(roi).astype(np.float32), (0, 0), 0.7)
+    local = outline - np.array([x0, y0])
+    normals = _outline_normals(outline)
+    offset = np.zeros(2)
+    if refine:
+        offset = refine_offset(gray, local[inside], normals[inside], search_px)
+        if np.any(offset):
+            # Move the centre parallel to the image plane so its projection shifts by ``offset``.
+            c = c + c[2] * np.array([offset[0] / camera.fx, offset[1] / camera.fy, 0.0])
+            outline = sphere_outline_px(camera, c, r, n_outline)
+            local = outline - np.array([x0, y0])
+    sharp = edge_sharpness(gray, local[inside], normals[inside], radius_px)
+    if check_sharpness and sharp < min_sharpness:
+        raise ProbeRejected(f"mirror ball: too blurred (edge sharpness {sharp:.2f} < {min_sharpness:g})")
+    center_px = project_c(camera, c[None])[0]
+    return ProbeObservation(center_px=center_px, radius_px=radius_px, visible_fraction=visible,
+                            sharpness=sharp, outline_px=outline, center_c=c, offset_px=offset)

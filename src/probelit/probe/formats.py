@@ -1,0 +1,289 @@
+"""Standard light-probe image formats, in and out: mirror ball, angular map, equirect, cross.
+
+Frames. The equirect is CONVENTIONS' map in M. The other formats are pictures taken or laid out
+in the *probe image frame* B: x to the image's right, y to the image's top, z out of the image
+towards the camera that photographed the ball (so that camera looked along -z). B enters M as
+
+    (x, y, z)_B -> (-z, -x, y)_M        (``B_TO_M``)
+
+so the image's up is +Z (the horizon of a level photo is the equirect's middle row) and what the
+camera looked at, -z_B, is +X, the equirect's centre column.
+
+- ``ball``: a mirror-ball photo cropped to the ball (the ball's outline touches the square's
+  edges). Orthographic by default (the classic light-probe photo): the pixel at (u, v) in
+  [-1, 1]^2 (v up) shows the ball's normal n = (u, v, sqrt(1 - u^2 - v^2)) and the reflected
+  direction d = 2 n_z n - (0, 0, 1); its centre shows +z_B (the camera and photographer), the
+  outline shows -z_B. ``fov_deg`` < 360 switches to a perspective camera at the distance where
+  the outline covers that angle of view (FrostKiwi's ``sphere_fov``): D / r = 1 / sin(pi - fov/2).
+- ``angular``: Debevec's angular map, centred on the same direction as the ball (+z_B): radius
+  sqrt(u^2 + v^2) in [0, 1] is proportional to the angle from +z_B (1 = 180 degrees).
+- ``cross``: vertical cross, 3 x 4 faces of n x n, seen from inside as a person unfolds a box
+  (HDRShop layout): row 0 up (+y_B), row 1 left (-x_B), front (-z_B), right (+x_B), row 2 down
+  (-y_B), row 3 back (+z_B) turned upside down so that it joins the down face.
+- ``equirect``: CONVENTIONS.
+
+The cube faces for rendering (OpenGL order, in M) are in :mod:`probelit.probe.cube`.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from probelit.core.envmap import direction_to_equirect_px, equirect_directions
+from probelit.core.errors import ProbelitError
+from probelit.core.types import Camera
+from probelit.probe.fill import fill_holes
+from probelit.probe.unwrap import BallView, direction_to_pixel, pixel_to_direction
+
+FORMATS = ("ball", "angular", "cross", "equirect")
+
+# Columns are B's axes expressed in M: M = B_TO_M @ B.
+B_TO_M = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+# Vertical cross faces: (row, col), centre, right, down, in B.
+_CROSS_FACES = (
+    ((0, 1), (0, 1, 0), (1, 0, 0), (0, 0, -1)),  # up
+    ((1, 0), (-1, 0, 0), (0, 0, -1), (0, -1, 0)),  # left
+    ((1, 1), (0, 0, -1), (1, 0, 0), (0, -1, 0)),  # front
+    ((1, 2), (1, 0, 0), (0, 0, 1), (0, -1, 0)),  # right
+    ((2, 1), (0, -1, 0), (1, 0, 0), (0, 0, 1)),  # down
+    ((3, 1), (0, 0, 1), (1, 0, 0), (0, 1, 0)),  # back
+)
+
+
+def _unit_square(w: int, h: int) -> tuple[np.ndarray, np.ndarray]:
+    """(u, v) in [-1, 1] at pixel centres of a w x h image, v up."""
+    u = (np.arange(w) + 0.5) / w * 2.0 - 1.0
+    v = 1.0 - (np.arange(h) + 0.5) / h * 2.0
+    return np.meshgrid(u, v)
+
+
+def _to_px(u: np.ndarray, v: np.ndarray, w: int, h: int) -> tuple[np.ndarray, np.ndarray]:
+    return ((u + 1.0) * 0.5 * w - 0.5).astype(np.float32), ((1.0 - v) * 0.5 * h - 0.5).astype(np.float32)
+
+
+def _perspective_ball(size: int, fov_deg: float) -> BallView:
+    """The pinhole camera and ball (radius 1) whose outline fills a size x size photo and
+    covers ``fov_deg`` of view."""
+    alpha = np.radians(180.0 - fov_deg / 2.0)  # angular radius of the ball seen from the camera
+    if not 0 < alpha < np.pi / 2:
+        raise ProbelitError(f"--fov {fov_deg:g}: must be between 180 and 360 degrees")
+    D = 1.0 / np.sin(alpha)
+    f = 0.5 * size / np.tan(alpha)
+    K = np.array([[f, 0, (size - 1) / 2], [0, f, (size - 1) / 2], [0, 0, 1.0]])
+    R = np.diag([1.0, -1.0, -1.0]) @ B_TO_M.T  # M -> B -> C (x right, y down, z forward = -z_B)
+    return BallView(Camera(K, np.zeros(5), size, size), R, np.array([0.0, 0.0, D]), 1.0, np.ones(3))
+
+
+def format_directions(fmt: str, width: int, height: int, fov_deg: float = 360.0) -> tuple[np.ndarray, np.ndarray]:
+    """(H, W, 3) float64 directions in M at the pixel centres of a ``fmt`` image and a (H, W)
+    bool of pixels that belong to the format's picture (inside the disc or a face)."""
+    if fmt == "equirect":
+        return equirect_directions(width, height).astype(np.float64), np.ones((height, width), bool)
+    if fmt == "ball" and fov_deg < 360.0:
+        view = _perspective_ball(width, fov_deg)
+        x, y = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
+        d, hit = pixel_to_direction(view, np.stack([x.ravel(), y.ravel()], 1))
+        d = np.where(hit[:, None], d, 0.0).reshape(height, width, 3)
+        return d, hit.reshape(height, width)
+    if fmt in ("ball", "angular"):
+        u, v = _unit_square(width, height)
+        rho = np.hypot(u, v)
+        inside = rho <= 1.0
+        if fmt == "ball":
+            nz = np.sqrt(np.clip(1.0 - rho * rho, 0.0, 1.0))
+            d_b = np.stack([2 * nz * u, 2 * nz * v, 2 * nz * nz - 1.0], -1)
+        else:
+            th = np.pi * np.minimum(rho, 1.0)
+            s = np.where(rho > 0, np.sin(th) / np.maximum(rho, 1e-12), np.pi)
+            d_b = np.stack([u * s, v * s, np.cos(th)], -1)
+        return d_b @ B_TO_M.T, inside
+    if fmt == "cross":
+        n = width // 3
+        if width != 3 * n or height != 4 * n:
+            raise ProbelitError(f"cross: a vertical cross is 3 n x 4 n pixels, not {width} x {height}")
+        d_b = np.zeros((height, width, 3))
+        inside = np.zeros((height, width), bool)
+        a = (np.arange(n) + 0.5) / n * 2.0 - 1.0
+        A, Bm = np.meshgrid(a, a)
+        for (r, c), ctr, right, down in _CROSS_FACES:
+            d = np.asarray(ctr, float) + A[..., None] * np.asarray(right, float) + Bm[..., None] * np.asarray(down, float)
+            d_b[r * n:(r + 1) * n, c * n:(c + 1) * n] = d / np.linalg.norm(d, axis=-1, keepdims=True)
+            inside[r * n:(r + 1) * n, c * n:(c + 1) * n] = True
+        return d_b @ B_TO_M.T, inside
+    raise ProbelitError(f"unknown probe format {fmt!r} (use one of {', '.join(FORMATS)})")
+
+
+def format_pixels(fmt: str, d_m: np.ndarray, width: int, height: int,
+                  fov_deg: float = 360.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Continuous pixel coordinates (x, y) (...) float32 where a ``fmt`` image of ``width`` x
+    ``height`` shows directions ``d_m`` (..., 3) in M, and a (...) bool of directions it shows.
+    Equirect x may run half a pixel past the edges (wrap); cross coordinates stay inside faces."""
+    d_m = np.asarray(d_m, np.float64)
+    if fmt == "equirect":
+        x, y = direction_to_equirect_px(d_m, width, height)
+        return x, y, np.ones(d_m.shape[:-1], bool)
+    d_b = d_m @ B_TO_M  # rows: B_TO_M^T d
+    if fmt == "ball" and fov_deg < 360.0:
+        view = _perspective_ball(width, fov_deg)
+        px, ok = direction_to_pixel(view, d_m)
+        return px[..., 0].astype(np.float32), px[..., 1].astype(np.float32), ok
+    if fmt == "ball":
+        n = d_b + np.array([0.0, 0.0, 1.0])
+        norm = np.linalg.norm(n, axis=-1)
+        ok = norm > 1e-9
+        n = n / np.maximum(norm, 1e-12)[..., None]
+        x, y = _to_px(n[..., 0], n[..., 1], width, height)
+        return x, y, ok
+    if fmt == "angular":
+        th = np.arccos(np.clip(d_b[..., 2], -1.0, 1.0))
+        s = np.hypot(d_b[..., 0], d_b[..., 1])
+        k = np.where(s > 1e-12, th / np.pi / np.maximum(s, 1e-12), 0.0)
+        x, y = _to_px(d_b[..., 0] * k, d_b[..., 1] * k, width, height)
+        return x, y, np.ones(d_m.shape[:-1], bool)
+    if fmt == "cross":
+        n = width // 3
+        best = np.full(d_b.shape[:-1], -np.inf)
+        x = np.zeros(d_b.shape[:-1], np.float32)
+        y = np.zeros(d_b.shape[:-1], np.float32)
+        for (r, c), ctr, right, down in _CROSS_FACES:
+            m = d_b @ np.asarray(ctr, float)
+            sel = m > best
+            best = np.where(sel, m, best)
+            a = (d_b @ np.asarray(right, float)) / np.maximum(m, 1e-12)
+            b = (d_b @ np.asarray(down, float)) / np.maximum(m, 1e-12)
+            fx = np.clip((a + 1.0) * 0.5 * n - 0.5, 0.0, n - 1.0) + c * n
+            fy = np.clip((b + 1.0) * 0.5 * n - 0.5, 0.0, n - 1.0) + r * n
+            x = np.where(sel, fx, x).astype(np.float32)
+            y = np.where(sel, fy, y).astype(np.float32)
+        return x, y, np.ones(d_m.shape[:-1], bool)
+    raise ProbelitError(f"unknown probe format {fmt!r} (use one of {', '.join(FORMATS)})")
+
+
+def format_shape(fmt: str, size: int) -> tuple[int, int]:
+    """(width, height) of a ``fmt`` image whose width is about ``size``."""
+    if fmt == "equirect":
+        return 2 * (size // 2), size // 2
+    if fmt == "cross":
+        n = max(size // 3, 1)
+        return 3 * n, 4 * n
+    return size, size
+
+
+def _sample(img: np.ndarray, fmt: str, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    if fmt == "equirect":  # pad one column each side so the seam interpolates across
+        img = np.concatenate([img[:, -1:], img, img[:, :1]], axis=1)
+        x = x + 1.0
+    return cv2.remap(np.ascontiguousarray(img, np.float32), x.astype(np.float32), y.astype(np.float32),
+                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
+def _prefilter(img: np.ndarray, fmt: str, dst_width: int) -> np.ndarray:
+    """Area-shrink a source much larger than the output, so the remap does not alias."""
+    h, w = img.shape[:2]
+    target = max(dst_width, 16)
+    if w <= 2 * target:
+        return img
+    s = target / w
+    tw, th = max(int(round(w * s)), 1), max(int(round(h * s)), 1)
+    if fmt == "cross":
+        n = max(tw // 3, 1)
+        tw, th = 3 * n, 4 * n
+    elif fmt == "equirect":
+        tw, th = 2 * max(tw // 2, 1), max(tw // 2, 1)
+    return cv2.resize(img, (tw, th), interpolation=cv2.INTER_AREA)
+
+
+def ball_blind_deg(size_px: int, fov_deg: float = 360.0, rim_px: float = 2.0, min_deg: float = 4.0) -> float:
+    """Half-angle (degrees) of the cone behind a ``size_px`` ball photo that is masked and
+    filled: the directions the ball cannot show (perspective, ``fov_deg`` < 360) and those its
+    outermost ``rim_px`` pixels show, too compressed and mixed with the background."""
+    R = size_px / 2.0
+    rim = 180.0 - 2.0 * np.degrees(np.arcsin(np.clip(1.0 - rim_px / R, 0.0, 1.0)))
+    hidden = 180.0 - fov_deg / 2.0 if fov_deg < 360 else 0.0
+    return float(max(min_deg, hidden + rim * fov_deg / 360.0))
+
+
+def rotation_ypr(yaw_deg: float = 0.0, pitch_deg: float = 0.0, roll_deg: float = 0.0) -> np.ndarray:
+    """(3, 3) rotation in M that levels a probe photo taken with the camera turned by ``yaw``
+    (about the image's up axis), tilted down by ``pitch`` (about its horizontal axis) and rolled
+    by ``roll`` (about its view axis), degrees (FrostKiwi's ``world_rotation``). Output direction
+    d shows the source's direction ``rotation_ypr(...) @ d``."""
+    y, p, r = np.radians([yaw_deg, pitch_deg, roll_deg])
+    Ry = np.array([[np.cos(y), 0, np.sin(y)], [0, 1, 0], [-np.sin(y), 0, np.cos(y)]])
+    Rx = np.array([[1, 0, 0], [0, np.cos(p), -np.sin(p)], [0, np.sin(p), np.cos(p)]])
+    Rz = np.array([[np.cos(r), -np.sin(r), 0], [np.sin(r), np.cos(r), 0], [0, 0, 1]])
+    R_b = Rz @ Rx @ Ry  # in B
+    return B_TO_M @ R_b @ B_TO_M.T
+
+
+def convert(img: np.ndarray, src: str, dst: str, size: int, *, src_fov_deg: float = 360.0,
+            dst_fov_deg: float = 360.0, reflectance=1.0, blind_deg: float | None = None,
+            rotation: np.ndarray | None = None) -> np.ndarray:
+    """Resample a probe image (H, W, C) float32 from format ``src`` to ``dst`` of width ``size``.
+
+    A ``ball`` source is divided by ``reflectance`` (scalar or RGB) and its blind cone (the
+    directions behind the ball that its rim shows too compressed, ``blind_deg``, default from
+    :func:`ball_blind_deg`) is masked and filled smoothly from around it; a ``ball`` output is
+    multiplied by it. Pixels outside a ball/angular disc are 0. ``rotation`` (3, 3) in M (e.g.
+    :func:`rotation_ypr`): output direction d shows the source's ``rotation @ d``.
+    """
+    for f in (src, dst):
+        if f not in FORMATS:
+            raise ProbelitError(f"unknown probe format {f!r} (use one of {', '.join(FORMATS)})")
+    img = np.asarray(img, np.float32)
+    if img.ndim == 2:
+        img = img[..., None]
+    w, h = format_shape(dst, size)
+    img = _prefilter(img, src, w)
+    sh, sw = img.shape[:2]
+    refl = np.broadcast_to(np.asarray(reflectance, np.float32), (img.shape[2],)) if img.shape[2] == 3 else \
+        np.float32(np.mean(reflectance))
+    if src == "ball":
+        img = img / refl
+    d, inside = format_directions(dst, w, h, dst_fov_deg)
+    Rot = np.eye(3) if rotation is None else np.asarray(rotation, np.float64)
+    d = d @ Rot.T  # source directions
+    x, y, ok = format_pixels(src, d, sw, sh, src_fov_deg)
+    out = _sample(img, src, x, y).reshape(h, w, -1)
+    if src == "ball":
+        blind = ball_blind_deg(sw, src_fov_deg) if blind_deg is None else blind_deg
+        back = -(B_TO_M @ np.array([0.0, 0.0, 1.0]))  # straight behind the ball
+        ok &= d @ back < np.cos(np.radians(blind))
+    hole = inside & ~ok
+    if hole.any():
+        if dst == "equirect":
+            out = fill_holes(out, ~hole, lowres=1 if (h % 4 or w % 4) else 4)
+        else:
+            ew = 256
+            ed = equirect_directions(ew, ew // 2).astype(np.float64)  # source directions
+            ex, ey, eok = format_pixels(src, ed, sw, sh, src_fov_deg)
+            env = _sample(img, src, ex, ey).reshape(ew // 2, ew, -1)
+            if src == "ball":
+                eok &= ed @ back < np.cos(np.radians(blind))
+            env = fill_holes(env, eok)
+            hx, hy, _ = format_pixels("equirect", d[hole], ew, ew // 2)
+            out[hole] = _sample(env, "equirect", hx[:, None], hy[:, None]).reshape(np.count_nonzero(hole), -1)
+    out[~inside] = 0.0
+    if dst == "ball":
+        out = out * refl
+    return out
+
+
+def crop_pixels(img: np.ndarray, top: int, bot: int, left: int, right: int) -> np.ndarray:
+    """``img`` with ``top``/``bot``/``left``/``right`` pixels cut off its edges (FrostKiwi's
+    ``crop``); raises ProbelitError when nothing would remain."""
+    h, w = img.shape[:2]
+    if min(top, bot, left, right) < 0 or top + bot >= h or left + right >= w:
+        raise ProbelitError(f"--crop {top} {bot} {left} {right}: leaves nothing of a {w}x{h} image")
+    return img[top:h - bot, left:w - right]
+
+
+def square_ball(img: np.ndarray) -> np.ndarray:
+    """A crop box around the ball stretched to a square (the larger side), area-preserving."""
+    h, w = img.shape[:2]
+    if h == w:
+        return img
+    s = max(h, w)
+    return cv2.resize(img, (s, s), interpolation=cv2.INTER_LINEAR)

@@ -1,0 +1,342 @@
+"""Exact perspective unwrap of a mirror ball seen by a calibrated camera.
+
+Geometry, in the camera frame C (metres): the ball has centre ``c`` and radius ``r``; the camera
+sits at the origin. A frame pixel's ray hits the ball at ``p = c + r n`` and reflects about the
+normal ``n`` into the direction ``d``; ``R^T d`` is that direction in M.
+
+Forward (pixel -> direction): :func:`pixel_to_direction`.
+Inverse (direction -> pixel), used to fill environment maps:
+- :func:`direction_to_pixel_exact`, the reference: fixed-point iterations ``n = normalize(d + v)``
+  with ``v`` the unit vector from the surface point to the camera, started from ``v`` at the
+  centre;
+- :func:`direction_to_pixel`, the fast path: in the plane of ``d`` and ``v0`` (the direction from
+  the ball's centre to the camera) the solution depends only on the angle ``gamma`` between them
+  and on ``r / |c|``, so a table of ``n = a(gamma) d + b(gamma) v0`` built once replaces the
+  iterations; equirect maps are computed on a grid ``lowres`` times coarser (the mapping is smooth
+  away from the blind spot) and upsampled.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+from probelit.core.envmap import equirect_solid_angles
+from probelit.core.types import Camera, Pose, Rig
+
+
+@dataclass(frozen=True)
+class BallView:
+    """A mirror ball as one camera sees it: all the unwrap needs.
+
+    ``R`` (3, 3) rotates M into C; ``center_c`` (3,) is the ball centre in C, metres;
+    ``reflectance`` (3,) RGB.
+    """
+
+    camera: Camera
+    R: np.ndarray
+    center_c: np.ndarray
+    radius_m: float
+    reflectance: np.ndarray
+
+    @staticmethod
+    def from_pose(camera: Camera, rig: Rig, pose: Pose, center_c: np.ndarray | None = None) -> "BallView":
+        """The ball of ``rig`` under ``pose``; ``center_c`` overrides the centre (e.g. refined)."""
+        c = pose.to_camera(rig.probe.center_m) if center_c is None else np.asarray(center_c, np.float64)
+        return BallView(camera, pose.R, np.asarray(c, np.float64).reshape(3), float(rig.probe.radius_m),
+                        np.asarray(rig.probe.reflectance, np.float64))
+
+    @property
+    def distance_ratio(self) -> float:
+        """|c| / r: camera distance in ball radii (infinite for an orthographic view)."""
+        return float(np.linalg.norm(self.center_c) / self.radius_m)
+
+    @property
+    def view_dir_c(self) -> np.ndarray:
+        """(3,) unit vector from the ball centre towards the camera, in C."""
+        return -self.center_c / np.linalg.norm(self.center_c)
+
+    @property
+    def view_dir_m(self) -> np.ndarray:
+        """(3,) unit vector from the ball centre towards the camera, in M."""
+        return self.R.T @ self.view_dir_c
+
+
+def project_c(camera: Camera, p_c: np.ndarray) -> np.ndarray:
+    """Pixels (..., 2) of points ``p_c`` (..., 3) in C (with the camera's distortion)."""
+    p = np.asarray(p_c, np.float64)
+    shape = p.shape[:-1]
+    if not camera.has_distortion:
+        z = p[..., 2]
+        u = camera.K[0, 0] * p[..., 0] / z + camera.K[0, 1] * p[..., 1] / z + camera.K[0, 2]
+        v = camera.K[1, 1] * p[..., 1] / z + camera.K[1, 2]
+        return np.stack([u, v], -1)
+    pts, _ = cv2.projectPoints(p.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), camera.K, camera.dist)
+    return pts.reshape(*shape, 2)
+
+
+def pixel_rays_c(camera: Camera, pixels: np.ndarray) -> np.ndarray:
+    """Unit ray directions (N, 3) in C through pixels (N, 2), undistorting."""
+    px = np.asarray(pixels, np.float64).reshape(-1, 1, 2)
+    xy = cv2.undistortPoints(px, camera.K, camera.dist).reshape(-1, 2)
+    rays = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
+    return rays / np.linalg.norm(rays, axis=1, keepdims=True)
+
+
+def pixel_to_direction(view: BallView, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Forward unwrap: reflected directions (N, 3) in M for frame pixels (N, 2), and a (N,) bool
+    of pixels whose ray hits the ball (direction NaN elsewhere)."""
+    ray = pixel_rays_c(view.camera, pixels)
+    c, r = view.center_c, view.radius_m
+    # Ray x = t ray, |x - c| = r: t^2 - 2 t (ray.c) + |c|^2 - r^2 = 0, nearest root.
+    bc = ray @ c
+    disc = bc * bc - (c @ c - r * r)
+    hit = disc >= 0
+    t = bc - np.sqrt(np.where(hit, disc, np.nan))
+    n = (t[:, None] * ray - c) / r
+    d_c = ray - 2.0 * np.sum(ray * n, axis=1, keepdims=True) * n
+    return d_c @ view.R, hit  # rows: R^T d
+
+
+def direction_to_pixel_exact(view: BallView, d_m: np.ndarray, max_iter: int = 3000,
+                             tol: float = 1e-12) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Reference inverse unwrap by fixed-point iteration.
+
+    Returns pixels (..., 2), the ball points (..., 3) in C, and a (...) bool that is False where
+    the ball cannot show the direction (behind the ball, as seen from the camera). Convergence
+    slows near the outline (grazing rays), hence the generous ``max_iter``; within about two
+    degrees of the hidden cone it may stall and report False (always inside the blind spot).
+    """
+    d_c = np.asarray(d_m, np.float64) @ view.R.T
+    c, r = view.center_c, view.radius_m
+    v = np.broadcast_to(-c / np.linalg.norm(c), d_c.shape)
+    n = d_c + v
+    n = n / np.linalg.norm(n, axis=-1, keepdims=True)
+    for _ in range(max_iter):
+        p = c + r * n
+        v = -p / np.linalg.norm(p, axis=-1, keepdims=True)
+        n_new = d_c + v
+        n_new /= np.linalg.norm(n_new, axis=-1, keepdims=True)
+        step = np.nanmax(np.abs(n_new - n)) if n.size else 0.0
+        n = n_new
+        if step < tol:
+            break
+    p = c + r * n
+    v = -p / np.linalg.norm(p, axis=-1, keepdims=True)
+    # Valid: the point faces the camera and its mirror reflection really sends the ray along d.
+    i = -v
+    refl = i - 2.0 * np.sum(i * n, axis=-1, keepdims=True) * n
+    valid = (np.sum(n * v, axis=-1) > 1e-6) & (np.sum(refl * d_c, axis=-1) > 1.0 - 1e-6)
+    return project_c(view.camera, p), p, valid
+
+
+# --- fast path: a table of the in-plane solution -------------------------------------------
+
+_N_GAMMA = 2049  # samples of gamma over [0, pi]
+_N_S = 129  # samples of s = r / |c| over [0, _S_MAX]
+_S_MAX = 0.9
+
+
+@lru_cache(maxsize=1)
+def reflection_table() -> np.ndarray:
+    """(_N_S, _N_GAMMA, 3) float64: for s = r/|c| and the angle gamma between the reflected
+    direction d and v0 (ball centre -> camera), coefficients (a, b) with n = a d + b v0, and the
+    fraction q of the outline radius between the ball point and the outline (1 at the centre,
+    0 on the outline, as seen from the camera). NaN where the ball cannot show gamma.
+
+    Built by inverting, per s, the monotonic forward map beta (normal angle from v0) -> gamma.
+    """
+    gam = np.linspace(0.0, np.pi, _N_GAMMA)
+    gam[0] = 1e-7  # a and b have finite limits at gamma = 0
+    table = np.full((_N_S, _N_GAMMA, 3), np.nan)
+    for j, s in enumerate(np.linspace(0.0, _S_MAX, _N_S)):
+        beta_t = np.pi / 2 - np.arcsin(s)  # normal angle at the outline (tangent point)
+        beta = np.linspace(0.0, beta_t, 8193)
+        nx, nz = np.sin(beta), np.cos(beta)
+        if s == 0.0:
+            ix, iz = np.zeros_like(beta), -np.ones_like(beta)  # orthographic: rays along -v0
+        else:
+            ix, iz = nx, nz - 1.0 / s  # ray from the camera at (0, 1/s) (ball radius 1)
+            norm = np.hypot(ix, iz)
+            ix, iz = ix / norm, iz / norm
+        dot = ix * nx + iz * nz
+        rx, rz = ix - 2 * dot * nx, iz - 2 * dot * nz
+        g_fwd = np.arctan2(rx, rz)  # increasing from 0 to pi - asin(s)
+        g_fwd = np.maximum.accumulate(g_fwd)
+        ok = gam <= g_fwd[-1]
+        b_of_g = np.interp(gam[ok], g_fwd, beta)
+        a = np.sin(b_of_g) / np.sin(gam[ok])
+        b = np.cos(b_of_g) - a * np.cos(gam[ok])
+        if s == 0.0:
+            q = 1.0 - np.sin(b_of_g)
+        else:
+            ang = np.arctan2(np.sin(b_of_g), 1.0 / s - np.cos(b_of_g))  # seen from the camera
+            q = 1.0 - np.tan(ang) / np.tan(np.arcsin(s))
+        table[j, ok] = np.stack([a, b, q], -1)
+    return table
+
+
+def table_row(distance_ratio: float) -> np.ndarray:
+    """(_N_GAMMA, 3) table row (a, b, q) for a camera ``distance_ratio`` = |c| / r (linear in s)."""
+    s = 0.0 if not np.isfinite(distance_ratio) else 1.0 / distance_ratio
+    if s > _S_MAX:
+        raise ValueError(f"camera too close to the ball: |c|/r = {distance_ratio:.2f}")
+    x = s / _S_MAX * (_N_S - 1)
+    j = min(int(x), _N_S - 2)
+    w = x - j
+    T = reflection_table()
+    return (1.0 - w) * T[j] + w * T[j + 1]
+
+
+def _lerp_row(row: np.ndarray, gamma: np.ndarray) -> np.ndarray:
+    """Linear interpolation of row (_N_GAMMA, C) at gamma (...) radians -> (..., C)."""
+    x = gamma * ((_N_GAMMA - 1) / np.pi)
+    i0 = np.minimum(x.astype(np.intp), _N_GAMMA - 2)
+    f = x - i0
+    cols = []
+    for k in range(row.shape[1]):
+        r = row[:, k]
+        lo = r.take(i0)
+        cols.append(lo + f * (r.take(i0 + 1) - lo))
+    return np.stack(cols, -1)
+
+
+def max_gamma(distance_ratio: float) -> float:
+    """Largest angle (radians) between a direction the ball shows and v0: pi - asin(r/|c|)."""
+    return float(np.pi - np.arcsin(1.0 / distance_ratio)) if np.isfinite(distance_ratio) else np.pi
+
+
+def rim_gamma(view: BallView, radius_px: float, rim_px: float) -> float:
+    """The angle gamma (radians) beyond which the ball point lies within ``rim_px`` pixels of
+    the outline (for a ball whose outline radius is ``radius_px``)."""
+    q = table_row(view.distance_ratio)[:, 2]
+    ok = np.isfinite(q) & (q * radius_px >= rim_px)
+    idx = np.nonzero(ok)[0]
+    return float(np.pi * idx[-1] / (_N_GAMMA - 1)) if len(idx) else 0.0
+
+
+def direction_to_pixel(view: BallView, d_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Fast inverse unwrap through the table: pixels (..., 2) and a (...) bool of directions
+    the ball shows. Agrees with :func:`direction_to_pixel_exact` to well under 0.01 px."""
+    d_c = np.asarray(d_m, np.float64) @ view.R.T
+    v0 = view.view_dir_c
+    gamma = np.arccos(np.clip(d_c @ v0, -1.0, 1.0))
+    ab = _lerp_row(table_row(view.distance_ratio)[:, :2], gamma)
+    valid = np.isfinite(ab[..., 0])
+    n = ab[..., :1] * d_c + ab[..., 1:2] * v0
+    p = view.center_c + view.radius_m * n
+    return project_c(view.camera, p), valid
+
+
+# --- equirect maps ----------------------------------------------------------------------------
+
+
+def _padded_equirect_directions(w: int, h: int, pad: int) -> np.ndarray:
+    """(h + 2 pad, w + 2 pad, 3) directions of an equirect grid extended ``pad`` texels past
+    every edge (columns wrap in azimuth, rows continue over the poles)."""
+    theta = np.pi * (np.arange(-pad, h + pad) + 0.5) / h
+    phi = 2 * np.pi * (np.arange(-pad, w + pad) + 0.5) / w - np.pi
+    st, ct = np.sin(theta)[:, None], np.cos(theta)[:, None]
+    return np.stack(np.broadcast_arrays(st * np.cos(phi)[None], st * np.sin(phi)[None], ct), -1)
+
+
+@lru_cache(maxsize=8)
+def _grid_cache(width: int, height: int, lowres: int):
+    """Low-res padded grid directions (flattened, with room for the 3-direction density stencil
+    at the end), full-res directions (H*W, 3) float32 and texel solid angles."""
+    d_low = _padded_equirect_directions(width // lowres, height // lowres, 2)
+    flat = np.concatenate([d_low.reshape(-1, 3), np.zeros((3, 3))])
+    d_full = np.ascontiguousarray(_padded_equirect_directions(width, height, 0).reshape(-1, 3), np.float32)
+    omega_low = np.repeat(equirect_solid_angles(width // lowres, height // lowres)[:, :1],
+                          width // lowres, axis=1)
+    omega_low = np.pad(omega_low, 1, mode="edge").astype(np.float64)
+    return d_low.shape[:2], flat, d_full, omega_low
+
+
+@dataclass
+class EquirectMaps:
+    """Where each texel of a W x H equirect (in M) falls in the frame.
+
+    ``map_x``, ``map_y`` (H, W) float32 frame pixels for cv2.remap; ``valid`` (H, W) bool (the
+    ball shows the direction and it lands inside the frame); ``cos_gamma`` (H, W) cosine of the
+    angle to the direction towards the camera; ``confidence`` (H, W) float32 in [0, 1], frame
+    pixels per steradian relative to ``density_ref``, the density (frame pixels per steradian)
+    at the ball's camera-facing point, where the ball is seen best; 0 where not valid.
+    """
+
+    map_x: np.ndarray
+    map_y: np.ndarray
+    valid: np.ndarray
+    cos_gamma: np.ndarray
+    confidence: np.ndarray
+    density_ref: float
+
+    def coverage_px(self) -> np.ndarray:
+        """(H, W) frame pixels per texel (where the confidence is below 1)."""
+        h, w = self.map_x.shape
+        return self.confidence * self.density_ref * equirect_solid_angles(w, h)
+
+
+def equirect_maps(view: BallView, width: int = 256, height: int = 128, lowres: int = 4,
+                  exact: bool = False, rim_refine_deg: float = 110.0, max_gamma_deg: float = 180.0) -> EquirectMaps:
+    """Remap maps from the frame to a ``width`` x ``height`` equirect in M.
+
+    The maps are computed on a grid ``lowres`` times coarser than the output (``lowres=1`` or
+    ``exact=True`` for the reference solver at every texel) and bilinearly upsampled; where the
+    ball compresses the view towards its rim (angle to the camera direction between
+    ``rim_refine_deg`` and ``max_gamma_deg``, beyond which the caller masks texels anyway) the
+    upsampled map bends too fast to interpolate and those texels are computed at full
+    resolution. The density is the Jacobian determinant of the map (frame pixels per steradian).
+    """
+    k = 1 if (exact or lowres <= 1 or width % lowres or height % lowres) else lowres
+    (hp, wp), flat, d_full, omega = _grid_cache(width, height, k)
+    # Three stencil directions at the ball's camera-facing point give the reference density.
+    eps = 1e-3
+    v0 = view.view_dir_m
+    e1 = np.cross(v0, np.eye(3)[np.argmin(np.abs(v0))])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(v0, e1)
+    flat = flat.copy()
+    flat[-3:] = [v0, v0 + eps * e1, v0 + eps * e2]
+    if exact:
+        px, _, ok = direction_to_pixel_exact(view, flat)
+    else:
+        px, ok = direction_to_pixel(view, flat)
+    sp = px[-3:]
+    j1, j2 = sp[1] - sp[0], sp[2] - sp[0]
+    density_ref = float(abs(j1[0] * j2[1] - j1[1] * j2[0]) / (eps * eps))
+    cam = view.camera
+    ok = ok[:-3] & (px[:-3, 0] >= 0) & (px[:-3, 0] <= cam.width - 1) & (px[:-3, 1] >= 0) & (px[:-3, 1] <= cam.height - 1)
+    px = px[:-3].reshape(hp, wp, 2)
+    ok = ok.reshape(hp, wp)
+    # Frame pixels per low-res texel: central differences; the padded grid keeps edges exact.
+    dx = px[1:-1, 2:] - px[1:-1, :-2]
+    dy = px[2:, 1:-1] - px[:-2, 1:-1]
+    det = np.abs(dx[..., 0] * dy[..., 1] - dx[..., 1] * dy[..., 0]) * (0.25 / max(density_ref, 1e-12))
+    conf = np.minimum(det / omega, 1.0)
+    okc = ok[1:-1, 1:-1] & ok[1:-1, 2:] & ok[1:-1, :-2] & ok[2:, 1:-1] & ok[:-2, 1:-1]
+    # Invalid samples are NaN, so any texel that interpolates one becomes invalid.
+    lo = np.where(okc[..., None], np.dstack([px[1:-1, 1:-1], conf]), np.nan).astype(np.float32)
+    if k > 1:
+        # Upsample the (w+2, h+2) grid; full-res texel x sits at padded-upsampled x + k.
+        up = cv2.resize(lo, ((wp - 2) * k, (hp - 2) * k), interpolation=cv2.INTER_LINEAR)
+        up = np.ascontiguousarray(up[k:k + height, k:k + width])
+    else:
+        up = lo[1:-1, 1:-1]
+    cos_gamma = (d_full @ v0.astype(np.float32)).reshape(height, width)
+    valid = np.isfinite(up[..., 0])
+    if k > 1 and rim_refine_deg < max_gamma_deg:
+        band = ((cos_gamma < np.float32(np.cos(np.radians(rim_refine_deg))))
+                & (cos_gamma > np.float32(np.cos(np.radians(max_gamma_deg)))) & valid).ravel()
+        idx = np.flatnonzero(band)
+        if len(idx):
+            bpx, bok = direction_to_pixel(view, d_full[idx])
+            flat_up = up.reshape(-1, 3)
+            flat_up[idx, :2] = np.where(bok[:, None], bpx, np.nan)
+            valid = np.isfinite(up[..., 0])
+    up = np.where(valid[..., None], up, np.float32(-1.0))
+    return EquirectMaps(np.ascontiguousarray(up[..., 0]), np.ascontiguousarray(up[..., 1]), valid,
+                        cos_gamma, np.ascontiguousarray(np.maximum(up[..., 2], 0.0)), density_ref)

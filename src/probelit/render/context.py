@@ -1,0 +1,112 @@
+"""The process's OpenGL context and the few GL helpers moderngl does not expose.
+
+One headless context per process (EGL; Mesa llvmpipe on machines without a GPU). The GL
+objects made by the renderer do not depend on how the context was made, so the same code can
+draw into a window's context (pass ``ctx=`` to :class:`probelit.render.renderer.Renderer`).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+from pathlib import Path
+
+import moderngl
+
+from probelit.core.errors import ProbelitError
+
+_CTX: moderngl.Context | None = None
+_SHADER_DIR = Path(__file__).resolve().parent
+
+# GL enums used through the raw entry points below.
+GL_FRAMEBUFFER = 0x8D40
+GL_COLOR_ATTACHMENT0 = 0x8CE0
+GL_TEXTURE_CUBE_MAP_POSITIVE_X = 0x8515
+
+
+def gl_context() -> moderngl.Context:
+    """The process's shared moderngl context (standalone, EGL, OpenGL >= 3.3 core).
+
+    llvmpipe runs shaders on the CPU with ``LP_NUM_THREADS`` threads; it defaults to the core
+    count, which we keep unless the user set it.
+    """
+    global _CTX
+    if _CTX is None:
+        os.environ.setdefault("LP_NUM_THREADS", str(os.cpu_count() or 2))
+        try:
+            _CTX = moderngl.create_context(standalone=True, backend="egl", require=330)
+        except Exception as err:  # no EGL / no GL driver: a set-up problem the user can fix
+            raise ProbelitError(f"OpenGL: cannot create a headless EGL context ({err})") from err
+    return _CTX
+
+
+def load_shader_source(name: str) -> str:
+    """The text of a ``.glsl`` file that sits next to this module."""
+    return (_SHADER_DIR / name).read_text()
+
+
+def program(ctx: moderngl.Context, vertex: str, fragment: str, **defines) -> moderngl.Program:
+    """A program from two ``.glsl`` files next to this module, with ``#define`` lines inserted
+    after the ``#version`` line (``defines`` name -> value)."""
+
+    def prep(src: str) -> str:
+        src = _resolve_includes(src)
+        if not defines:
+            return src
+        head, _, rest = src.partition("\n")
+        lines = "".join(f"#define {k} {v}\n" for k, v in defines.items())
+        return f"{head}\n{lines}{rest}"
+
+    return ctx.program(vertex_shader=prep(load_shader_source(vertex)),
+                       fragment_shader=prep(load_shader_source(fragment)))
+
+
+def _resolve_includes(src: str, depth: int = 0) -> str:
+    """Replace ``#include "name.glsl"`` lines with that file's text (GLSL has no includes)."""
+    out = []
+    for line in src.splitlines():
+        stripped = line.strip()
+        if stripped.startswith("#include") and depth < 4:
+            name = stripped.split('"')[1]
+            out.append(_resolve_includes(load_shader_source(name), depth + 1))
+        else:
+            out.append(line)
+    return "\n".join(out) + "\n"
+
+
+class _RawGL:
+    """glFramebufferTexture2D, which moderngl 5.12 lacks for cube faces and mip levels."""
+
+    def __init__(self) -> None:
+        lib = None
+        for name in ("libOpenGL.so.0", "libGL.so.1", ctypes.util.find_library("GL") or ""):
+            if not name:
+                continue
+            try:
+                lib = ctypes.CDLL(name)
+                break
+            except OSError:
+                continue
+        if lib is None:
+            raise ProbelitError("OpenGL: cannot load libOpenGL/libGL for cube-map rendering")
+        self.fb_tex2d = lib.glFramebufferTexture2D
+        self.fb_tex2d.argtypes = [ctypes.c_uint, ctypes.c_uint, ctypes.c_uint, ctypes.c_uint, ctypes.c_int]
+        self.fb_tex2d.restype = None
+
+
+_RAW: _RawGL | None = None
+
+
+def attach_cube_face(fbo: moderngl.Framebuffer, cube: moderngl.TextureCube, face: int, level: int) -> None:
+    """Bind ``fbo`` and make mip ``level`` of cube ``face`` (0..5 = +X -X +Y -Y +Z -Z) its
+    colour attachment 0, so that drawing renders into that face.
+
+    ``fbo`` should have been made with a 2-D colour texture of the level's size, so moderngl's
+    viewport matches; only the attachment is swapped here.
+    """
+    global _RAW
+    if _RAW is None:
+        _RAW = _RawGL()
+    fbo.use()
+    _RAW.fb_tex2d(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, GL_TEXTURE_CUBE_MAP_POSITIVE_X + face, cube.glo, level)

@@ -1,0 +1,167 @@
+"""The environment on the GPU: equirect upload, cube map, GGX prefilter and DFG table.
+
+Cube maps are sampled with directions in the marker frame M: GL face +X looks along M +X,
+-X along M -X, +Y along M +Y, -Y along M -Y, +Z (up, the zenith) along M +Z, -Z along M -Z.
+
+Per lighting change (cheap enough for every frame on llvmpipe at the default sizes):
+1. the equirect map is area-resized on the CPU to 4S x 2S and uploaded (RGB32F);
+2. it is drawn into a source cube of face size S (the main lights' cones replaced by the
+   ambient SH radiance, so the lights' highlights come only from the direct term), whose mip
+   chain is built;
+3. a specular cube of face size S with ``levels`` mips is filled: mip k holds the GGX
+   prefiltered radiance for roughness k / (levels - 1) (mip 0: the mirror image), from
+   ``samples`` importance samples with filtered importance sampling.
+The DFG table (64 x 64, RG16F) is computed once per context.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import moderngl
+import numpy as np
+
+from probelit.core.sh import SH_BAND_FACTORS
+from probelit.render.context import attach_cube_face, program
+
+MAX_LIGHTS = 4
+
+
+def light_extent_rad(light) -> float:
+    """Angular radius of a light's region: ``extent_rad`` or, when 0, from its solid angle."""
+    ext = float(getattr(light, "extent_rad", 0.0) or 0.0)
+    if ext <= 0.0:
+        omega = float(max(light.solid_angle, 0.0))
+        ext = math.acos(max(-1.0, 1.0 - omega / (2 * math.pi)))
+    return ext
+
+
+def ambient_sh(lighting) -> np.ndarray:
+    """(9, 3) radiance SH of the environment without the main lights.
+
+    ``Lighting.sh_ambient`` when given; else ``Lighting.sh`` minus each light as a delta of
+    integrated radiance ``color`` (L_lm -= color Y_lm(direction))."""
+    from probelit.core.sh import sh_basis
+
+    if lighting.sh_ambient is not None:
+        return np.asarray(lighting.sh_ambient, np.float32).reshape(9, 3)
+    sh = np.asarray(lighting.sh, np.float32).reshape(9, 3).copy()
+    for light in lighting.lights:
+        sh -= sh_basis(light.direction.astype(np.float32))[:, None] * light.color.astype(np.float32)[None, :]
+    return sh
+
+
+def irradiance_sh(sh_radiance: np.ndarray) -> np.ndarray:
+    """(9, 3) coefficients whose SH reconstruction is the irradiance E(n) (band factors applied)."""
+    return (np.asarray(sh_radiance, np.float32).reshape(9, 3) * SH_BAND_FACTORS[:, None]).astype(np.float32)
+
+
+class EnvironmentGPU:
+    """Source and prefiltered specular cube maps plus the DFG table, on one context."""
+
+    def __init__(self, ctx: moderngl.Context, *, size: int = 64, levels: int = 5, samples: int = 24) -> None:
+        self.ctx, self.size, self.levels, self.samples = ctx, int(size), int(levels), int(samples)
+        self._tri = ctx.buffer(np.array([-1, -1, 3, -1, -1, 3], np.float32).tobytes())
+        self._to_cube = program(ctx, "fullscreen.vert.glsl", "env_to_cube.frag.glsl")
+        self._prefilter = program(ctx, "fullscreen.vert.glsl", "prefilter.frag.glsl")
+        self._vao_cube = ctx.vertex_array(self._to_cube, [(self._tri, "2f", "in_pos")])
+        self._vao_pref = ctx.vertex_array(self._prefilter, [(self._tri, "2f", "in_pos")])
+        S = self.size
+        self.source = ctx.texture_cube((S, S), 4, dtype="f2")
+        self.source.build_mipmaps()
+        self.source.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+        self.specular = ctx.texture_cube((S, S), 4, dtype="f2")
+        self.specular.build_mipmaps(0, self.levels - 1)
+        self.specular.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+        ctx.enable_direct(0x884F)  # GL_TEXTURE_CUBE_MAP_SEAMLESS: filter across face edges
+        # One FBO per mip size; its own 2-D texture only sets the viewport size.
+        self._fbos = []
+        for k in range(self.levels):
+            s = max(1, S >> k)
+            self._fbos.append(ctx.framebuffer([ctx.texture((s, s), 4, dtype="f2")]))
+        self._equirect: moderngl.Texture | None = None
+        self.dfg = dfg_lut(ctx)
+
+    @property
+    def max_lod(self) -> float:
+        """Mip index of roughness 1 in :attr:`specular`."""
+        return float(self.levels - 1)
+
+    def update(self, equirect: np.ndarray, lights=(), sh_ambient_radiance: np.ndarray | None = None) -> None:
+        """Upload ``equirect`` (H, W, 3) float linear, in M) and rebuild both cubes."""
+        S = self.size
+        env = np.asarray(equirect, np.float32)
+        if env.shape[:2] != (2 * S, 4 * S):
+            env = cv2.resize(env, (4 * S, 2 * S), interpolation=cv2.INTER_AREA)
+        env = np.ascontiguousarray(env[..., :3])
+        if self._equirect is None:
+            self._equirect = self.ctx.texture((4 * S, 2 * S), 3, dtype="f4")
+            self._equirect.repeat_y = False
+            self._equirect.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        self._equirect.write(env.tobytes())
+        cones = np.zeros((MAX_LIGHTS, 4), np.float32)
+        cones[:, 3] = 2.0  # never inside
+        lights = list(lights)[:MAX_LIGHTS]
+        for i, light in enumerate(lights):
+            cones[i, :3] = light.direction / np.linalg.norm(light.direction)
+            cones[i, 3] = math.cos(light_extent_rad(light))
+        sh_amb = np.zeros((9, 3), np.float32) if sh_ambient_radiance is None else np.asarray(sh_ambient_radiance, np.float32)
+        p = self._to_cube
+        p["u_equirect"] = 0
+        p["u_size"] = float(S)
+        p["u_n_lights"] = len(lights) if sh_ambient_radiance is not None else 0
+        p["u_light_cone"].write(cones.tobytes())
+        p["u_sh_ambient"].write(sh_amb.tobytes())
+        self._equirect.use(0)
+        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND | moderngl.CULL_FACE)
+        for face in range(6):
+            attach_cube_face(self._fbos[0], self.source, face, 0)
+            p["u_face"] = face
+            self._vao_cube.render(moderngl.TRIANGLES)
+        self.source.build_mipmaps()
+        self._prefilter_all()
+
+    def _prefilter_all(self) -> None:
+        p = self._prefilter
+        p["u_source"] = 0
+        p["u_source_size"] = float(self.size)
+        p["u_samples"] = self.samples
+        self.source.use(0)
+        for k in range(self.levels):
+            s = max(1, self.size >> k)
+            p["u_size"] = float(s)
+            p["u_roughness"] = k / (self.levels - 1) if self.levels > 1 else 0.0
+            for face in range(6):
+                attach_cube_face(self._fbos[k], self.specular, face, k)
+                p["u_face"] = face
+                self._vao_pref.render(moderngl.TRIANGLES)
+
+    def release(self) -> None:
+        for obj in [self.source, self.specular, self._equirect, self._tri, self._vao_cube, self._vao_pref,
+                    self._to_cube, self._prefilter, *self._fbos]:
+            if obj is not None:
+                obj.release()
+
+
+_DFG: dict[int, moderngl.Texture] = {}
+
+
+def dfg_lut(ctx: moderngl.Context, size: int = 64, samples: int = 256) -> moderngl.Texture:
+    """The split-sum DFG table (size x size RG16F; x = NdotV, y = roughness), once per context."""
+    key = id(ctx)
+    if key not in _DFG:
+        prog = program(ctx, "fullscreen.vert.glsl", "dfg.frag.glsl")
+        tri = ctx.buffer(np.array([-1, -1, 3, -1, -1, 3], np.float32).tobytes())
+        vao = ctx.vertex_array(prog, [(tri, "2f", "in_pos")])
+        tex = ctx.texture((size, size), 2, dtype="f2")
+        tex.repeat_x = tex.repeat_y = False
+        fbo = ctx.framebuffer([tex])
+        fbo.use()
+        prog["u_samples"] = samples
+        ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND)
+        vao.render(moderngl.TRIANGLES)
+        for obj in (fbo, vao, tri, prog):
+            obj.release()
+        _DFG[key] = tex
+    return _DFG[key]

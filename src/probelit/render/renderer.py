@@ -1,0 +1,422 @@
+"""The real-time renderer: the virtual object, lit by the recovered room light, as a layer.
+
+``Renderer(camera).set_model(model)``, ``.set_lighting(lighting)``, then ``.render(pose)``
+returns an :class:`ObjectLayer`: premultiplied linear RGB in camera units (the lighting's
+units; 1.0 = sensor clip) with alpha = coverage, resolved from MSAA, at the camera's size,
+row 0 = the top image row (see :mod:`probelit.render.camera`). The compositing stage applies
+the camera response afterwards.
+
+Per frame: one shaded pass of the model into a multisampled RGBA16F target (fragments are
+shaded once per pixel, not per sample), a resolve blit, and, for a camera with distortion, a
+distortion pass (rendered undistorted, then warped with a map computed once). Per lighting
+change: the environment cubes are rebuilt (:mod:`probelit.render.env_gpu`) and the lights'
+shadow maps redrawn (:mod:`probelit.render.self_shadow`). Per model: buffers, textures and the
+baked per-vertex AO (:mod:`probelit.render.ao`).
+
+Shading ``pbr`` (default): GGX split sum + SH9 diffuse + shadowed main lights; ``seed``: the
+original system's Phong-style model (see the .frag.glsl files for the formulas).
+Energy: the diffuse SH is the ambient SH (lights taken out), and the specular environment has
+the lights' cones replaced by the ambient SH radiance, so no light is counted twice.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import moderngl
+import numpy as np
+
+from probelit.core.envmap import equirect_directions
+from probelit.core.errors import ProbelitError
+from probelit.core.sh import sh_radiance
+from probelit.core.types import Camera, Pose
+from probelit.render.ao import bake_vertex_ao
+from probelit.render.camera import gl_bytes, gl_projection, gl_view
+from probelit.render.context import gl_context, program
+from probelit.render.env_gpu import MAX_LIGHTS, EnvironmentGPU, ambient_sh, irradiance_sh, light_extent_rad
+from probelit.render.model import Material, Model
+from probelit.render.self_shadow import ShadowMaps
+
+SHADINGS = ("pbr", "seed")
+# Texture units.
+_U_SPECULAR, _U_DFG, _U_SHADOW, _U_SHADOW_RAW, _U_BASE, _U_MR = range(6)
+_FLOATS_PER_VERTEX = 13  # position 3, normal 3, uv 2, ao 1, colour 4
+
+
+@dataclass
+class ObjectLayer:
+    """The rendered object for one frame.
+
+    ``texture``: RGBA16F, premultiplied linear RGB in camera units, alpha = coverage, camera
+    width x height, texture row 0 = top image row. ``depth``: the resolved depth texture (of the
+    undistorted render; None when the camera has distortion and no resolve depth exists).
+    ``rect``: (x0, y0, x1, y1) pixel bounds (exclusive end) that hold the whole object, or None
+    when it is off-screen.
+    """
+
+    texture: moderngl.Texture
+    depth: moderngl.Texture | None
+    rect: tuple[int, int, int, int] | None
+    _fbo: moderngl.Framebuffer
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self.texture.size
+
+    def read(self) -> np.ndarray:
+        """(H, W, 4) float32: premultiplied RGB + coverage, row 0 = top of the image."""
+        w, h = self.texture.size
+        data = self._fbo.read(viewport=(0, 0, w, h), components=4, dtype="f4")
+        return np.frombuffer(data, np.float32).reshape(h, w, 4)
+
+    def read_rect(self) -> tuple[np.ndarray, tuple[int, int]]:
+        """Only the object's bounding rectangle: ((h, w, 4) float32, (x0, y0)); cheaper than
+        :meth:`read`. An empty (0, 0, 4) array when the object is off-screen."""
+        if self.rect is None:
+            return np.zeros((0, 0, 4), np.float32), (0, 0)
+        x0, y0, x1, y1 = self.rect
+        data = self._fbo.read(viewport=(x0, y0, x1 - x0, y1 - y0), components=4, dtype="f4")
+        return np.frombuffer(data, np.float32).reshape(y1 - y0, x1 - x0, 4), (x0, y0)
+
+
+class _PartGPU:
+    """Buffers and textures of one mesh part."""
+
+    def __init__(self, ctx: moderngl.Context, part, ao: np.ndarray | None) -> None:
+        n = len(part.positions_m)
+        data = np.zeros((n, _FLOATS_PER_VERTEX), np.float32)
+        data[:, 0:3] = part.positions_m
+        data[:, 3:6] = part.normals
+        if part.uvs is not None:
+            data[:, 6] = part.uvs[:, 0]
+            data[:, 7] = 1.0 - part.uvs[:, 1]  # textures are stored with row 0 = image top
+        data[:, 8] = 1.0 if ao is None else ao
+        data[:, 9:13] = 1.0 if part.colors is None else part.colors
+        self.vbo = ctx.buffer(data.tobytes())
+        self.ibo = ctx.buffer(np.ascontiguousarray(part.indices, np.uint32).tobytes())
+        self.material: Material = part.material
+        self.base_tex = _texture(ctx, part.material.base_color_texture, 4) if part.uvs is not None else None
+        self.mr_tex = _texture(ctx, part.material.metallic_roughness_texture, 3) if part.uvs is not None else None
+        self.vaos: dict[int, moderngl.VertexArray] = {}
+
+    def vao(self, ctx: moderngl.Context, prog: moderngl.Program, depth_only: bool = False) -> moderngl.VertexArray:
+        key = id(prog)
+        if key not in self.vaos:
+            if depth_only:
+                fmt = [(self.vbo, "3f 40x", "in_pos")]
+            else:
+                fmt = [(self.vbo, "3f 3f 2f 1f 4f", "in_pos", "in_normal", "in_uv", "in_ao", "in_color")]
+            self.vaos[key] = ctx.vertex_array(prog, fmt, index_buffer=self.ibo, index_element_size=4)
+        return self.vaos[key]
+
+    def release(self) -> None:
+        for obj in [*self.vaos.values(), self.vbo, self.ibo, self.base_tex, self.mr_tex]:
+            if obj is not None:
+                obj.release()
+
+
+def _texture(ctx: moderngl.Context, img: np.ndarray | None, components: int) -> moderngl.Texture | None:
+    if img is None:
+        return None
+    img = np.ascontiguousarray(img[..., :components], np.uint8)
+    tex = ctx.texture((img.shape[1], img.shape[0]), components, img.tobytes())
+    tex.build_mipmaps()
+    tex.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+    return tex
+
+
+def _set(prog: moderngl.Program, name: str, value) -> None:
+    """Set a uniform unless the compiler removed it as unused."""
+    if name in prog:
+        prog[name] = value
+
+
+def _write(prog: moderngl.Program, name: str, data: bytes) -> None:
+    """Write raw uniform bytes; arrays the compiler shortened get their leading elements."""
+    if name in prog:
+        u = prog[name]
+        size = u.array_length * u.dimension * 4
+        u.write(data[:size] if len(data) > size else data)
+
+
+def sh_equirect(sh: np.ndarray, width: int = 64, height: int = 32) -> np.ndarray:
+    """(H, W, 3) float32 equirect of the radiance an SH (9, 3) describes (clamped at 0)."""
+    return np.maximum(sh_radiance(sh, equirect_directions(width, height)), 0.0).astype(np.float32)
+
+
+class Renderer:
+    """Renders one model under one lighting for a camera; see the module docstring.
+
+    Options: ``shading`` 'pbr' | 'seed'; ``msaa`` samples (1 = no anti-aliasing); ``aa`` how
+    edges are anti-aliased when ``msaa`` > 1: 'msaa' (hardware multisampling), 'fxaa' (a
+    post-process on the layer; same API, fractional coverage at the silhouette) or 'auto'
+    (default: fxaa on software rasterisers such as llvmpipe, which shade every MSAA sample and
+    make 4x MSAA about 4-5x slower, msaa on a GPU); ``env_size``/``env_levels``
+    /``env_samples`` of the prefiltered cube; ``shadow_size`` texels per light map (0 = no
+    self-shadows); ``pcf_taps``; ``ao`` bakes per-vertex AO in :meth:`set_model`.
+    """
+
+    def __init__(self, camera: Camera, *, shading: str = "pbr", msaa: int = 4, ctx: moderngl.Context | None = None,
+                 env_size: int = 64, env_levels: int = 5, env_samples: int = 24, shadow_size: int = 1024,
+                 pcf_taps: int = 8, ao: bool = True, near: float = 0.01, far: float = 20.0,
+                 aa: str = "auto", depth_prepass: bool = True) -> None:
+        if shading not in SHADINGS:
+            raise ProbelitError(f"--shading {shading!r}: must be one of {', '.join(SHADINGS)}")
+        self.camera, self.shading, self.ao, self.pcf_taps = camera, shading, bool(ao), int(pcf_taps)
+        self.near, self.far = float(near), float(far)
+        self.depth_prepass = bool(depth_prepass)
+        self.ctx = ctx or gl_context()
+        ctx = self.ctx
+        W, H = camera.width, camera.height
+        self.msaa = max(1, min(int(msaa), ctx.max_samples))
+        if aa not in ("auto", "msaa", "fxaa"):
+            raise ProbelitError(f"aa {aa!r}: must be auto, msaa or fxaa")
+        software = any(k in ctx.info.get("GL_RENDERER", "").lower() for k in ("llvmpipe", "softpipe", "swrast"))
+        self.aa = "none" if self.msaa == 1 else ("fxaa" if software else "msaa") if aa == "auto" else aa
+        self._progs: dict[tuple, moderngl.Program] = {}
+        self._depth_prog = program(ctx, "depth.vert.glsl", "depth.frag.glsl")
+        self.env = EnvironmentGPU(ctx, size=env_size, levels=env_levels, samples=env_samples)
+        self.shadows = ShadowMaps(ctx, self._depth_prog, tile=max(shadow_size, 16)) if shadow_size > 0 else None
+        # Targets: multisampled colour + depth, resolved into textures.
+        self.color = ctx.texture((W, H), 4, dtype="f2")
+        self.color.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        self.color.repeat_x = self.color.repeat_y = False
+        self.depth = ctx.depth_texture((W, H))
+        self.resolve_fbo = ctx.framebuffer([self.color], self.depth)
+        if self.aa == "msaa":
+            self._ms_color = ctx.renderbuffer((W, H), 4, samples=self.msaa, dtype="f2")
+            self._ms_depth = ctx.depth_renderbuffer((W, H), samples=self.msaa)
+            self.ms_fbo = ctx.framebuffer([self._ms_color], self._ms_depth)
+        else:
+            self.ms_fbo = self.resolve_fbo
+        self._distort = self._make_distortion() if camera.has_distortion else None
+        self._fxaa = self._make_fxaa() if self.aa == "fxaa" else None
+        self._parts: list[_PartGPU] = []
+        self.model: Model | None = None
+        self.lighting = None
+        self._lights: list = []
+        self._sh_irr = np.zeros((9, 3), np.float32)
+        self._env_ready = False
+
+    # ------------------------------------------------------------------ set-up
+    def _make_distortion(self):
+        ctx, cam = self.ctx, self.camera
+        W, H = cam.width, cam.height
+        u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+        pts = np.stack([u.ravel(), v.ravel()], -1).reshape(-1, 1, 2)
+        und = cv2.undistortPoints(pts, cam.K, cam.dist, P=cam.K).reshape(H, W, 2).astype(np.float32)
+        map_tex = ctx.texture((W, H), 2, np.ascontiguousarray(und).tobytes(), dtype="f4")
+        map_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        out = ctx.texture((W, H), 4, dtype="f2")
+        out.repeat_x = out.repeat_y = False
+        fbo = ctx.framebuffer([out])
+        prog = program(ctx, "fullscreen.vert.glsl", "distort.frag.glsl")
+        tri = ctx.buffer(np.array([-1, -1, 3, -1, -1, 3], np.float32).tobytes())
+        vao = ctx.vertex_array(prog, [(tri, "2f", "in_pos")])
+        return {"map": map_tex, "out": out, "fbo": fbo, "prog": prog, "vao": vao, "tri": tri}
+
+    def _make_fxaa(self):
+        ctx, cam = self.ctx, self.camera
+        out = ctx.texture((cam.width, cam.height), 4, dtype="f2")
+        out.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        out.repeat_x = out.repeat_y = False
+        prog = program(ctx, "fullscreen.vert.glsl", "fxaa.frag.glsl")
+        tri = ctx.buffer(np.array([-1, -1, 3, -1, -1, 3], np.float32).tobytes())
+        return {"out": out, "fbo": ctx.framebuffer([out]), "prog": prog, "tri": tri,
+                "vao": ctx.vertex_array(prog, [(tri, "2f", "in_pos")])}
+
+    def set_model(self, model: Model) -> None:
+        """Upload ``model`` (in M) and, when AO is on, bake its per-vertex ambient occlusion."""
+        if not model.parts:
+            raise ProbelitError("model: no triangles to render")
+        for p in self._parts:
+            p.release()
+        aos = bake_vertex_ao(self.ctx, model) if self.ao else [p.ao for p in model.parts]
+        for part, ao in zip(model.parts, aos):
+            part.ao = ao
+        self._parts = [_PartGPU(self.ctx, part, ao) for part, ao in zip(model.parts, aos)]
+        self.model = model
+        self._update_shadows(force=True)
+
+    def set_lighting(self, lighting) -> None:
+        """Use ``lighting`` (probelit.lighting.types.Lighting): uploads the environment,
+        recomputes the prefiltered cube and redraws the shadow maps."""
+        self.lighting = lighting
+        self._lights = list(lighting.lights)[:MAX_LIGHTS]
+        sh_amb = ambient_sh(lighting)
+        self._sh_irr = irradiance_sh(sh_amb)
+        if lighting.env is not None and lighting.env.equirect is not None:
+            equirect = lighting.env.equirect
+        else:  # no map: the specular environment is the ambient SH's radiance
+            equirect = sh_equirect(sh_amb)
+        self.env.update(equirect, self._lights, sh_amb)
+        self._env_ready = True
+        self._update_shadows()
+
+    # Shadow maps depend only on the model and the light directions: redraw them only when a
+    # direction moved by more than this (frame-to-frame jitter of the estimate is smaller).
+    SHADOW_REDRAW_DEG = 0.25
+
+    def _update_shadows(self, force: bool = False) -> None:
+        if self.shadows is None or self.model is None or not self._lights:
+            return
+        dirs = np.array([l.direction / np.linalg.norm(l.direction) for l in self._lights])
+        last = getattr(self, "_shadow_key", None)
+        if (not force and last is not None and last[0] is self.model and last[1].shape == dirs.shape
+                and np.all(np.sum(last[1] * dirs, axis=1) > np.cos(np.radians(self.SHADOW_REDRAW_DEG)))):
+            return
+        self._shadow_key = (self.model, dirs)
+        lo, hi = self.model.bounds_m
+        center, radius = (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2) * 1.02 + 1e-6
+        vaos = [p.vao(self.ctx, self._depth_prog, depth_only=True) for p in self._parts]
+        self.shadows.update(vaos, [l.direction for l in self._lights], center, radius)
+
+    # ------------------------------------------------------------------ per frame
+    def object_rect(self, pose: Pose) -> tuple[int, int, int, int] | None:
+        """Pixel rectangle (x0, y0, x1, y1), exclusive end, holding the model's bounding box
+        for ``pose`` (undistorted; padded, clipped to the frame); None when off-screen."""
+        cam = self.camera
+        lo, hi = self.model.bounds_m
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        Xc = pose.to_camera(corners)
+        if np.any(Xc[:, 2] <= self.near):
+            return (0, 0, cam.width, cam.height)
+        uv = (Xc @ cam.K.T)[:, :2] / Xc[:, 2:3]
+        pad = 3 if self._distort is None else 0.06 * max(cam.width, cam.height)
+        x0, y0 = np.floor(uv.min(0) - pad).astype(int)
+        x1, y1 = np.ceil(uv.max(0) + pad + 1).astype(int)
+        x0, y0 = max(x0, 0), max(y0, 0)
+        x1, y1 = min(x1, cam.width), min(y1, cam.height)
+        if x1 <= x0 or y1 <= y0:
+            return None
+        return (int(x0), int(y0), int(x1), int(y1))
+
+    def render(self, pose: Pose) -> ObjectLayer:
+        """Render the model seen from ``pose`` (marker -> camera) into an :class:`ObjectLayer`."""
+        if self.model is None:
+            raise ProbelitError("renderer: no model set (call set_model first)")
+        if not self._env_ready:
+            raise ProbelitError("renderer: no lighting set (call set_lighting first)")
+        ctx = self.ctx
+        rect = self.object_rect(pose)
+        fbo = self.ms_fbo
+        fbo.use()
+        fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        if rect is not None:
+            ctx.enable(moderngl.DEPTH_TEST)
+            ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
+            prog = self._program()
+            mvp = self._bind_frame(prog, pose)
+            if self.depth_prepass:
+                # Depth first with an empty fragment shader, so the costly shading runs once
+                # per visible pixel instead of once per overlapping fragment.
+                self._depth_prog["u_mvp"].write(gl_bytes(mvp))
+                for part in self._parts:
+                    part.vao(ctx, self._depth_prog, depth_only=True).render(moderngl.TRIANGLES)
+                ctx.depth_func = "<="
+            for part in self._parts:
+                self._bind_material(prog, part)
+                part.vao(ctx, prog).render(moderngl.TRIANGLES)
+            ctx.depth_func = "<"
+        if self.ms_fbo is not self.resolve_fbo:
+            ctx.copy_framebuffer(self.resolve_fbo, self.ms_fbo)
+        layer_tex, layer_fbo = self.color, self.resolve_fbo
+        if self._fxaa is not None:
+            layer_tex, layer_fbo = self._post(self._fxaa, layer_tex, rect)
+        if self._distort is not None:
+            layer_tex, layer_fbo = self._post(self._distort, layer_tex, None)
+        return ObjectLayer(layer_tex, self.depth, rect, layer_fbo)
+
+    def _post(self, stage: dict, source: moderngl.Texture, rect) -> tuple[moderngl.Texture, moderngl.Framebuffer]:
+        """Run a full-screen pass (fxaa or distortion) from ``source``, only inside ``rect``."""
+        ctx = self.ctx
+        fbo = stage["fbo"]
+        fbo.scissor = None
+        fbo.use()
+        ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND)
+        if rect is not None:  # clear all, then shade only the object's rectangle
+            fbo.clear(0.0, 0.0, 0.0, 0.0)
+            x0, y0, x1, y1 = rect
+            fbo.scissor = (x0, y0, x1 - x0, y1 - y0)
+            fbo.use()
+        source.use(0)
+        prog = stage["prog"]
+        _set(prog, "u_image", 0)
+        if "map" in stage:
+            stage["map"].use(1)
+            _set(prog, "u_map", 1)
+        stage["vao"].render(moderngl.TRIANGLES)
+        fbo.scissor = None
+        return stage["out"], fbo
+
+    def _program(self) -> moderngl.Program:
+        """The shading program for the current shading, light count and shadow setting."""
+        n = len(self._lights)
+        shadows = int(self.shadows is not None and n > 0)
+        key = (self.shading, n, shadows, self.pcf_taps)
+        if key not in self._progs:
+            self._progs[key] = program(self.ctx, "object.vert.glsl", f"shading_{self.shading}.frag.glsl",
+                                       N_LIGHTS=n, SHADOWS=shadows, PCF_TAPS=self.pcf_taps, BLOCKER_TAPS=4)
+        return self._progs[key]
+
+    def _bind_frame(self, prog: moderngl.Program, pose: Pose) -> None:
+        mvp = gl_projection(self.camera, self.near, self.far).astype(np.float64) @ gl_view(pose).astype(np.float64)
+        _write(prog, "u_mvp", gl_bytes(mvp))
+        self._mvp = mvp
+        _set(prog, "u_eye", tuple(float(x) for x in pose.camera_center_m))
+        _write(prog, "u_sh_irr", self._sh_irr.tobytes())
+        self.env.specular.use(_U_SPECULAR)
+        _set(prog, "u_specular", _U_SPECULAR)
+        _set(prog, "u_specular_max_lod", self.env.max_lod)
+        self.env.dfg.use(_U_DFG)
+        _set(prog, "u_dfg", _U_DFG)
+        n = len(self._lights)
+        dirs = np.zeros((MAX_LIGHTS, 3), np.float32)
+        cols = np.zeros((MAX_LIGHTS, 3), np.float32)
+        exts = np.zeros(MAX_LIGHTS, np.float32)
+        for i, light in enumerate(self._lights):
+            dirs[i] = light.direction / np.linalg.norm(light.direction)
+            cols[i] = light.color
+            exts[i] = light_extent_rad(light)
+        _write(prog, "u_light_dir", dirs.tobytes())
+        _write(prog, "u_light_color", cols.tobytes())
+        _write(prog, "u_light_ext", exts.tobytes())
+        _write(prog, "u_light_t2", (np.tan(exts / 2) ** 2).astype(np.float32).tobytes())
+        tan_ext = np.tan(np.maximum(exts, 0.002)).astype(np.float32)
+        _write(prog, "u_light_tan_ext", tan_ext.tobytes())
+        if self.shadows is not None and n > 0:
+            sm = self.shadows
+            # Blocker search: the penumbra of an occluder half the depth range away, in texels.
+            search = np.clip(0.5 * sm.depth_range * tan_ext / sm.texel_m, 1.0, 40.0).astype(np.float32)
+            _write(prog, "u_light_search", search.tobytes())
+            sm.bind(prog, _U_SHADOW, _U_SHADOW_RAW)
+        return mvp
+
+    def _bind_material(self, prog: moderngl.Program, part: _PartGPU) -> None:
+        m = part.material
+        _set(prog, "u_base_color", tuple(float(x) for x in np.asarray(m.base_color, np.float32)[:4]))
+        _set(prog, "u_metallic", float(m.metallic))
+        _set(prog, "u_roughness", float(m.roughness))
+        _set(prog, "u_specular_level", float(getattr(m, "specular", 1.0)))
+        _set(prog, "u_kd", tuple(float(x) for x in m.kd[:3]))
+        _set(prog, "u_ks", tuple(float(x) for x in m.ks[:3]))
+        _set(prog, "u_ns", float(m.ns))
+        _set(prog, "u_kr", float(m.kr))
+        _set(prog, "u_has_base_tex", 1 if part.base_tex is not None else 0)
+        _set(prog, "u_has_mr_tex", 1 if part.mr_tex is not None else 0)
+        if part.base_tex is not None:
+            part.base_tex.use(_U_BASE)
+        _set(prog, "u_base_tex", _U_BASE)
+        if part.mr_tex is not None:
+            part.mr_tex.use(_U_MR)
+        _set(prog, "u_mr_tex", _U_MR)
+
+    def release(self) -> None:
+        """Free the GL objects (the context stays)."""
+        for p in self._parts:
+            p.release()
+        self._parts = []
+        self.env.release()
+        if self.shadows is not None:
+            self.shadows.release()

@@ -1,0 +1,143 @@
+// Inputs and helpers shared by shading_pbr.frag.glsl and shading_seed.frag.glsl.
+#include "env_common.glsl"
+#define MAX_LIGHTS 4
+// Compile-time counts (the renderer compiles one program per combination): a fixed loop
+// bound keeps llvmpipe's SIMD lanes free of per-pixel loop control.
+#ifndef N_LIGHTS
+#define N_LIGHTS 0
+#endif
+#ifndef SHADOWS
+#define SHADOWS 0
+#endif
+#ifndef PCF_TAPS
+#define PCF_TAPS 8
+#endif
+#ifndef BLOCKER_TAPS
+#define BLOCKER_TAPS 4
+#endif
+in vec3 v_pos;
+in vec3 v_normal;
+in vec2 v_uv;
+in float v_ao;
+in vec4 v_color;
+out vec4 frag;
+
+uniform vec3 u_eye;                  // camera centre in M
+uniform vec3 u_sh_irr[9];            // irradiance SH of the ambient light (band factors applied)
+uniform samplerCube u_specular;      // prefiltered cube, sampled with directions in M
+uniform float u_specular_max_lod;
+uniform sampler2D u_dfg;
+
+uniform vec3 u_light_dir[MAX_LIGHTS];    // unit, in M, towards the light
+uniform vec3 u_light_color[MAX_LIGHTS];  // irradiance on a facing surface
+uniform float u_light_ext[MAX_LIGHTS];   // angular radius, radians
+uniform float u_light_t2[MAX_LIGHTS];    // tan^2(ext / 2): highlight widening
+uniform float u_light_tan_ext[MAX_LIGHTS];  // tan(ext): penumbra per metre of occluder distance
+uniform float u_light_search[MAX_LIGHTS];   // blocker-search radius, atlas texels
+uniform mat4 u_light_vp[MAX_LIGHTS];     // M -> the light's shadow-map clip space
+uniform vec4 u_light_tile[MAX_LIGHTS];   // atlas tile: xy offset, zw scale (uv)
+uniform float u_light_depth_range[MAX_LIGHTS];  // metres spanned by depth 0..1
+uniform float u_light_texel_m[MAX_LIGHTS];      // metres per shadow-map texel
+uniform sampler2DShadow u_shadow;    // atlas, hardware compare (bilinear PCF)
+uniform sampler2D u_shadow_depth;    // the same atlas, raw depth (blocker search)
+
+uniform vec4 u_base_color;
+uniform int u_has_base_tex;
+uniform sampler2D u_base_tex;
+uniform float u_metallic;
+uniform float u_roughness;
+uniform float u_specular_level;      // scales the dielectric F0 (0.04); 0 = purely diffuse
+uniform int u_has_mr_tex;
+uniform sampler2D u_mr_tex;
+uniform vec3 u_kd;
+uniform vec3 u_ks;
+uniform float u_ns;
+uniform float u_kr;
+
+vec3 srgb_decode(vec3 c) {
+    return mix(c / 12.92, pow((c + 0.055) / 1.055, vec3(2.4)), step(0.04045, c));
+}
+
+vec3 sh_irradiance(vec3 n) {
+    return u_sh_irr[0] * 0.282095
+         + u_sh_irr[1] * (0.488603 * n.y) + u_sh_irr[2] * (0.488603 * n.z) + u_sh_irr[3] * (0.488603 * n.x)
+         + u_sh_irr[4] * (1.092548 * n.x * n.y) + u_sh_irr[5] * (1.092548 * n.y * n.z)
+         + u_sh_irr[6] * (0.315392 * (3.0 * n.z * n.z - 1.0)) + u_sh_irr[7] * (1.092548 * n.x * n.z)
+         + u_sh_irr[8] * (0.546274 * (n.x * n.x - n.y * n.y));
+}
+
+// Golden-angle disc, rotated per pixel so that few taps blur instead of banding.
+vec2 disc_tap(int i, int n, float rot) {
+    float r = sqrt((float(i) + 0.5) / float(n));
+    float a = float(i) * 2.39996323 + rot;
+    return r * vec2(cos(a), sin(a));
+}
+
+// Soft shadow of light i at P (normal N): 1 = lit. PCSS: a blocker search, then a PCF kernel
+// (hardware-compared bilinear taps) as wide as the penumbra that a light of angular radius
+// ext casts from the blockers' mean distance.
+float shadow_factor(int i, vec3 P, vec3 N) {
+#if SHADOWS
+    vec3 L = u_light_dir[i];
+    float texel = u_light_texel_m[i];
+    // Normal offset: move the look-up point off the surface by ~1.5 texels.
+    vec3 Po = P + N * (1.5 * texel) + L * (0.5 * texel);
+    vec3 s = (u_light_vp[i] * vec4(Po, 1.0)).xyz * 0.5 + 0.5;  // orthographic: w = 1
+    vec4 tile = u_light_tile[i];
+    vec2 uv0 = tile.xy + clamp(s.xy, vec2(0.0), vec2(1.0)) * tile.zw;
+    vec2 texel_uv = 1.0 / vec2(textureSize(u_shadow_depth, 0));  // one atlas texel
+    // Interleaved gradient noise (Jimenez 2014): a per-pixel rotation whose residual noise is fine.
+    float rot = fract(52.9829189 * fract(dot(gl_FragCoord.xy, vec2(0.06711056, 0.00583715)))) * 6.2831853;
+    vec2 cs = vec2(cos(rot), sin(rot));
+    mat2 rm = mat2(cs.x, cs.y, -cs.y, cs.x);
+    float blocker = 0.0;
+    float nb = 0.0;
+    for (int k = 0; k < BLOCKER_TAPS; ++k) {
+        vec2 o = rm * disc_tap(k, BLOCKER_TAPS, 0.0) * (u_light_search[i] * texel_uv);
+        float d = texture(u_shadow_depth, uv0 + o).r;
+        float hit = step(d, s.z - 1e-4);
+        blocker += d * hit;
+        nb += hit;
+    }
+    if (nb == 0.0) return 1.0;
+    blocker /= nb;
+    float penumbra_texels = clamp((s.z - blocker) * u_light_depth_range[i] * u_light_tan_ext[i] / texel, 1.0, 40.0);
+    float lit = 0.0;
+    for (int k = 0; k < PCF_TAPS; ++k) {
+        vec2 o = rm * disc_tap(k, PCF_TAPS, 0.0) * (penumbra_texels * texel_uv);
+        lit += texture(u_shadow, vec3(uv0 + o, s.z));
+    }
+    return lit * (1.0 / float(PCF_TAPS));
+#else
+    return 1.0;
+#endif
+}
+
+struct Surface {
+    vec3 N;
+    vec3 V;
+    vec3 base;
+    float metallic;
+    float roughness;
+    float ao;
+};
+
+Surface surface() {
+    Surface sf;
+    sf.V = normalize(u_eye - v_pos);
+    vec3 N = normalize(v_normal);
+    sf.N = dot(N, sf.V) < 0.0 ? -N : N;  // two-sided, independent of the winding
+    vec3 base = u_base_color.rgb * v_color.rgb;
+    if (u_has_base_tex != 0) base *= srgb_decode(texture(u_base_tex, v_uv).rgb);
+    sf.base = base;
+    float m = u_metallic, r = u_roughness;
+    if (u_has_mr_tex != 0) {
+        vec3 mr = texture(u_mr_tex, v_uv).rgb;
+        r *= mr.g;
+        m *= mr.b;
+    }
+    sf.metallic = clamp(m, 0.0, 1.0);
+    sf.roughness = clamp(r, 0.02, 1.0);
+    sf.ao = v_ao;
+    return sf;
+}
