@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_lighting.py [--quick]
 
-Scenes: HDRIs of ../shared/data/hdri (512 x 256), each with one lamp added (synth.add_lamps,
+Scenes: HDRIs of ../shared/data/hdri (low-passed to 128 x 64, at 512 x 256), each with one lamp added (synth.add_lamps,
 3 degrees radius, irradiance 3 x the map's own floor irradiance, or more when the map's own
 sun is brighter, so that the lamp is the strongest light), seen by synth.default_camera at
 640 x 480 (ball radius about 29 px) and 1280 x 720 (about 55 px) from a random pose, with the
@@ -71,7 +71,10 @@ def sh_rmse(est_map: np.ndarray, true_map: np.ndarray) -> float:
 
 
 def make_scene(path: Path, rng: np.random.Generator):
-    env0 = resize_equirect(read_env(path), 512, 256)
+    # Low-pass the map to 128 x 64 (2.8 degree texels) and back to 512 x 256: the renderer
+    # point-samples the ball with 2 x 2 rays per pixel (one pixel sees about 6 degrees), so a
+    # 0.5 degree sun would be hit or missed at random, which no estimator can undo.
+    env0 = cv2.resize(resize_equirect(read_env(path), 128, 64), (512, 256), interpolation=cv2.INTER_LINEAR)
     el, az = np.radians(rng.uniform(25, 70)), rng.uniform(-np.pi, np.pi)
     d = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
     irr = 3.0 * floor_irradiance(env0)

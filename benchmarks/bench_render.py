@@ -63,19 +63,21 @@ def bench_lighting() -> Lighting:
     return Lighting(sh=sh, lights=lights, env=e)
 
 
-def run(width: int, height: int, shading: str, frames: int, model: Model, lighting: Lighting) -> dict:
+def run(width: int, height: int, shading: str, frames: int, model: Model, lighting: Lighting, aa: str = "auto") -> dict:
     cam = Camera.from_fov(width, height, 60.0)
-    r = Renderer(cam, shading=shading, msaa=4)
+    r = Renderer(cam, shading=shading, msaa=4, aa=aa)
     r.set_model(model)
     r.set_lighting(lighting)
     lo, hi = model.bounds_m
     c = (lo + hi) / 2
     size = float(np.linalg.norm(hi - lo))
-    parts = {k: [] for k in ("lighting (env+prefilter+shadow maps)", "render+resolve", "read rect", "read full", "frame")}
+    parts = {k: [] for k in ("lighting (env+prefilter+shadow maps)", "render+resolve", "read rect", "read full", "frame",
+                             "frame cpu")}
     ctx = r.ctx
     for i in range(frames + 5):
         a = 2 * np.pi * i / 120
         pose = Pose.look_at(c + size * np.array([1.6 * np.cos(a), 1.6 * np.sin(a), 0.9]), c)
+        c0 = time.process_time()
         t0 = time.perf_counter()
         r.set_lighting(lighting)
         ctx.finish()
@@ -85,6 +87,7 @@ def run(width: int, height: int, shading: str, frames: int, model: Model, lighti
         t2 = time.perf_counter()
         layer.read_rect()
         t3 = time.perf_counter()
+        c3 = time.process_time()
         layer.read()
         t4 = time.perf_counter()
         if i >= 5:  # warm-up
@@ -93,29 +96,35 @@ def run(width: int, height: int, shading: str, frames: int, model: Model, lighti
             parts["read rect"].append(t3 - t2)
             parts["read full"].append(t4 - t3)
             parts["frame"].append(t3 - t0)
+            parts["frame cpu"].append(c3 - c0)
     rect = layer.rect
     r.release()
     out = {k: 1000 * float(np.median(v)) for k, v in parts.items()}
     out["frame+full read"] = out["frame"] + out["read full"]
     out["rect"] = rect
+    out["aa"] = r.aa
     return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=200)
+    ap.add_argument("--aa", default="auto", choices=["auto", "msaa", "fxaa"],
+                    help="edge anti-aliasing for msaa=4 (auto: fxaa on llvmpipe, msaa on a GPU)")
     args = ap.parse_args()
     model, lighting = bench_model(), bench_lighting()
     print(f"model: {model.n_triangles} triangles; LP_NUM_THREADS={os.environ.get('LP_NUM_THREADS')}; "
           f"{args.frames} frames, medians")
     for shading in ("pbr", "seed"):
         for w, h, target in ((640, 480, 30), (1280, 720, 20)):
-            res = run(w, h, shading, args.frames, model, lighting)
+            res = run(w, h, shading, args.frames, model, lighting, args.aa)
             fps = 1000 / res["frame"]
-            print(f"{shading:4s} {w}x{h}: {fps:6.1f} FPS render stage (target {target}: "
+            print(f"{shading:4s} {w}x{h} (aa {res['aa']}): {fps:6.1f} FPS render stage (target {target}: "
                   f"{'met' if fps >= target else 'MISSED'}), {1000 / res['frame+full read']:6.1f} FPS with full read-back")
             for k in ("lighting (env+prefilter+shadow maps)", "render+resolve", "read rect", "read full"):
                 print(f"      {k:38s} {res[k]:7.2f} ms")
+            print(f"      {'CPU time of the frame (all threads)':38s} {res['frame cpu']:7.2f} ms  "
+                  f"(/ {os.cpu_count()} cores = {res['frame cpu'] / (os.cpu_count() or 1):.2f} ms: the wall time an idle machine would need at best)")
             print(f"      object rectangle {res['rect']}")
 
 

@@ -30,11 +30,6 @@ import numpy as np
 from probelit.core.color import decode_8bit
 from probelit.core.envmap import equirect_directions, resize_equirect
 from probelit.probe import capture as cap
-from probelit.probe.cube import equirect_to_cube
-from probelit.probe.extract import locate_probe
-from probelit.probe.fill import fill_holes
-from probelit.probe.paper import paper_irradiance, recover_clipped_energy
-from probelit.probe.unwrap import BallView, equirect_maps
 
 
 def clock() -> float:
@@ -65,38 +60,15 @@ def bench_per_frame(n_frames: int) -> None:
         frames.append((decode_8bit(fr.image_bgr), pose))
     for lin, pose in frames:  # warm caches (tables, grids)
         cap.capture_environment(lin, cam, rig, pose)
-    stages = {k: [] for k in ("extract", "maps", "remap", "fill", "recover", "cube", "total", "capture_environment")}
+    stages: dict[str, list] = {}
     for i in range(n_frames):
         lin, pose = frames[i % len(frames)]
+        t = {}
         t0 = clock()
-        obs = locate_probe(lin, cam, rig, pose)
-        t1 = clock()
-        view = BallView.from_pose(cam, rig, pose, center_c=obs.center_c)
-        blind = cap.blind_spot_deg(view, obs.radius_px)
-        maps = equirect_maps(view, 256, 128, 4, max_gamma_deg=180.0 - blind)
-        cg = maps.cos_gamma
-        seen = maps.valid & (cg > np.float32(np.cos(np.radians(180 - blind)))) & (cg < np.float32(np.cos(np.radians(8.0))))
-        t2 = clock()
-        sample = cap.sample_frame(lin, maps.map_x, maps.map_y)
-        clipped_rgb = (sample >= 0.999) & seen[..., None]
-        radiance = sample * (1.0 / view.reflectance).astype(np.float32)
-        t3 = clock()
-        envm = fill_holes(radiance, seen)
-        clipped = clipped_rgb.any(axis=-1)
-        t4 = clock()
-        lights = cap.light_directions(clipped)
-        E_obs, _ = paper_irradiance(lin, cam, rig, pose, ball_center_px=obs.center_px, ball_radius_px=obs.radius_px,
-                                    light_dirs_m=lights)
-        if E_obs is not None:
-            envm, _, _ = recover_clipped_energy(envm, clipped_rgb, E_obs)
-        t5 = clock()
-        equirect_to_cube(envm, 64)
-        np.where(seen, maps.confidence, np.float32(0))
-        t6 = clock()
-        cap.capture_environment(lin, cam, rig, pose)
-        t7 = clock()
-        for k, v in zip(stages, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5, t6 - t0, t7 - t6)):
-            stages[k].append(1e3 * v)
+        cap.capture_environment(lin, cam, rig, pose, timings=t)
+        t["capture_environment"] = clock() - t0
+        for k, v in t.items():
+            stages.setdefault(k, []).append(1e3 * v)
     print(f"per-frame probe update, 640x480 frame, 256x128 equirect + 6x64x64 cube, one core, median of {n_frames}:")
     for k, v in stages.items():
         print(f"  {k:20s} {np.median(v):7.3f} ms   (p10 {np.percentile(v, 10):.3f}, p90 {np.percentile(v, 90):.3f})")

@@ -159,3 +159,46 @@ def test_bad_input_exits_2_with_one_line(capture, capsys, tmp_path, case):
     assert main(args) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and expect in err and "error" in err
+
+
+def test_pipeline_passes_frames_through_when_the_marker_is_lost(capture):
+    from probelit.apps.pipeline import ARPipeline
+    from probelit.io.camera_file import load_camera
+    from probelit.io.rig_file import load_rig
+    from probelit.render.model import load_model
+
+    d, truths = capture
+    pipe = ARPipeline(load_camera(d / "camera.yml"), load_rig(d / "rig.yml"), load_model(d / "ball.obj", up="z"),
+                      hold_frames=0)
+    frame = cv2.imread(str(d / "frames" / "frame_000.png"))
+    out, info = pipe.process(frame)
+    assert info.found and info.composited and info.renderer_relit and info.shadow_rebuilt
+    assert set(info.timings_ms) == {"tracking", "lighting", "render", "floor_shadow", "composite"}
+    assert np.allclose(info.pose.t, truths[0].pose.t, atol=0.005)
+    # The marker covered: the frame passes through untouched.
+    covered = frame.copy()
+    covered[150:400, 150:500] = 128
+    out2, info2 = pipe.process(covered)
+    assert not info2.found and not info2.composited and np.array_equal(out2, covered)
+    # Seen again: the cached shadow is reused (same lighting), the object is back.
+    out3, info3 = pipe.process(frame)
+    assert info3.composited and not info3.shadow_rebuilt
+    assert np.abs(out3.astype(int) - out.astype(int)).max() <= 2
+    pipe.release()
+
+
+def test_composite_reads_the_probe_from_brackets(capture, capsys, tmp_path):
+    from probelit.synth import default_rig, render_frame
+
+    d, truths = capture
+    t = truths[0]
+    dark = render_frame(t.camera, default_rig(), t.pose, t.env, exposure=t.exposure / 4, supersample=1)
+    cv2.imwrite(str(tmp_path / "dark.png"), dark.image_bgr)
+    out = tmp_path / "hdr.png"
+    js = tmp_path / "hdr.json"
+    assert main(["composite", str(d / "frames" / "frame_000.png"), *common(d), "-o", str(out), "--json", str(js),
+                 "--brackets", str(tmp_path / "dark.png")]) == 0
+    res, src = cv2.imread(str(out)), cv2.imread(str(d / "frames" / "frame_000.png"))
+    for x, y in ball_pixels(t):
+        assert np.abs(res[y, x].astype(int) - src[y, x].astype(int)).max() > 20
+    assert js.is_file()

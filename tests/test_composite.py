@@ -200,3 +200,51 @@ def test_floor_square_partly_behind_the_camera(scene):
     untouched = np.all(ratio == 1.0, -1)
     assert np.array_equal(out[untouched], frame[untouched])
     assert np.any(out != frame)  # the shadow in front of the camera is drawn
+
+
+def test_real_photo_object_on_its_marker_with_a_contact_shadow():
+    """A real photo of ArUco markers: a cube on marker 62 under a fixed lighting. The cube
+    covers the marker, the paper beside it darkens keeping its colour, the rest is untouched."""
+    from pathlib import Path
+
+    from probelit.apps.pipeline import ARPipeline
+    from probelit.core.types import MarkerSpec, ProbeSpec, Rig
+    from probelit.render.model import Model
+    from probelit.tracking.aruco import detect_aruco_markers
+
+    path = (Path(__file__).resolve().parents[1].parent / "shared" / "data" / "markers" / "aruco_opencv"
+            / "tutorials" / "aruco_detection" / "images" / "singlemarkersoriginal.jpg")
+    if not path.is_file():
+        pytest.skip(f"shared test data not found: {path}")
+    frame = cv2.imread(str(path))
+    h, w = frame.shape[:2]
+    cam = Camera.from_fov(w, h, 60)
+    size = 0.05
+    rig = Rig(MarkerSpec("aruco", "DICT_6X6_250", 62, size), ProbeSpec([0, 0.1, 0.03], 0.02))
+    cube = trimesh.creation.box((0.6 * size, 0.6 * size, 0.6 * size))
+    cube.apply_translation((0, 0, 0.3 * size))
+    sh = np.zeros((9, 3))
+    sh[0] = 0.3 / np.pi / 0.282095
+    lighting = Lighting(sh=sh, lights=[Light([0, 0, 1], [0.9, 0.9, 0.9], 0.01, 0.05)], sh_ambient=sh)
+    pipe = ARPipeline(cam, rig, Model.from_trimesh(cube), lighting=lighting, hold_frames=0)
+    out, info = pipe.process(frame)
+    assert info.found and info.composited
+    corners = dict(detect_aruco_markers(cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY), "DICT_6X6_250"))[62]
+    cx, cy = np.round(corners.mean(0)).astype(int)
+    layer_alpha = pipe.renderer.render(info.pose).read()[..., 3]
+    assert layer_alpha[cy, cx] > 0.99  # the cube stands on the marker's centre
+    # The paper beside the cube, towards the camera, lies in its contact shadow.
+    eye = info.pose.camera_center_m
+    toward = np.r_[eye[:2], 0.0] / np.linalg.norm(eye[:2]) * (0.3 * size + 0.004)
+    (q,), _ = cv2.projectPoints(toward[None], info.pose.rvec, info.pose.t, cam.K, cam.dist)
+    x, y = np.round(q.ravel()).astype(int)
+    if layer_alpha[y, x] == 0:
+        before, after = decode_8bit(frame[y - 1:y + 2, x - 1:x + 2]), decode_8bit(out[y - 1:y + 2, x - 1:x + 2])
+        k = after.mean((0, 1)) / before.mean((0, 1))
+        expected = pipe.shadow_caster.shadow.sample(toward[None, :2])[0]
+        assert np.all(k < 0.95) and np.allclose(k, expected, atol=0.02)  # same factor in R, G, B
+    ratio = floor_ratio_per_pixel(cam, info.pose, pipe.shadow_caster.shadow)
+    untouched = np.all(ratio == 1.0, -1) & (layer_alpha == 0)
+    assert untouched.mean() > 0.6 and np.array_equal(out[untouched], frame[untouched])
+    cv2.imwrite("/tmp/probelit_test_real_composite.png", out)
+    pipe.release()

@@ -124,3 +124,10 @@ def test_gltf_y_up_enters_marker_frame_as_z_up():
     np.testing.assert_allclose(T[:3, :3] @ [1, 2, 3], [1, -3, 2])  # (x, y, z) -> (x, -z, y)
     T = model_to_marker("z", scale=2, yaw_deg=90, offset_m=(0.1, 0, 0))
     np.testing.assert_allclose(T @ [1, 0, 0, 1], [0.1, 2, 0, 1], atol=1e-12)
+
+
+def test_sample_equirect_takes_long_flat_direction_lists():
+    rng = np.random.default_rng(1)
+    env = rng.random((16, 32, 3)).astype(np.float32)
+    d = np.tile(equirect_directions(32, 16).reshape(-1, 3), (80, 1))  # 40960 directions, 1-D
+    np.testing.assert_allclose(sample_equirect(env, d), np.tile(env.reshape(-1, 3), (80, 1)), atol=1e-5)

@@ -241,4 +241,7 @@ def test_decimated_caster_casts_the_same_shadow():
     a, b = exact.build(L), small.build(L)
     assert np.allclose(a.rect_m, b.rect_m, atol=2 * a.texel_m)
     ra, rb = a.read(), b.read()
-    assert np.mean(np.abs(ra - rb)) < 0.005 and np.max(np.abs(ra - rb)) < 0.1
+    # The same shadow; its edges move by under a texel where the silhouette was simplified.
+    d = np.abs(ra - rb)
+    assert np.mean(d) < 0.002 and np.percentile(d, 99) < 0.03
+    assert abs((ra < 0.5).sum() - (rb < 0.5).sum()) < 0.02 * (ra < 0.5).sum()

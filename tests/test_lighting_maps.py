@@ -120,7 +120,7 @@ def test_median_cut_regions_have_equal_energy_and_tile_the_hemisphere():
     assert np.all((ratio > 0.6) & (ratio < 1.6))
 
 
-@pytest.mark.parametrize("el,az", [(55.0, 20.0), (25.0, -130.0), (75.0, 170.0)])
+@pytest.mark.parametrize("el,az", [(55.0, 20.0), (25.0, -130.0), (75.0, 170.0), (30.0, 179.5), (86.0, 40.0)])
 def test_median_cut_finds_a_lamp(el, az):
     truth = _dir(el, az)
     env = add_lamps(_sky(), [Lamp(truth, [6.0, 5.0, 4.0], 0.04)])

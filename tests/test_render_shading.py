@@ -69,7 +69,9 @@ def _synthetic_env(w=256, h=128) -> np.ndarray:
     return env.astype(np.float32)
 
 
-def test_diffuse_sphere_matches_sh_irradiance():
+@pytest.mark.parametrize("shading", ["pbr", "seed"])
+def test_diffuse_sphere_matches_sh_irradiance(shading):
+    """pbr: base colour, no specular; seed: Kd with no lights and Kr = 0."""
     albedo = np.array([0.7, 0.5, 0.3])
     mat = Material.metallic_roughness((*albedo, 1.0), 0.0, 1.0)
     mat.specular = 0.0  # purely Lambertian: the analytic reference has no specular term
@@ -79,7 +81,7 @@ def test_diffuse_sphere_matches_sh_irradiance():
         env = _synthetic_env()
     lighting = _env_lighting(env)
     cam, pose = _camera_pose()
-    r = Renderer(cam, ao=False, shadow_size=0, msaa=4)
+    r = Renderer(cam, ao=False, shadow_size=0, msaa=4, shading=shading)
     r.set_model(_sphere_model(mat))
     r.set_lighting(lighting)
     img = r.render(pose).read()
@@ -104,7 +106,9 @@ def _spot_env(spots, w=512, h=256, radius_deg=3.0) -> np.ndarray:
     return env
 
 
-def test_mirror_sphere_reflects_spots_within_one_degree():
+@pytest.mark.parametrize("shading", ["pbr", "seed"])
+def test_mirror_sphere_reflects_spots_within_one_degree(shading):
+    """pbr: metallic 1, roughness 0; seed: Kr = 1, Kd = Ks = 0."""
     cam, pose = _camera_pose()
     to_cam = pose.camera_center_m - CENTER
     to_cam /= np.linalg.norm(to_cam)
@@ -120,8 +124,11 @@ def test_mirror_sphere_reflects_spots_within_one_degree():
         color[k] = 5.0
         spots.append((d / np.linalg.norm(d), color))
     lighting = _env_lighting(_spot_env(spots))
-    mat = Material.metallic_roughness((1, 1, 1, 1), metallic=1.0, roughness=0.0)
-    r = Renderer(cam, ao=False, shadow_size=0, msaa=4, env_size=64)
+    if shading == "pbr":
+        mat = Material.metallic_roughness((1, 1, 1, 1), metallic=1.0, roughness=0.0)
+    else:
+        mat = Material.phong(kd=(0, 0, 0), ks=(0, 0, 0), ns=10, kr=1.0)
+    r = Renderer(cam, ao=False, shadow_size=0, msaa=4, env_size=64, shading=shading)
     r.set_model(_sphere_model(mat))
     r.set_lighting(lighting)
     img = r.render(pose).read()

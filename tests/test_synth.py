@@ -163,7 +163,7 @@ def test_distorted_camera_maps_rays_exactly():
     cam = Camera(cam0.K, np.array([-0.25, 0.08, 0.001, -0.0015, 0.0]), cam0.width, cam0.height)
     rig = default_rig()
     pose = orbit_pose(0.42, 55, -110, target_m=(0.04, 0.02, 0.0))
-    f = render_frame(cam, rig, pose, constant_env(0.8), supersample=3)
+    f = render_frame(cam, rig, pose, constant_env(0.8), supersample=2)
     proj, _ = cv2.projectPoints(np.array([[-0.05, 0.05, 0.0]]), pose.rvec, pose.t, cam.K, cam.dist)
     np.testing.assert_allclose(f.truth.corners_px[0], proj.ravel(), atol=1e-9)
     # Undistorting the frame must give the undistorted camera's view: refine corners there.
@@ -227,7 +227,7 @@ def test_ball_reflects_the_right_direction():
         d = equirect_directions(512, 256)
         patch = np.arccos(np.clip(d @ light, -1, 1)) < np.radians(6)
         env[patch] = [0.05, 2.0, 0.05]
-        f = render_frame(cam, rig, pose, env, supersample=3)
+        f = render_frame(cam, rig, pose, env, supersample=2)
         g = f.linear_rgb[..., 1] - f.linear_rgb[..., 0]
         g = np.where(f.truth.ball_mask, g, 0)
         ys, xs = np.mgrid[0:cam.height, 0:cam.width]
@@ -407,7 +407,8 @@ def test_real_hdri_frame():
     assert detect(f.image_bgr) is not None
     E = f.truth.irradiance_floor
     paper = cv2.erode((f.truth.surface == SURFACE_PAPER).astype(np.uint8), np.ones((5, 5))).astype(bool)
-    np.testing.assert_allclose(f.linear_rgb[paper].mean(axis=0, dtype=np.float64), f.truth.exposure * 0.85 * E / np.pi, rtol=1e-4)
+    np.testing.assert_allclose(f.linear_rgb[paper].mean(axis=0, dtype=np.float64),
+                               f.truth.exposure * 0.85 * E / np.pi, rtol=1e-4)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -469,3 +470,57 @@ def test_artoolkit_marker_is_found():
     quad, confidence = artoolkit.detect_artoolkit_marker(f.image_bgr, artoolkit.read_pattern(patt))
     assert confidence > 0.7
     assert np.abs(quad - f.truth.corners_px).max() < 0.5  # same corner order: the template's top-left first
+
+
+# ----------------------------------------------------------------------------------------------
+# Anti-aliasing and determinism
+
+
+def test_supersampling_gives_the_ball_its_exact_area():
+    """Over white paper, the pixel coverage of a dark ball sums to the area of its exact
+    perspective outline (to 0.5 %); without supersampling the rim is hard."""
+    from probelit.core.types import ProbeSpec, Rig
+
+    base = default_rig()
+    rig = Rig(base.marker, ProbeSpec(base.probe.center_m, base.probe.radius_m, reflectance=0.1))
+    cam = default_camera(320, 240)
+    pose = orbit_pose(0.30, 60, -90, target_m=(0.0, 0.08, 0.0))
+    f = render_frame(cam, rig, pose, constant_env(1.0), supersample=3)
+    ring = cv2.dilate(f.truth.ball_mask.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)
+    assert np.all(f.truth.surface[ring & ~f.truth.ball_mask] == SURFACE_PAPER)
+    coverage = (0.85 - f.linear_rgb[ring][:, 1]) / (0.85 - 0.1)
+    outline = f.truth.probe_outline_px
+    x, y = outline[:, 0], outline[:, 1]
+    area = 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+    assert abs(coverage.sum() / area - 1) < 0.005
+    partial = (coverage > 0.05) & (coverage < 0.95)
+    assert partial.sum() > 0.5 * 2 * np.pi * f.truth.probe_radius_px  # an anti-aliased rim
+    hard = render_frame(cam, rig, pose, constant_env(1.0), supersample=1)
+    hc = (0.85 - hard.linear_rgb[ring][:, 1]) / (0.85 - 0.1)
+    assert np.all((hc < 1e-4) | (hc > 1 - 1e-4))
+
+
+def test_same_seed_same_frame():
+    cam, rig = default_camera(160, 120), default_rig()
+    pose = orbit_pose(0.45, 55, -100)
+    env = procedural_room_env(128, 64, seed=1)
+    a = render_frame(cam, rig, pose, env, noise_std=0.01, seed=5)
+    b = render_frame(cam, rig, pose, env, noise_std=0.01, seed=5)
+    c = render_frame(cam, rig, pose, env, noise_std=0.01, seed=6, floor_seed=5)
+    np.testing.assert_array_equal(a.image_bgr, b.image_bgr)
+    np.testing.assert_array_equal(a.linear_rgb, b.linear_rgb)
+    assert not np.array_equal(a.image_bgr, c.image_bgr)
+    np.testing.assert_allclose(a.linear_rgb.mean(), c.linear_rgb.mean(), rtol=0.01)  # same scene, other jitter
+
+
+def test_paper_holds_the_marker_and_the_ball_footprint():
+    from probelit.synth.scene import paper_for_rig
+
+    rig = default_rig()
+    paper = paper_for_rig(rig)
+    np.testing.assert_allclose(sorted(2 * paper.half_size_m), [0.210, 0.297])
+    s = rig.marker.size_m / 2 + 0.01  # the marker with a white margin
+    a = np.linspace(0, 2 * np.pi, 64)
+    footprint = rig.probe.center_m[:2] + rig.probe.radius_m * np.stack([np.cos(a), np.sin(a)], -1)
+    pts = np.vstack([[[-s, -s], [s, -s], [s, s], [-s, s]], footprint])
+    assert np.all(paper.contains(pts))

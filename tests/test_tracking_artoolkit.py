@@ -10,7 +10,7 @@ from conftest import shared_path
 from probelit.core.color import linear_to_srgb, srgb_to_linear
 from probelit.core.errors import ProbelitError
 from probelit.core.types import MarkerSpec
-from probelit.io.camera_file import camera_for_frame, load_camera
+from probelit.io.camera_file import load_camera
 from probelit.tracking.artoolkit import detect_artoolkit_marker, read_pattern
 from probelit.tracking.detect import detect_marker
 

@@ -33,8 +33,6 @@ def load_scene(args: argparse.Namespace):
     from probelit.io.rig_file import load_rig
     from probelit.render.model import load_model
 
-    if getattr(args, "brackets", None):
-        raise ProbelitError("--brackets: merging bracketed exposures is not supported by this command yet")
     camera = load_camera(args.camera)
     rig = load_rig(args.rig)
     model = load_model(args.model, up=args.up, scale=args.scale, yaw_deg=args.yaw, offset_m=args.offset)
@@ -55,17 +53,26 @@ def marker_name(rig) -> str:
 def run(args: argparse.Namespace) -> int:
     from probelit.io.frames import read_image, write_image
 
+    out_dir = Path(args.output).resolve().parent
+    if not out_dir.is_dir():
+        raise ProbelitError(f"{args.output}: the folder {out_dir} does not exist")
     frame = read_image(args.frame)
     camera, rig, model = load_scene(args)
+    probe_linear = None
+    if args.brackets:  # the probe read from the HDR merge; the picture is FRAME's
+        from probelit.apps.cmd_lighting import merge_brackets
+
+        names = [args.frame, *args.brackets]
+        probe_linear = merge_brackets([frame, *[read_image(b) for b in args.brackets]], names)
     pipe = make_pipeline(args, camera, rig, model, hold_frames=0)
-    out, info = pipe.process(frame)
-    if not info.found:
-        raise ProbelitError(f"{args.frame}: no marker ({marker_name(rig)}) found")
-    if args.json:
+    out, info = pipe.process(frame, probe_linear=probe_linear)
+    if args.json:  # written in every case, as `probelit lighting` does
         from probelit.lighting.json_io import write_lighting_json
 
         env = pipe.lighting.env if pipe.lighting is not None else None
-        write_lighting_json(args.json, pipe.lighting, info.pose, getattr(env, "observation", None), True, None)
+        write_lighting_json(args.json, pipe.lighting, info.pose, getattr(env, "observation", None), info.found, None)
+    if not info.found:
+        raise ProbelitError(f"{args.frame}: no marker ({marker_name(rig)}) found")
     if not info.composited:
         raise ProbelitError(f"{args.frame}: the mirror ball gives no lighting ({info.lighting_error})")
     write_image(args.output, out)

@@ -32,36 +32,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def merge_brackets(frames_bgr: list[np.ndarray], names: list[str]) -> np.ndarray:
-    """Linear RGB (H, W, 3) of the first frame's exposure from several 8-bit exposures of one view.
+    """Linear RGB (H, W, 3) in the first frame's exposure from 8-bit brackets of one view.
 
-    Uses the probe stage's HDR merge when it has one; otherwise each bracket's exposure relative
-    to the first is the median ratio over pixels well exposed in both, and the frames are
-    averaged with hat weights (low at black and at the clip level) in the first frame's units.
+    The probe stage's merge (probelit.probe.hdr: exposures estimated from the frames, hat
+    weights); here the frames are checked first so that an error names the file.
     """
-    try:
-        from probelit.probe.hdr import merge_brackets as probe_merge  # the probe stage's, if built
-    except ImportError:
-        probe_merge = None
-    if probe_merge is not None:
-        return probe_merge(frames_bgr)
+    from probelit.probe.hdr import merge_brackets as hdr_merge
+
     base = frames_bgr[0]
     for f, n in zip(frames_bgr[1:], names[1:]):
         if f.shape != base.shape:
             raise ProbelitError(f"{n}: bracket of size {f.shape[1]}x{f.shape[0]}, the frame is "
                                 f"{base.shape[1]}x{base.shape[0]}")
-    lin = [decode_8bit(f) for f in frames_bgr]
-    num = np.zeros_like(lin[0])
-    den = np.zeros_like(lin[0])
-    for f, n in zip(lin, names):
-        ok = (lin[0] > 0.02) & (lin[0] < 0.9) & (f > 0.02) & (f < 0.9)
-        if ok.sum() < 100:
-            raise ProbelitError(f"{n}: too few pixels well exposed in both it and the frame to merge")
-        k = float(np.median(f[ok] / lin[0][ok]))  # this bracket's exposure / the frame's
-        w = np.clip(1.0 - np.abs(2.0 * f - 1.0), 0.02, None)  # hat weight on the linear value
-        w = np.where(f >= 0.999, 1e-6, w)  # clipped values say only "at least"
-        num += w * f / k
-        den += w
-    return num / den
+    try:
+        return hdr_merge(frames_bgr)
+    except ProbelitError as err:
+        raise ProbelitError(f"{', '.join(names)}: {err}") from None
 
 
 def run(args: argparse.Namespace) -> int:

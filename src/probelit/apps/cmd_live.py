@@ -42,6 +42,8 @@ def _hud(pygame, font, info, fps: float) -> "pygame.Surface":
 def run(args: argparse.Namespace) -> int:
     from probelit.io.frames import open_camera, open_frames, write_image
 
+    if args.brackets:
+        raise ProbelitError("--brackets: exposure brackets are for one frame (probelit composite), not video")
     camera, rig, model = load_scene(args)
     if args.source is not None:
         source = open_frames(args.source, max_frames=args.max_frames)
@@ -77,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
                 break
             out, info = pipe.process(frame)
             now = time.perf_counter()
-            fps = 0.9 * fps + 0.1 / max(now - t_last, 1e-6) if n else 0.0
+            rate = 1.0 / max(now - t_last, 1e-6)
+            fps = rate if fps == 0.0 else 0.9 * fps + 0.1 * rate
             t_last = now
             if screen.get_size() != (out.shape[1], out.shape[0]):
                 screen = pygame.display.set_mode((out.shape[1], out.shape[0]))
@@ -93,5 +96,6 @@ def run(args: argparse.Namespace) -> int:
             n += 1
         print(f"live: {n} frames")
     finally:
+        source.close()
         pygame.quit()
     return 0

@@ -37,6 +37,8 @@ def run(args: argparse.Namespace) -> int:
         raise ProbelitError(f"{out_path}: the output must be a video file ({', '.join(VIDEO_EXTENSIONS[:4])}, ...)")
     if args.max_frames is not None and args.max_frames < 1:
         raise ProbelitError(f"--max-frames {args.max_frames}: must be at least 1")
+    if args.brackets:
+        raise ProbelitError("--brackets: exposure brackets are for one frame (probelit composite), not video")
     camera, rig, model = load_scene(args)
     source = open_frames(args.input, fps=args.fps or 30.0, max_frames=args.max_frames)
     pipe = make_pipeline(args, camera, rig, model, fps=source.fps, lights_per_frame=args.progressive_shadow)

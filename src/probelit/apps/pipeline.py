@@ -135,7 +135,8 @@ class ARPipeline:
         return f
 
     def estimate(self, frame_bgr: np.ndarray, pose: Pose, stable: bool) -> tuple[Lighting | None, str | None]:
-        """This frame's raw lighting from the probe (None and the reason when unusable)."""
+        """This frame's raw lighting from the probe (None and the reason when unusable);
+        ``frame_bgr`` may also be linear RGB float32 (e.g. merged brackets)."""
         from probelit.lighting.estimate import estimate_lighting
 
         try:
@@ -144,8 +145,12 @@ class ARPipeline:
         except ProbelitError as err:  # the ball is cut, too small, blurred...: keep the last
             return None, str(err)
 
-    def process(self, frame_bgr: np.ndarray, timestamp_s: float | None = None) -> tuple[np.ndarray, FrameInfo]:
-        """Composite one BGR uint8 frame; returns (the frame out, its FrameInfo)."""
+    def process(self, frame_bgr: np.ndarray, timestamp_s: float | None = None, *,
+                probe_linear: np.ndarray | None = None) -> tuple[np.ndarray, FrameInfo]:
+        """Composite one BGR uint8 frame; returns (the frame out, its FrameInfo).
+
+        ``probe_linear``: linear RGB (H, W, 3) of the same view to read the probe from instead
+        of the frame (an HDR merge of exposure brackets)."""
         frame = self._check_frame(frame_bgr)
         info = FrameInfo(self.frames)
         self.frames += 1
@@ -163,7 +168,8 @@ class ARPipeline:
         if self.fixed_lighting is not None:
             self.lighting = self.fixed_lighting
         elif tracked.found:
-            raw, err = self.estimate(frame, tracked.raw_pose or pose, bool(tracked.stable))
+            src = frame if probe_linear is None else probe_linear
+            raw, err = self.estimate(src, tracked.raw_pose or pose, bool(tracked.stable))
             info.lighting_error = err
             if raw is not None:
                 self.lighting = self.lighting_filter.update(raw, pose_stable=bool(tracked.stable))

@@ -72,14 +72,13 @@ class Compositor:
         self._out = ctx.texture((W, H), 4, dtype="f1")
         self._fbo = ctx.framebuffer([self._out])
 
-    def _layer_texture(self, object_layer) -> tuple[moderngl.Texture | None, bool]:
-        """(texture, stored bottom-up) of an ObjectLayer, a moderngl texture or an array."""
+    def _layer_texture(self, object_layer) -> moderngl.Texture | None:
+        """The texture of an ObjectLayer, a moderngl texture or an (H, W, 4) array (row 0 = top)."""
         if object_layer is None:
-            return None, False
+            return None
         tex = getattr(object_layer, "texture", object_layer)
-        flip = bool(getattr(object_layer, "flipped_y", False))
         if isinstance(tex, moderngl.Texture):
-            return tex, flip
+            return tex
         a = np.ascontiguousarray(np.asarray(tex, np.float32))
         H, W = self.camera.height, self.camera.width
         if a.shape != (H, W, 4):
@@ -88,7 +87,7 @@ class Compositor:
             self._layer_np = self.ctx.texture((W, H), 4, dtype="f4")
             self._layer_np.filter = (moderngl.NEAREST, moderngl.NEAREST)
         self._layer_np.write(a.tobytes())
-        return self._layer_np, False
+        return self._layer_np
 
     def composite(self, frame_bgr: np.ndarray, pose: Pose | None, object_layer=None,
                   floor_shadow=None) -> np.ndarray:
@@ -104,8 +103,12 @@ class Compositor:
             raise ValueError(f"frame must be ({H}, {W}, 3) BGR uint8 like the camera, not {frame.shape}")
         if pose is None:
             return frame.copy()
+        region = self.region(pose, object_layer, floor_shadow)
+        out = frame.copy()
+        if region is None:
+            return out
         self._frame.write(frame.tobytes())
-        layer, flip = self._layer_texture(object_layer)
+        layer = self._layer_texture(object_layer)
         p = self._prog
         self._frame.use(0)
         self._rays.use(1)
@@ -115,17 +118,12 @@ class Compositor:
         for name, unit in (("u_frame", 0), ("u_rays", 1), ("u_layer", 2), ("u_ratio", 3), ("u_lut", 4)):
             p[name].value = unit
         p["u_has_layer"].value = layer is not None
-        p["u_layer_flip"].value = flip
         p["u_has_shadow"].value = floor_shadow is not None
         Rcm = pose.R.T
         p["u_cam_to_m"].write(np.ascontiguousarray(Rcm.T, np.float32).tobytes())  # column-major
         p["u_eye"].value = tuple(float(v) for v in pose.camera_center_m)
         rect = floor_shadow.rect_m if floor_shadow is not None else (0.0, 0.0, 1.0, 1.0)
         p["u_rect"].value = tuple(float(v) for v in rect)
-        region = self.region(pose, object_layer, floor_shadow)
-        out = frame.copy()
-        if region is None:
-            return out
         x0, y0, x1, y1 = region
         self.ctx.enable_only(moderngl.NOTHING)
         self._fbo.use()

@@ -10,11 +10,10 @@
 
 uniform sampler2D u_frame;   // RGB8 holding the frame's B, G, R bytes
 uniform sampler2D u_rays;    // RG32F undistorted normalised camera coordinates per pixel
-uniform sampler2D u_layer;   // RGBA32F premultiplied linear object layer at frame size
+uniform sampler2D u_layer;   // RGBA float premultiplied linear object layer at frame size
 uniform sampler2D u_ratio;   // RGBA32F floor shadow ratio (RGB), rows along +Y of M
 uniform sampler2D u_lut;     // 256 x 1 RGB32F: linear value of each 8-bit code
 uniform bool u_has_layer;
-uniform bool u_layer_flip;   // layer stored bottom row first
 uniform bool u_has_shadow;
 uniform mat3 u_cam_to_m;     // rotation C -> M (R^T)
 uniform vec3 u_eye;          // camera centre in M, metres
@@ -58,7 +57,6 @@ vec3 encode(vec3 lin) {
 
 void main() {
     ivec2 px = ivec2(gl_FragCoord.xy);
-    ivec2 size = textureSize(u_frame, 0);
     vec3 bgr = texelFetch(u_frame, px, 0).rgb;
 
     vec3 ratio = vec3(1.0);
@@ -75,7 +73,7 @@ void main() {
     }
     vec4 obj = vec4(0.0);
     if (u_has_layer)
-        obj = texelFetch(u_layer, u_layer_flip ? ivec2(px.x, size.y - 1 - px.y) : px, 0);
+        obj = texelFetch(u_layer, px, 0);
 
     if (all(equal(ratio, vec3(1.0))) && all(equal(obj, vec4(0.0)))) {
         f_color = vec4(bgr, 1.0);

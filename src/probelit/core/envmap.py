@@ -48,11 +48,18 @@ def sample_equirect(env: np.ndarray, d: np.ndarray, interpolation: int = cv2.INT
     h, w = env.shape[:2]
     col, row = direction_to_equirect_px(d, w, h)
     shape = col.shape
-    col2 = np.ascontiguousarray(col.reshape(-1, 1) if col.ndim != 2 else col)
-    row2 = np.ascontiguousarray(row.reshape(-1, 1) if row.ndim != 2 else row)
+    if col.ndim == 2 and max(shape) < 32767:
+        col2, row2 = col, row
+    else:  # cv2.remap takes maps of at most 32767 per side: fold into rows of 1024
+        n = col.size
+        pad = (-n) % 1024
+        col2 = np.pad(col.ravel(), (0, pad)).reshape(-1, 1024)
+        row2 = np.pad(row.ravel(), (0, pad)).reshape(-1, 1024)
     # Pad one column each side so the seam interpolates across; rows clamp at the poles.
     padded = np.concatenate([env[:, -1:], env, env[:, :1]], axis=1).astype(np.float32)
-    out = cv2.remap(padded, col2 + 1.0, row2, interpolation, borderMode=cv2.BORDER_REPLICATE)
+    out = cv2.remap(padded, np.ascontiguousarray(col2 + 1.0), np.ascontiguousarray(row2), interpolation,
+                    borderMode=cv2.BORDER_REPLICATE)
+    out = out.reshape(-1, *env.shape[2:])[: col.size]
     return out.reshape(*shape, *env.shape[2:])
 
 

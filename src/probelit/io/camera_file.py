@@ -40,7 +40,7 @@ def load_camera(path: str | Path) -> Camera:
     if not path.is_file():
         raise ProbelitError(f"camera file {path}: not found")
     raw = path.read_bytes()
-    if path.suffix.lower() == ".dat" or (len(raw) == ARTOOLKIT_V1_BYTES and not _looks_textual(raw)):
+    if not _looks_textual(raw) and (path.suffix.lower() == ".dat" or len(raw) == ARTOOLKIT_V1_BYTES):
         return _load_artoolkit(path, raw)
     return _load_opencv(path, raw)
 

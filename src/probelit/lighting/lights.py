@@ -59,7 +59,8 @@ def _moment_planes(width: int, height: int) -> tuple[np.ndarray, ...]:
 
 
 def _upper_moments(env: np.ndarray, block: int) -> np.ndarray:
-    """(h, w, 7) per coarse cell sums over the upper-hemisphere pixels it covers.
+    """(h, w, 7) float32 per coarse cell means over the upper-hemisphere pixels it covers
+    (times block^2 for the sums).
 
     Channels: RGB radiance x dω (3), luminance x dω x direction (3), luminance x dω (1).
     ``block`` full-resolution pixels per coarse cell along each axis. The direction moment is
@@ -75,8 +76,15 @@ def _upper_moments(env: np.ndarray, block: int) -> np.ndarray:
         size = (W // block, (H // 2) // block)
         Ldw = cv2.resize(Ldw, size, interpolation=cv2.INTER_AREA)
         mom = cv2.resize(mom, size, interpolation=cv2.INTER_AREA)
-    out = np.concatenate([Ldw, mom], axis=2).astype(np.float64)
-    return out * (block * block) if block > 1 else out
+    return np.concatenate([Ldw, mom], axis=2)
+
+
+@lru_cache(maxsize=8)
+def _cell_rows_solid_angle(width: int, height: int, block: int) -> np.ndarray:
+    """(h+1,) cumulative solid angle of one coarse cell column over the cell rows (0 first)."""
+    _, sa = _pixel_geometry(width, height)
+    rows = sa[:, 0].reshape(-1, block).sum(1) * block
+    return np.concatenate([[0.0], np.cumsum(rows, dtype=np.float64)])
 
 
 def _box_sums(sat: np.ndarray, r0, r1, c0, c1) -> np.ndarray:
@@ -119,9 +127,9 @@ def median_cut(env_equirect: np.ndarray, levels: int = 6, *, coarse_width: int =
         block = 1
     cells = _upper_moments(env, block)
     h, w = cells.shape[:2]
-    sat = np.zeros((h + 1, w + 1, 7), np.float64)
-    sat[1:, 1:] = cells.cumsum(0).cumsum(1)
-    e_sat = sat[..., 6]
+    # Summed-area table of the cell sums (cv2.integral: ten times numpy's two cumsums here).
+    sat = cv2.integral(cells, sdepth=cv2.CV_64F).reshape(h + 1, w + 1, 7) * float(block * block)
+    e_sat = np.ascontiguousarray(sat[..., 6])
     sin_c = np.sin(np.pi / 2 * (np.arange(h + 1) + 0.5) / h)  # cell-row sin(polar angle)
     dth, dph = (np.pi / 2) / h, 2 * np.pi / w
 
@@ -155,10 +163,8 @@ def median_cut(env_equirect: np.ndarray, levels: int = 6, *, coarse_width: int =
         c1 = np.concatenate([np.where(split_c, cut_c, c1), c1[s]])
         k = np.arange(len(r0))
     sums = _box_sums(sat, r0, r1, c0, c1)
-    _, sa = _pixel_geometry(W, H)
-    sa_rows = sa[:, 0].reshape(h, block).sum(1) * block  # solid angle of one coarse cell per row
-    sa_cum = np.concatenate([[0.0], np.cumsum(sa_rows)])
-    solid = (sa_cum[r1] - sa_cum[r0]) * (c1 - c0)
+    rows_sa = _cell_rows_solid_angle(W, H, block)
+    solid = (rows_sa[r1] - rows_sa[r0]) * (c1 - c0)
     return MedianCutRegions(np.stack([r0, r1, c0, c1], 1), sums[:, :3], sums[:, 6], sums[:, 3:6],
                             solid, block)
 
@@ -205,7 +211,7 @@ def _light_from_sums(env: np.ndarray, energy_rgb: np.ndarray, moment: np.ndarray
 
 
 def median_cut_lights(env_equirect: np.ndarray, *, levels: int = 6, coarse_width: int = 64,
-                      max_lights: int = 4, merge_deg: float = 20.0, min_share: float = 0.04,
+                      max_lights: int = 4, merge_deg: float = 12.0, min_share: float = 0.04,
                       min_contrast: float = 4.0,
                       regions: MedianCutRegions | None = None) -> list[Light]:
     """Main lights of the upper hemisphere by median cut and merging (strongest first).
@@ -214,8 +220,8 @@ def median_cut_lights(env_equirect: np.ndarray, *, levels: int = 6, coarse_width
     and takes every unassigned box whose centroid is within ``merge_deg`` of it. A merged light
     is kept when it carries at least ``min_share`` of the upper hemisphere's energy and its core
     (the seed box) has a mean radiance at least ``min_contrast`` times the hemisphere's mean (a
-    lamp, not sky); the
-    strongest light is kept in any case so that there is always a shadow, soft if it is wide.
+    lamp, not sky); the strongest light is kept in any case so that there is always a shadow,
+    soft if it is wide.
     """
     env = np.asarray(env_equirect, np.float32)
     H, W = env.shape[:2]
@@ -223,29 +229,36 @@ def median_cut_lights(env_equirect: np.ndarray, *, levels: int = 6, coarse_width
     total = float(reg.energy.sum())
     if total <= 0:
         return []
-    cen = reg.centroids
     density = reg.energy / np.maximum(reg.solid_angle, 1e-12)
     mean_radiance = total / (2 * np.pi)
-    cos_merge = np.cos(np.radians(merge_deg))
-    free = reg.energy > 0
+    cen = reg.centroids
+    close = cen @ cen.T >= np.cos(np.radians(merge_deg))  # (K, K) boxes within merge_deg
+    sums = np.concatenate([reg.energy_rgb, reg.moment], axis=1)  # (K, 6) to sum per light
+    assigned = reg.energy <= 0
+    free_energy = total
     clusters = []
-    # Clusters come out densest first; stop once what is left could not make a light.
-    while free.any() and len(clusters) < 3 * max_lights and reg.energy[free].sum() >= min_share * total:
-        seed = int(np.argmax(np.where(free, density, -1.0)))
-        members = free & (cen @ cen[seed] >= cos_merge)
+    # Seeds in order of density; stop once what is left could not make a light.
+    for seed in np.argsort(-density).tolist():
+        if free_energy < min_share * total or len(clusters) >= 3 * max_lights:
+            break
+        if assigned[seed]:
+            continue
+        members = close[seed] & ~assigned
         members[seed] = True
-        free &= ~members
-        e = float(reg.energy[members].sum())
+        assigned |= members
+        e = float(reg.energy @ members)
+        free_energy -= e
         # Contrast is judged on the seed (the light's core): merged neighbours dilute it.
         clusters.append((e, float(density[seed]), members))
     clusters.sort(key=lambda c: -c[0])
     min_extent = 0.5 * np.pi / H  # half a pixel of the map
+    window = np.radians(min(2 * merge_deg, 30.0))  # an area light may be wider than the merge
     lights = []
     for e, dens, members in clusters:
         if lights and (e < min_share * total or dens < min_contrast * mean_radiance):
             continue
-        lights.append(_light_from_sums(env, reg.energy_rgb[members].sum(0),
-                                       reg.moment[members].sum(0), np.radians(merge_deg), min_extent))
+        rgb_mom = members.astype(np.float64) @ sums
+        lights.append(_light_from_sums(env, rgb_mom[:3], rgb_mom[3:], window, min_extent))
         if len(lights) >= max_lights:
             break
     if len(lights) > 1 and (clusters[0][1] < min_contrast * mean_radiance):

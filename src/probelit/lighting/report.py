@@ -155,12 +155,18 @@ def _map_panel(lighting: Lighting, key: float) -> np.ndarray:
         p = (int(round(float(col))), int(round(float(row))))
         cv2.circle(img, p, rad, color, 2, cv2.LINE_AA)
         _text(img, str(i + 1), (p[0] + rad + 2, p[1] - rad), 0.5, color)
-    _text(img, "unwrapped map (zenith at top, azimuth -180..180)", (6, 16))
+    # Label at the bottom: lights are all in the upper half.
+    _text(img, "unwrapped map (zenith at top, azimuth -180..180)", (6, h - 8))
     return img
 
 
 def _sphere_panels(lighting: Lighting, key: float, pose: Pose | None) -> list[np.ndarray]:
+    # Without a camera, look from the side of the strongest light so its terminator shows.
     view = (0.0, -1.0, 0.5)
+    if lighting.lights:
+        d = lighting.lights[0].direction
+        az = np.arctan2(d[1], d[0]) + np.pi / 2
+        view = (np.cos(az), np.sin(az), 0.35)
     if pose is not None:
         cam = pose.camera_center_m - np.asarray([0.0, 0.0, 0.0])
         if np.linalg.norm(cam) > 1e-6:

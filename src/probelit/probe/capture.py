@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from functools import lru_cache
 
 import cv2
@@ -31,7 +32,7 @@ def blind_spot_deg(view: BallView, radius_px: float, *, blind_deg: float = 10.0,
 
 def sample_frame(frame: np.ndarray, map_x: np.ndarray, map_y: np.ndarray) -> np.ndarray:
     """cv2.remap (bilinear) of the frame region the maps reach (less memory to touch);
-    coordinates below zero (invalid texels) read the region's corner."""
+    texels with negative coordinates (invalid) read 0."""
     sel = map_x >= 0
     if not sel.any():
         return np.zeros((*map_x.shape, frame.shape[2]), np.float32)
@@ -41,7 +42,21 @@ def sample_frame(frame: np.ndarray, map_x: np.ndarray, map_y: np.ndarray) -> np.
     if roi.dtype != np.float32:
         roi = roi.astype(np.float32)
     return cv2.remap(roi, map_x - np.float32(x0), map_y - np.float32(y0), cv2.INTER_LINEAR,
-                     borderMode=cv2.BORDER_REPLICATE)
+                     borderMode=cv2.BORDER_CONSTANT)
+
+
+class _Stages:
+    """Records CPU seconds between calls into a dict (no-op without one)."""
+
+    def __init__(self, out: dict | None):
+        self.out = out
+        self.t = time.thread_time() if out is not None else 0.0
+
+    def __call__(self, name: str) -> None:
+        if self.out is not None:
+            t = time.thread_time()
+            self.out[name] = self.out.get(name, 0.0) + t - self.t
+            self.t = t
 
 
 @lru_cache(maxsize=4)
@@ -54,12 +69,12 @@ def light_directions(clipped: np.ndarray, max_lights: int = 8, lowres: int = 4) 
     of an equirect mask (H, W), found on a grid ``lowres`` times coarser."""
     h, w = clipped.shape
     k = lowres if (h % lowres == 0 and w % lowres == 0) else 1
-    low = clipped.reshape(h // k, k, w // k, k).any(axis=(1, 3)) if k > 1 else clipped
+    low = cv2.resize(np.ascontiguousarray(clipped).view(np.uint8), (w // k, h // k), interpolation=cv2.INTER_AREA) > 0
     dirs = _low_dirs(w, h, k)
     low &= dirs[..., 2] > 0
     if not low.any():
         return np.zeros((0, 3))
-    n, lab = cv2.connectedComponents(low.astype(np.uint8), connectivity=8)
+    n, lab = cv2.connectedComponents(low.view(np.uint8), connectivity=8)
     flat = lab.ravel()
     area = np.bincount(flat, minlength=n)[1:]
     sums = np.stack([np.bincount(flat, weights=dirs[..., i].ravel(), minlength=n)[1:] for i in range(3)], -1)
@@ -72,7 +87,7 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
                         recover_clipped: bool = True, clip_level: float = 0.999,
                         refine: bool = True, blind_deg: float = 10.0, camera_deg: float = 8.0,
                         rim_px: float = 1.5, lowres: int = 4, observation: ProbeObservation | None = None,
-                        **locate_kwargs) -> Environment:
+                        timings: dict | None = None, **locate_kwargs) -> Environment:
     """The environment around the ball in one frame.
 
     ``frame_linear_rgb`` (H, W, 3) float32 linear camera units (core.color.decode_8bit or the
@@ -89,19 +104,26 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     map before recovery), "paper_samples".
 
     Raises :class:`~probelit.probe.extract.ProbeRejected` when the ball is not usable
-    (``locate_kwargs`` go to :func:`~probelit.probe.extract.locate_probe`).
+    (``locate_kwargs`` go to :func:`~probelit.probe.extract.locate_probe`). A ``timings`` dict
+    receives the CPU seconds of each stage (for benchmarks).
     """
+    clock = _Stages(timings)
     obs = observation or locate_probe(frame_linear_rgb, camera, rig, pose, refine=refine, **locate_kwargs)
+    clock("extract")
     view = BallView.from_pose(camera, rig, pose, center_c=obs.center_c)
     blind = blind_spot_deg(view, obs.radius_px, blind_deg=blind_deg, rim_px=rim_px, height=height, lowres=lowres)
     maps = equirect_maps(view, width, height, lowres, max_gamma_deg=180.0 - blind)
     cg = maps.cos_gamma
     seen = maps.valid & (cg > np.float32(np.cos(np.radians(180.0 - blind)))) & (cg < np.float32(np.cos(np.radians(camera_deg))))
-    sample = sample_frame(frame_linear_rgb, maps.map_x, maps.map_y)
-    clipped_rgb = (sample >= clip_level) & seen[..., None]
-    radiance = sample * (1.0 / view.reflectance).astype(np.float32)
-    env = fill_holes(radiance, seen, lowres=lowres)
-    clipped = clipped_rgb.any(axis=-1)
+    clock("maps")
+    off = np.float32(-10.0)
+    sample = sample_frame(frame_linear_rgb, np.where(seen, maps.map_x, off), np.where(seen, maps.map_y, off))
+    clipped_rgb = sample >= clip_level  # unseen texels read 0
+    clipped = cv2.inRange(sample, (-np.inf,) * 3, (float(np.nextafter(np.float32(clip_level), np.float32(0))),) * 3) == 0
+    radiance = cv2.transform(sample, np.diag(1.0 / view.reflectance).astype(np.float32))
+    clock("remap")
+    env = fill_holes(radiance, seen, lowres=lowres, invalid_is_zero=True)
+    clock("fill")
     meta: dict = {"view_dir_m": view.view_dir_m, "blind_spot_deg": blind, "camera_mask_deg": camera_deg,
                   "density_px_per_sr": maps.density_ref, "energy_scale": np.ones(3), "paper_irradiance": None,
                   "predicted_irradiance": None, "paper_samples": 0}
@@ -113,6 +135,8 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
         if E_obs is not None:
             env, scale, E_pred = recover_clipped_energy(env, clipped_rgb, E_obs)
             meta.update(energy_scale=scale, paper_irradiance=E_obs, predicted_irradiance=E_pred)
+    clock("recover")
     meta["cube_faces"] = equirect_to_cube(env, cube_size)
     confidence = np.where(seen, maps.confidence, np.float32(0.0))
+    clock("cube")
     return Environment(equirect=env, confidence=confidence, clipped=clipped, observation=obs, meta=meta)

@@ -103,7 +103,7 @@ def edge_sharpness(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, r
     along the outline normal (per pixel) over the step's contrast, median over the half of the
     outline with the most contrast. A step spread by a Gaussian of sigma px gives about
     1 / (2.5 sigma); a crisp edge about 1. 1.0 where no part of the outline has contrast."""
-    w = float(np.clip(0.4 * radius_px, 3.0, 6.0))
+    w = float(np.clip(0.5 * radius_px, 3.0, 12.0))
     t = np.arange(-w, w + 1e-9, 0.5)
     prof = _sample(gray, outline[:, None, :] + t[None, :, None] * normals[:, None, :])  # (n, m)
     band = max(2, len(t) // 4)

@@ -172,11 +172,21 @@ def format_shape(fmt: str, size: int) -> tuple[int, int]:
 
 
 def _sample(img: np.ndarray, fmt: str, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Bilinear samples (x.shape..., C) of ``img`` at pixel coordinates x, y (any shape)."""
     if fmt == "equirect":  # pad one column each side so the seam interpolates across
         img = np.concatenate([img[:, -1:], img, img[:, :1]], axis=1)
         x = x + 1.0
-    return cv2.remap(np.ascontiguousarray(img, np.float32), x.astype(np.float32), y.astype(np.float32),
-                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    shape = x.shape
+    xf, yf = x.reshape(-1).astype(np.float32), y.reshape(-1).astype(np.float32)
+    if xf.size and (x.ndim != 2 or max(shape) >= 32767):  # cv2.remap wants 2-D maps < 32767
+        cols = 4096
+        pad = (-xf.size) % cols
+        xf, yf = np.pad(xf, (0, pad)).reshape(-1, cols), np.pad(yf, (0, pad)).reshape(-1, cols)
+    else:
+        xf, yf = xf.reshape(shape), yf.reshape(shape)
+    out = cv2.remap(np.ascontiguousarray(img, np.float32), xf, yf, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    out = out.reshape(-1, img.shape[2] if img.ndim == 3 else 1)[: int(np.prod(shape))]
+    return out.reshape(*shape, -1)
 
 
 def _prefilter(img: np.ndarray, fmt: str, dst_width: int) -> np.ndarray:
@@ -264,7 +274,7 @@ def convert(img: np.ndarray, src: str, dst: str, size: int, *, src_fov_deg: floa
                 eok &= ed @ back < np.cos(np.radians(blind))
             env = fill_holes(env, eok)
             hx, hy, _ = format_pixels("equirect", d[hole], ew, ew // 2)
-            out[hole] = _sample(env, "equirect", hx[:, None], hy[:, None]).reshape(np.count_nonzero(hole), -1)
+            out[hole] = _sample(env, "equirect", hx, hy)
     out[~inside] = 0.0
     if dst == "ball":
         out = out * refl

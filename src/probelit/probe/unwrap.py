@@ -111,19 +111,26 @@ def direction_to_pixel_exact(view: BallView, d_m: np.ndarray, max_iter: int = 30
     degrees of the hidden cone it may stall and report False (always inside the blind spot).
     """
     d_c = np.asarray(d_m, np.float64) @ view.R.T
+    shape = d_c.shape
+    d_c = d_c.reshape(-1, 3)
     c, r = view.center_c, view.radius_m
-    v = np.broadcast_to(-c / np.linalg.norm(c), d_c.shape)
-    n = d_c + v
-    n = n / np.linalg.norm(n, axis=-1, keepdims=True)
+    v0 = -c / np.linalg.norm(c)
+    n = d_c + v0
+    n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-300)
+    # Directions beyond pi - asin(r/|c|) from v0 have no reflection point: do not iterate them.
+    active = np.flatnonzero(d_c @ v0 > np.cos(max_gamma(view.distance_ratio)))
     for _ in range(max_iter):
-        p = c + r * n
-        v = -p / np.linalg.norm(p, axis=-1, keepdims=True)
-        n_new = d_c + v
-        n_new /= np.linalg.norm(n_new, axis=-1, keepdims=True)
-        step = np.nanmax(np.abs(n_new - n)) if n.size else 0.0
-        n = n_new
-        if step < tol:
+        if not len(active):
             break
+        p = c + r * n[active]
+        v = -p / np.linalg.norm(p, axis=-1, keepdims=True)
+        n_new = d_c[active] + v
+        n_new /= np.linalg.norm(n_new, axis=-1, keepdims=True)
+        step = np.max(np.abs(n_new - n[active]), axis=-1)
+        n[active] = n_new
+        active = active[step >= tol]
+    n = n.reshape(shape)
+    d_c = d_c.reshape(shape)
     p = c + r * n
     v = -p / np.linalg.norm(p, axis=-1, keepdims=True)
     # Valid: the point faces the camera and its mirror reflection really sends the ray along d.
@@ -221,14 +228,37 @@ def rim_gamma(view: BallView, radius_px: float, rim_px: float) -> float:
 def direction_to_pixel(view: BallView, d_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Fast inverse unwrap through the table: pixels (..., 2) and a (...) bool of directions
     the ball shows. Agrees with :func:`direction_to_pixel_exact` to well under 0.01 px."""
-    d_c = np.asarray(d_m, np.float64) @ view.R.T
+    d_m = np.asarray(d_m, np.float64)
+    shape = d_m.shape[:-1]
+    x, y, ok = direction_to_pixel_rows(view, d_m.reshape(-1, 3).T)
+    return np.stack([x, y], -1).reshape(*shape, 2), ok.reshape(shape)
+
+
+def direction_to_pixel_rows(view: BallView, d_m_rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`direction_to_pixel` on directions given as rows (3, N) (x, y and z rows): pixel
+    x (N,), y (N,) and a (N,) bool. Works on contiguous 1-D rows (cheap NumPy)."""
+    D = view.R @ np.asarray(d_m_rows, np.float64)  # (3, N) in C
     v0 = view.view_dir_c
-    gamma = np.arccos(np.clip(d_c @ v0, -1.0, 1.0))
-    ab = _lerp_row(table_row(view.distance_ratio)[:, :2], gamma)
-    valid = np.isfinite(ab[..., 0])
-    n = ab[..., :1] * d_c + ab[..., 1:2] * v0
-    p = view.center_c + view.radius_m * n
-    return project_c(view.camera, p), valid
+    cg = np.clip(v0 @ D, -1.0, 1.0)
+    ab = table_row(view.distance_ratio)
+    x = np.arccos(cg) * ((_N_GAMMA - 1) / np.pi)
+    i0 = np.minimum(x.astype(np.intp), _N_GAMMA - 2)
+    f = x - i0
+    a0, b0 = ab[:, 0].take(i0), ab[:, 1].take(i0)
+    a = a0 + f * (ab[:, 0].take(i0 + 1) - a0)
+    b = b0 + f * (ab[:, 1].take(i0 + 1) - b0)
+    ok = np.isfinite(a)
+    r, c = view.radius_m, view.center_c
+    ra, rb = r * a, r * b
+    p = [c[i] + ra * D[i] + rb * v0[i] for i in range(3)]  # ball point in C
+    cam = view.camera
+    if not cam.has_distortion:
+        iz = 1.0 / p[2]
+        u = cam.K[0, 0] * p[0] * iz + cam.K[0, 1] * p[1] * iz + cam.K[0, 2]
+        v = cam.K[1, 1] * p[1] * iz + cam.K[1, 2]
+        return u, v, ok
+    px = project_c(cam, np.stack(p, -1))
+    return px[:, 0], px[:, 1], ok
 
 
 # --- equirect maps ----------------------------------------------------------------------------
@@ -248,12 +278,13 @@ def _grid_cache(width: int, height: int, lowres: int):
     """Low-res padded grid directions (flattened, with room for the 3-direction density stencil
     at the end), full-res directions (H*W, 3) float32 and texel solid angles."""
     d_low = _padded_equirect_directions(width // lowres, height // lowres, 2)
-    flat = np.concatenate([d_low.reshape(-1, 3), np.zeros((3, 3))])
+    flat = np.ascontiguousarray(np.concatenate([d_low.reshape(-1, 3), np.zeros((3, 3))]).T)  # (3, N)
     d_full = np.ascontiguousarray(_padded_equirect_directions(width, height, 0).reshape(-1, 3), np.float32)
+    d_full_rows = np.ascontiguousarray(d_full.T, np.float64)
     omega_low = np.repeat(equirect_solid_angles(width // lowres, height // lowres)[:, :1],
                           width // lowres, axis=1)
     omega_low = np.pad(omega_low, 1, mode="edge").astype(np.float64)
-    return d_low.shape[:2], flat, d_full, omega_low
+    return d_low.shape[:2], flat, d_full, d_full_rows, omega_low
 
 
 @dataclass
@@ -292,7 +323,7 @@ def equirect_maps(view: BallView, width: int = 256, height: int = 128, lowres: i
     resolution. The density is the Jacobian determinant of the map (frame pixels per steradian).
     """
     k = 1 if (exact or lowres <= 1 or width % lowres or height % lowres) else lowres
-    (hp, wp), flat, d_full, omega = _grid_cache(width, height, k)
+    (hp, wp), flat, d_full, d_rows, omega = _grid_cache(width, height, k)
     # Three stencil directions at the ball's camera-facing point give the reference density.
     eps = 1e-3
     v0 = view.view_dir_m
@@ -300,11 +331,12 @@ def equirect_maps(view: BallView, width: int = 256, height: int = 128, lowres: i
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(v0, e1)
     flat = flat.copy()
-    flat[-3:] = [v0, v0 + eps * e1, v0 + eps * e2]
+    flat[:, -3:] = np.stack([v0, v0 + eps * e1, v0 + eps * e2], 1)
     if exact:
-        px, _, ok = direction_to_pixel_exact(view, flat)
+        px, _, ok = direction_to_pixel_exact(view, flat.T)
     else:
-        px, ok = direction_to_pixel(view, flat)
+        u, v, ok = direction_to_pixel_rows(view, flat)
+        px = np.stack([u, v], -1)
     sp = px[-3:]
     j1, j2 = sp[1] - sp[0], sp[2] - sp[0]
     density_ref = float(abs(j1[0] * j2[1] - j1[1] * j2[0]) / (eps * eps))
@@ -327,16 +359,19 @@ def equirect_maps(view: BallView, width: int = 256, height: int = 128, lowres: i
     else:
         up = lo[1:-1, 1:-1]
     cos_gamma = (d_full @ v0.astype(np.float32)).reshape(height, width)
-    valid = np.isfinite(up[..., 0])
+    mx, my, cf = cv2.split(up)  # 2-D planes: NumPy is slow broadcasting over a 3-channel axis
     if k > 1 and rim_refine_deg < max_gamma_deg:
         band = ((cos_gamma < np.float32(np.cos(np.radians(rim_refine_deg))))
-                & (cos_gamma > np.float32(np.cos(np.radians(max_gamma_deg)))) & valid).ravel()
+                & (cos_gamma > np.float32(np.cos(np.radians(max_gamma_deg)))) & (mx == mx)).ravel()
         idx = np.flatnonzero(band)
         if len(idx):
-            bpx, bok = direction_to_pixel(view, d_full[idx])
-            flat_up = up.reshape(-1, 3)
-            flat_up[idx, :2] = np.where(bok[:, None], bpx, np.nan)
-            valid = np.isfinite(up[..., 0])
-    up = np.where(valid[..., None], up, np.float32(-1.0))
-    return EquirectMaps(np.ascontiguousarray(up[..., 0]), np.ascontiguousarray(up[..., 1]), valid,
-                        cos_gamma, np.ascontiguousarray(np.maximum(up[..., 2], 0.0)), density_ref)
+            bu, bv, bok = direction_to_pixel_rows(view, d_rows[:, idx])
+            mx.reshape(-1)[idx] = np.where(bok, bu, np.nan)
+            my.reshape(-1)[idx] = np.where(bok, bv, np.nan)
+    valid = mx == mx  # not NaN
+    if not valid.all():
+        bad = ~valid
+        mx[bad] = -1.0
+        my[bad] = -1.0
+        cf[bad] = 0.0
+    return EquirectMaps(mx, my, valid, cos_gamma, np.maximum(cf, np.float32(0.0)), density_ref)

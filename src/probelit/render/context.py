@@ -98,9 +98,10 @@ class _RawGL:
 _RAW: _RawGL | None = None
 
 
-def attach_cube_face(fbo: moderngl.Framebuffer, cube: moderngl.TextureCube, face: int, level: int) -> None:
+def attach_cube_face(fbo: moderngl.Framebuffer, cube: moderngl.TextureCube, face: int, level: int,
+                     attachment: int = 0) -> None:
     """Bind ``fbo`` and make mip ``level`` of cube ``face`` (0..5 = +X -X +Y -Y +Z -Z) its
-    colour attachment 0, so that drawing renders into that face.
+    colour ``attachment``, so that drawing renders into that face.
 
     ``fbo`` should have been made with a 2-D colour texture of the level's size, so moderngl's
     viewport matches; only the attachment is swapped here.
@@ -109,4 +110,5 @@ def attach_cube_face(fbo: moderngl.Framebuffer, cube: moderngl.TextureCube, face
     if _RAW is None:
         _RAW = _RawGL()
     fbo.use()
-    _RAW.fb_tex2d(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, GL_TEXTURE_CUBE_MAP_POSITIVE_X + face, cube.glo, level)
+    _RAW.fb_tex2d(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0 + attachment, GL_TEXTURE_CUBE_MAP_POSITIVE_X + face,
+                  cube.glo, level)

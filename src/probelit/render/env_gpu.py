@@ -7,7 +7,7 @@ Per lighting change (cheap enough for every frame on llvmpipe at the default siz
 1. the equirect map is area-resized on the CPU to 4S x 2S and uploaded (RGB32F);
 2. it is drawn into a source cube of face size S (the main lights' cones replaced by the
    ambient SH radiance, so the lights' highlights come only from the direct term), whose mip
-   chain is built;
+   chain is built, and in the same pass into mip 0 of the specular cube;
 3. a specular cube of face size S with ``levels`` mips is filled: mip k holds the GGX
    prefiltered radiance for roughness k / (levels - 1) (mip 0: the mirror image), from
    ``samples`` importance samples with filtered importance sampling.
@@ -26,6 +26,33 @@ from probelit.core.sh import SH_BAND_FACTORS
 from probelit.render.context import attach_cube_face, program
 
 MAX_LIGHTS = 4
+
+
+def ggx_samples(roughness: float, n: int, source_size: int) -> np.ndarray:
+    """(m, 4) float32 prefilter samples for N = V: L in the tangent frame (z = N) and the
+    source-cube mip that filtered importance sampling reads (m <= n: samples below the
+    horizon dropped). Hammersley points, GGX half vectors, alpha = roughness^2."""
+    alpha = max(float(roughness), 1e-3) ** 2
+    i = np.arange(n)
+    bits = i.astype(np.uint32)
+    bits = ((bits << 16) | (bits >> 16)) & 0xFFFFFFFF
+    bits = ((bits & 0x55555555) << 1) | ((bits & 0xAAAAAAAA) >> 1)
+    bits = ((bits & 0x33333333) << 2) | ((bits & 0xCCCCCCCC) >> 2)
+    bits = ((bits & 0x0F0F0F0F) << 4) | ((bits & 0xF0F0F0F0) >> 4)
+    bits = ((bits & 0x00FF00FF) << 8) | ((bits & 0xFF00FF00) >> 8)
+    xi1, xi2 = i / n, bits.astype(np.float64) * 2.3283064365386963e-10
+    phi = 2 * np.pi * xi1
+    cos_t = np.sqrt((1 - xi2) / (1 + (alpha**2 - 1) * xi2))
+    sin_t = np.sqrt(1 - cos_t**2)
+    H = np.stack([sin_t * np.cos(phi), sin_t * np.sin(phi), cos_t], 1)
+    L = 2 * H[:, 2:3] * H - np.array([0.0, 0.0, 1.0])
+    keep = L[:, 2] > 0
+    d = cos_t**2 * (alpha**2 - 1) + 1
+    pdf = alpha**2 / (np.pi * d * d) * 0.25  # D NdotH / (4 VdotH) with V = N
+    omega_s = 1.0 / (n * pdf + 1e-6)
+    omega_p = 4 * np.pi / (6 * source_size**2)
+    lod = np.maximum(0.5 * np.log2(omega_s / omega_p) + 1.0, 0.0)
+    return np.c_[L, lod][keep].astype(np.float32)
 
 
 def light_extent_rad(light) -> float:
@@ -80,7 +107,12 @@ class EnvironmentGPU:
         for k in range(self.levels):
             s = max(1, S >> k)
             self._fbos.append(ctx.framebuffer([ctx.texture((s, s), 4, dtype="f2")]))
+        # Two attachments: the source cube and mip 0 (mirror) of the specular cube at once.
+        self._fbo_pair = ctx.framebuffer([ctx.texture((S, S), 4, dtype="f2") for _ in range(2)])
         self._equirect: moderngl.Texture | None = None
+        # Per level: roughness k / (levels - 1); level 0 is the mirror copy (no samples).
+        self._samples = [np.zeros((0, 4), np.float32)] + [
+            ggx_samples(k / (self.levels - 1), min(self.samples, 64), self.size) for k in range(1, self.levels)]
         self.dfg = dfg_lut(ctx)
 
     @property
@@ -116,7 +148,8 @@ class EnvironmentGPU:
         self._equirect.use(0)
         self.ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND | moderngl.CULL_FACE)
         for face in range(6):
-            attach_cube_face(self._fbos[0], self.source, face, 0)
+            attach_cube_face(self._fbo_pair, self.source, face, 0, attachment=0)
+            attach_cube_face(self._fbo_pair, self.specular, face, 0, attachment=1)
             p["u_face"] = face
             self._vao_cube.render(moderngl.TRIANGLES)
         self.source.build_mipmaps()
@@ -125,13 +158,16 @@ class EnvironmentGPU:
     def _prefilter_all(self) -> None:
         p = self._prefilter
         p["u_source"] = 0
-        p["u_source_size"] = float(self.size)
-        p["u_samples"] = self.samples
         self.source.use(0)
-        for k in range(self.levels):
+        for k in range(1, self.levels):  # mip 0 was written with the source cube
             s = max(1, self.size >> k)
             p["u_size"] = float(s)
-            p["u_roughness"] = k / (self.levels - 1) if self.levels > 1 else 0.0
+            samples = self._samples[k]
+            p["u_samples"] = len(samples)
+            if len(samples):
+                buf = np.zeros((64, 4), np.float32)
+                buf[:len(samples)] = samples
+                p["u_sample"].write(buf[:p["u_sample"].array_length].tobytes())
             for face in range(6):
                 attach_cube_face(self._fbos[k], self.specular, face, k)
                 p["u_face"] = face
@@ -139,7 +175,7 @@ class EnvironmentGPU:
 
     def release(self) -> None:
         for obj in [self.source, self.specular, self._equirect, self._tri, self._vao_cube, self._vao_pref,
-                    self._to_cube, self._prefilter, *self._fbos]:
+                    self._to_cube, self._prefilter, self._fbo_pair, *self._fbos]:
             if obj is not None:
                 obj.release()
 

@@ -8,7 +8,8 @@ uniform float u_size;
 uniform int u_n_lights;
 uniform vec4 u_light_cone[4];   // xyz = direction in M, w = cos(extent)
 uniform vec3 u_sh_ambient[9];   // radiance SH of the environment without the lights
-out vec4 frag;
+layout(location = 0) out vec4 frag;
+layout(location = 1) out vec4 frag_mirror;  // mip 0 of the specular cube: the same radiance
 
 vec3 sh_radiance(vec3 d) {
     return u_sh_ambient[0] * 0.282095
@@ -27,4 +28,5 @@ void main() {
         if (dot(d, u_light_cone[i].xyz) > u_light_cone[i].w) c = max(sh_radiance(d), vec3(0.0));
     }
     frag = vec4(c, 1.0);
+    frag_mirror = frag;
 }

@@ -14,6 +14,12 @@ follows the lights' size and the object's height smooths the sampling; the resul
 per RGB channel, 1 where nothing is in the way. :mod:`probelit.composite` multiplies the real
 floor pixels by it (differential rendering).
 
+GL: all samples are one instanced draw into two float textures (main lights, ambient) with
+additive blending; each instance has its own depth, decreasing, under depth test LESS, so a
+texel counts each sample once however many triangles overlap there. Models above a triangle
+budget cast through a quadric-decimated copy. :class:`FloorShadowCaster` caches the result
+and can spread a rebuild over frames.
+
 Floor texture layout: a square region ``rect_m = (x0, y0, x1, y1)`` of the plane z = 0 in M,
 ``resolution`` x ``resolution`` texels; texel (col, row) covers x0 + (col + [0, 1]) texel_m,
 y0 + (row + [0, 1]) texel_m (row 0 at y0, i.e. GL's first row in memory).
@@ -166,7 +172,8 @@ def shadow_samples(lighting: Lighting, object_height_m: float, *, light_grid: in
         dirs.append(d[cast])
         weights.append(w[cast])
         kinds.append(np.ones(int(cast.sum())))
-        # Strata are about (pi / 2) / grid apart in elevation; typical elevation 45 deg.
+        # Strata are about (pi / 2) / grid radians apart; half the floor distance that moves a
+        # point at that height smooths the copies of the shadow into one.
         sigma_amb = 0.5 * object_height_m * (np.pi / 2) / ambient_grid
     else:
         total += e_amb
@@ -337,8 +344,8 @@ class FloorShadowCaster:
 
     def __init__(self, ctx: moderngl.Context | None = None, *, light_grid: int = 5, ambient_grid: int = 8,
                  resolution: int = 384, max_lights: int = 3, min_elevation_deg: float = 5.0,
-                 ambient_min_elevation_deg: float = 20.0, light_reach: float = 6.0, lights_per_frame: int | None = None, direction_tol_deg: float = 1.0,
-                 color_tol: float = 0.05, placement_tol_m: float = 1e-3, max_triangles: int | None = 4000,
+                 ambient_min_elevation_deg: float = 20.0, light_reach: float = 6.0,
+                 lights_per_frame: int | None = None, direction_tol_deg: float = 1.0, color_tol: float = 0.05, placement_tol_m: float = 1e-3, max_triangles: int | None = 4000,
                  seed: int = 0) -> None:
         self.ctx = ctx or gl_context()
         self.light_grid, self.ambient_grid = int(light_grid), int(ambient_grid)
@@ -406,7 +413,7 @@ class FloorShadowCaster:
         self._source = tri
         tri = simplify_triangles(tri, self.max_triangles) if self.max_triangles else tri
         self._triangles = tri
-        pts = tri.reshape(-1, 3).astype(np.float64)
+        pts = self._source.reshape(-1, 3).astype(np.float64)  # bounds of the model as given
         try:
             from scipy.spatial import ConvexHull
 

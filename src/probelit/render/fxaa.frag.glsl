@@ -13,13 +13,18 @@ float luma(vec4 c) {
 }
 
 void main() {
-    vec2 rcp = 1.0 / vec2(textureSize(u_image, 0));
+    ivec2 size = textureSize(u_image, 0);
+    vec2 rcp = 1.0 / vec2(size);
     vec2 uv = gl_FragCoord.xy * rcp;
-    vec4 cM = texture(u_image, uv);
-    float lNW = luma(texture(u_image, uv + vec2(-0.5, -0.5) * rcp));
-    float lNE = luma(texture(u_image, uv + vec2(0.5, -0.5) * rcp));
-    float lSW = luma(texture(u_image, uv + vec2(-0.5, 0.5) * rcp));
-    float lSE = luma(texture(u_image, uv + vec2(0.5, 0.5) * rcp));
+    ivec2 p = ivec2(gl_FragCoord.xy);
+    ivec2 hi = size - 1;
+    // Edge detection with unfiltered fetches of the diagonal neighbours (cheaper than the
+    // original's bilinear half-pixel taps on a software rasteriser).
+    vec4 cM = texelFetch(u_image, p, 0);
+    float lNW = luma(texelFetch(u_image, clamp(p + ivec2(-1, -1), ivec2(0), hi), 0));
+    float lNE = luma(texelFetch(u_image, clamp(p + ivec2(1, -1), ivec2(0), hi), 0));
+    float lSW = luma(texelFetch(u_image, clamp(p + ivec2(-1, 1), ivec2(0), hi), 0));
+    float lSE = luma(texelFetch(u_image, clamp(p + ivec2(1, 1), ivec2(0), hi), 0));
     float lM = luma(cM);
     float lmin = min(lM, min(min(lNW, lNE), min(lSW, lSE)));
     float lmax = max(lM, max(max(lNW, lNE), max(lSW, lSE)));

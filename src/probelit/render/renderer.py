@@ -140,6 +140,15 @@ def _write(prog: moderngl.Program, name: str, data: bytes) -> None:
         u.write(data[:size] if len(data) > size else data)
 
 
+def _clip_rect(lo_px, hi_px, cam: Camera) -> tuple[int, int, int, int] | None:
+    x0, y0 = np.floor(lo_px).astype(int)
+    x1, y1 = np.ceil(hi_px).astype(int)
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, cam.width), min(y1, cam.height)
+    if x1 <= x0 or y1 <= y0:
+        return None
+    return (int(x0), int(y0), int(x1), int(y1))
+
+
 def sh_equirect(sh: np.ndarray, width: int = 64, height: int = 32) -> np.ndarray:
     """(H, W, 3) float32 equirect of the radiance an SH (9, 3) describes (clamped at 0)."""
     return np.maximum(sh_radiance(sh, equirect_directions(width, height)), 0.0).astype(np.float32)
@@ -158,8 +167,8 @@ class Renderer:
     """
 
     def __init__(self, camera: Camera, *, shading: str = "pbr", msaa: int = 4, ctx: moderngl.Context | None = None,
-                 env_size: int = 64, env_levels: int = 5, env_samples: int = 24, shadow_size: int = 1024,
-                 pcf_taps: int = 8, ao: bool = True, near: float = 0.01, far: float = 20.0,
+                 env_size: int = 64, env_levels: int = 5, env_samples: int = 16, shadow_size: int = 1024,
+                 pcf_taps: int = 6, ao: bool = True, near: float = 0.01, far: float = 20.0,
                  aa: str = "auto", depth_prepass: bool = True) -> None:
         if shading not in SHADINGS:
             raise ProbelitError(f"--shading {shading!r}: must be one of {', '.join(SHADINGS)}")
@@ -274,23 +283,29 @@ class Renderer:
 
     # ------------------------------------------------------------------ per frame
     def object_rect(self, pose: Pose) -> tuple[int, int, int, int] | None:
-        """Pixel rectangle (x0, y0, x1, y1), exclusive end, holding the model's bounding box
-        for ``pose`` (undistorted; padded, clipped to the frame); None when off-screen."""
+        """Pixel rectangle (x0, y0, x1, y1), exclusive end, that holds the whole rendered model
+        in the layer for ``pose`` (with lens distortion when the camera has it; padded, clipped
+        to the frame); None when the model is off-screen."""
+        return self._rects(pose)[1]
+
+    def _rects(self, pose: Pose):
+        """(undistorted rectangle, layer rectangle) of the model's bounding box, or Nones."""
         cam = self.camera
+        full = (0, 0, cam.width, cam.height)
         lo, hi = self.model.bounds_m
         corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
         Xc = pose.to_camera(corners)
         if np.any(Xc[:, 2] <= self.near):
-            return (0, 0, cam.width, cam.height)
+            return full, full
         uv = (Xc @ cam.K.T)[:, :2] / Xc[:, 2:3]
-        pad = 3 if self._distort is None else 0.06 * max(cam.width, cam.height)
-        x0, y0 = np.floor(uv.min(0) - pad).astype(int)
-        x1, y1 = np.ceil(uv.max(0) + pad + 1).astype(int)
-        x0, y0 = max(x0, 0), max(y0, 0)
-        x1, y1 = min(x1, cam.width), min(y1, cam.height)
-        if x1 <= x0 or y1 <= y0:
-            return None
-        return (int(x0), int(y0), int(x1), int(y1))
+        und = _clip_rect(uv.min(0) - 3, uv.max(0) + 4, cam)
+        if self._distort is None:
+            return und, und
+        uvd = cv2.projectPoints(corners, pose.rvec, pose.t, cam.K, cam.dist)[0].reshape(-1, 2)
+        pad = 3 + 0.02 * max(cam.width, cam.height)  # edges bulge between the corners
+        lo_px = np.minimum(uv.min(0), uvd.min(0)) - pad
+        hi_px = np.maximum(uv.max(0), uvd.max(0)) + pad + 1
+        return und, _clip_rect(lo_px, hi_px, cam)
 
     def render(self, pose: Pose) -> ObjectLayer:
         """Render the model seen from ``pose`` (marker -> camera) into an :class:`ObjectLayer`."""
@@ -299,11 +314,11 @@ class Renderer:
         if not self._env_ready:
             raise ProbelitError("renderer: no lighting set (call set_lighting first)")
         ctx = self.ctx
-        rect = self.object_rect(pose)
+        rect_und, rect = self._rects(pose)
         fbo = self.ms_fbo
         fbo.use()
         fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
-        if rect is not None:
+        if rect_und is not None:
             ctx.enable(moderngl.DEPTH_TEST)
             ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
             prog = self._program()
@@ -322,10 +337,15 @@ class Renderer:
         if self.ms_fbo is not self.resolve_fbo:
             ctx.copy_framebuffer(self.resolve_fbo, self.ms_fbo)
         layer_tex, layer_fbo = self.color, self.resolve_fbo
-        if self._fxaa is not None:
-            layer_tex, layer_fbo = self._post(self._fxaa, layer_tex, rect)
+        if self._fxaa is not None and rect_und is not None:
+            layer_tex, layer_fbo = self._post(self._fxaa, layer_tex, rect_und)
         if self._distort is not None:
-            layer_tex, layer_fbo = self._post(self._distort, layer_tex, None)
+            if rect is None:
+                self._distort["fbo"].scissor = None
+                self._distort["fbo"].clear(0.0, 0.0, 0.0, 0.0)
+                layer_tex, layer_fbo = self._distort["out"], self._distort["fbo"]
+            else:
+                layer_tex, layer_fbo = self._post(self._distort, layer_tex, rect)
         return ObjectLayer(layer_tex, self.depth, rect, layer_fbo)
 
     def _post(self, stage: dict, source: moderngl.Texture, rect) -> tuple[moderngl.Texture, moderngl.Framebuffer]:

@@ -12,7 +12,7 @@ Rays that miss everything see the map.
 Ground-truth note: OpenCV's ArUco corners found on ``image_bgr`` sit about 0.2-0.8 px off
 ``truth.corners_px``, mostly towards the marker's inside: the sRGB encoding makes an
 anti-aliased edge look shifted towards its dark side. Edge fits on the decoded (linear) frame
-agree with the truth to about 0.1 px (see tests/test_synth.py, probelit.synth.bench).
+agree with the truth to about 0.1 px (see tests/test_synth.py, benchmarks/bench_synth.py).
 
 Camera model: pixel centres at integer coordinates (OpenCV); each pixel averages ``supersample**2``
 stratified, jittered rays (in linear radiance, before clipping, as a sensor integrates). With
@@ -39,9 +39,9 @@ from probelit.core.frames import marker_object_points
 from probelit.core.types import Camera, Pose, Rig
 from probelit.synth.envs import _check_env
 from probelit.synth.shadow import ball_shadow_irradiance, no_shadow
-from probelit.synth.scene import (SURFACE_BALL, SURFACE_FLOOR, SURFACE_INK, SURFACE_PAPER,
+from probelit.synth.scene import (A4_SIZE_M, SURFACE_BALL, SURFACE_FLOOR, SURFACE_INK, SURFACE_PAPER,
                                   SURFACE_SKY, WoodFloor, as_rows, default_camera, default_rig, floor_albedo_rgb,
-                                  marker_albedo, paper_for_rig, remap_points)
+                                  marker_albedo, paper_for_rig)
 
 
 @dataclass
@@ -84,7 +84,8 @@ _LUMA32 = np.array([0.2126, 0.7152, 0.0722], np.float32)
 # Rays
 
 
-def _subpixel_offsets(height: int, width: int, supersample: int, rng: np.random.Generator | None) -> tuple[np.ndarray, np.ndarray]:
+def _subpixel_offsets(height: int, width: int, supersample: int,
+                      rng: np.random.Generator | None) -> tuple[np.ndarray, np.ndarray]:
     """(S, H, W) float32 x and y sub-pixel positions, S = supersample**2, pixel centres at
     integers. Stratified: one sample per cell of an s x s grid, jittered within it unless
     ``rng`` is None. Sample-major so that averaging a pixel's samples adds whole images."""
@@ -252,7 +253,8 @@ def probe_outline(camera: Camera, pose: Pose, rig: Rig, n_points: int = 720) -> 
 def render_frame(camera: Camera, rig: Rig, pose: Pose, env: np.ndarray, *, exposure: float = 1.0,
                  floor_albedo=0.35, noise_std: float = 0.0, blur_px: float = 0.0,
                  jpeg_quality: int | None = None, supersample: int = 2, seed: int = 0,
-                 jitter: bool = True, floor_seed: int | None = None, ball_shadow: bool = False) -> SynthFrame:
+                 jitter: bool = True, floor_seed: int | None = None, ball_shadow: bool = False,
+                 paper_size_m: tuple[float, float] = A4_SIZE_M) -> SynthFrame:
     """Ray-cast one camera frame of ``rig`` seen from ``pose`` under ``env``.
 
     camera: intrinsics and frame size; rig: marker, ball, paper albedo; pose: marker -> camera;
@@ -263,7 +265,9 @@ def render_frame(camera: Camera, rig: Rig, pose: Pose, env: np.ndarray, *, expos
     supersample: s for s x s rays per pixel; seed: jitter and noise; jitter: False puts the
     sub-pixel rays on a regular grid; floor_seed: the wood pattern's seed (default ``seed``);
     ball_shadow: the ball shadows the floor and paper (synth.shadow); off by default, so that
-    every Lambertian pixel is exactly albedo x E / pi (truth.shade says where it is not).
+    every Lambertian pixel is exactly albedo x E / pi (truth.shade says where it is not);
+    paper_size_m: the sheet's (long, short) sides, metres (default A4), centred on the marker
+    and the ball's footprint.
     """
     env = _check_env(env)
     if not isinstance(supersample, (int, np.integer)) or supersample < 1:
@@ -286,7 +290,7 @@ def render_frame(camera: Camera, rig: Rig, pose: Pose, env: np.ndarray, *, expos
     E = floor_light.E
     floor_rgb = floor_albedo_rgb(floor_albedo)
     wood = WoodFloor.from_seed(seed if floor_seed is None else floor_seed)
-    paper = paper_for_rig(rig)
+    paper = paper_for_rig(rig, paper_size_m)
     refl = rig.probe.reflectance.astype(np.float32)
 
     xs, ys = _subpixel_offsets(H, W, supersample, rng if jitter else None)

@@ -8,7 +8,7 @@ import numpy as np
 
 from probelit.core.types import Camera, Pose, Rig
 from probelit.synth.capture import SynthFrame, orbit_pose, render_frame
-from probelit.synth.envs import Lamp, add_lamps, auto_exposure, procedural_room_env
+from probelit.synth.envs import Lamp, add_lamps, auto_exposure, floor_irradiance, procedural_room_env
 from probelit.synth.scene import default_camera, default_rig
 
 
@@ -68,19 +68,22 @@ def light_switch_sequence(n: int, switch_frame: int, pose: Pose | None = None, e
     (added to ``env`` with add_lamps), and truth.env is the map with it.
 
     The default lamp stands to the side at 45 degrees elevation and gives the floor as much
-    light again as the room; exposure stays fixed (metered before the switch), as a camera with
-    locked exposure would.
+    light again as the room. Exposure stays fixed, as with a camera whose exposure is locked;
+    by default it is auto_exposure of the lit room, so the paper does not clip after the switch
+    (before it, the frame is about half as bright).
     """
-    camera, rig, env, exposure = _setup(camera, rig, env, exposure)
+    camera = camera or default_camera()
+    rig = rig or default_rig()
+    env = procedural_room_env() if env is None else env
     if pose is None:
         pose = orbit_pose(0.45, 50.0, -100.0)
     if lamp is None:
-        from probelit.synth.envs import floor_irradiance
         direction = np.array([np.cos(np.radians(30)), np.sin(np.radians(30)), 1.0])
         direction /= np.linalg.norm(direction)
-        irr = floor_irradiance(env) / direction[2] * np.array([1.0, 0.95, 0.85]) / 1.0
+        irr = floor_irradiance(env) / direction[2] * np.array([1.0, 0.95, 0.85])
         lamp = Lamp(direction=direction, irradiance=irr, angular_radius_rad=0.04)
     env_on = add_lamps(env, [lamp])
+    exposure = auto_exposure(env_on, rig.paper_albedo) if exposure is None else float(exposure)
     for i in range(int(n)):
         yield render_frame(camera, rig, pose, env_on if i >= switch_frame else env, exposure=exposure,
                            seed=seed + i, floor_seed=seed, **render_kwargs)

@@ -69,14 +69,11 @@ def sample_interior(frame_bgr: np.ndarray, quad_px: np.ndarray, ratio: float = P
     """(size, size, 3) float32: the central ``ratio`` of the square with corners ``quad_px``
     (4, 2) (corner 0 -> top-left of the sample, going clockwise), area-averaged."""
     n = size * oversample
-    margin = (1.0 - ratio) / 2.0
-    # Unit square -> inner region of the marker; map the inner region onto an n x n patch.
-    a, b = margin * n / ratio, (1 - margin) * n / ratio - 1
-    src = np.array([[0, 0], [n / ratio - 1, 0], [n / ratio - 1, n / ratio - 1], [0, n / ratio - 1]],
-                   np.float32)
+    full = n / ratio  # side of the whole square in the oversampled canonical frame
+    a = (1.0 - ratio) / 2.0 * full  # where the inner region starts
+    src = np.array([[0, 0], [full, 0], [full, full], [0, full]], np.float32) - 0.5
     H = cv2.getPerspectiveTransform(quad_px.astype(np.float32), src)
-    T = np.array([[1, 0, -a], [0, 1, -a], [0, 0, 1]], np.float64)
-    del b
+    T = np.array([[1, 0, -a], [0, 1, -a], [0, 0, 1]], np.float64)  # crop to the inner region
     patch = cv2.warpPerspective(frame_bgr, T @ H, (n, n), flags=cv2.INTER_LINEAR,
                                 borderMode=cv2.BORDER_REPLICATE)
     return cv2.resize(patch, (size, size), interpolation=cv2.INTER_AREA).astype(np.float32)

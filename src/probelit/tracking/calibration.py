@@ -130,10 +130,12 @@ def board_views(images, board: BoardSpec) -> tuple[list, list, list[str], tuple[
     grays = [_read_gray(im, i) for i, im in enumerate(images)]
     if not grays:
         raise ProbelitError("calibrate: no images given")
-    sizes = {g.shape[::-1] for g, _ in grays}
-    if len(sizes) != 1:
-        raise ProbelitError(f"calibrate: images differ in size ({sorted(sizes)}); use one camera mode")
-    size = sizes.pop()
+    sizes = [g.shape[::-1] for g, _ in grays]
+    size = max(set(sizes), key=sizes.count)
+    odd = [name for (g, name), s in zip(grays, sizes) if s != size]
+    if odd:
+        raise ProbelitError(f"calibrate: {', '.join(odd[:3])}{' ...' if len(odd) > 3 else ''}: "
+                            f"not {size[0]}x{size[1]} like the others (one camera mode only)")
     if board.kind == "chessboard":
         found = [(chessboard_points(g, board), name) for g, name in grays]
     else:

@@ -45,8 +45,10 @@ class OneEuroFilter:
 
     def __call__(self, x: np.ndarray, dt_s: float) -> np.ndarray:
         x = np.asarray(x, np.float64)
-        if self.value is None or dt_s <= 0:
+        if self.value is None:
             self.value, self.speed = x.copy(), np.zeros_like(x)
+            return self.value.copy()
+        if dt_s <= 0:  # no time has passed (a repeated timestamp): nothing to update
             return self.value.copy()
         dx = (x - self.value) / dt_s
         self.speed = self.speed + smoothing_factor(dt_s, self.d_cutoff_hz) * (dx - self.speed)
@@ -139,14 +141,15 @@ class PoseFilter:
         dt = 0.0 if self._t_last is None else t - self._t_last
         self._t_last, self._frames = t, self._frames + 1
         trans = self._trans(pose.t, dt)
-        if self._R is None or dt <= 0:
+        if self._R is None:
             self._R, self._omega = pose.R.copy(), np.zeros(3)
-        else:
+        elif dt > 0:
             p = self.params
             delta = rotation_log(self._R.T @ pose.R)  # raw relative to the filtered, body frame
             self._omega += smoothing_factor(dt, p.d_cutoff_hz) * (delta / dt - self._omega)
             a = smoothing_factor(dt, p.min_cutoff_rot_hz + p.beta_rot * np.linalg.norm(self._omega))
             self._R = self._R @ rotation_exp(a * delta)
         self.pose = Pose(self._R, trans)
-        self._history.append((t, self.pose))
+        if dt > 0 or not self._history:
+            self._history.append((t, self.pose))
         return self.pose

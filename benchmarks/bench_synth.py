@@ -1,4 +1,4 @@
-"""Speed and accuracy figures of the synthetic capture: ``python -m probelit.synth.bench``.
+"""Speed and accuracy figures of the synthetic capture: ``python benchmarks/bench_synth.py``.
 
 Speed: median wall time of one 640 x 480 frame (supersample 2) on one core, plain, with the
 ball's shadow, with lens distortion. Accuracy: marker corners found in the frames against
@@ -85,7 +85,8 @@ def main() -> None:
         c = corners[list(ids.ravel()).index(7)][0].astype(np.float64)
         raw.append(np.linalg.norm(c - f.truth.corners_px, axis=1))
         E = f.truth.exposure * f.truth.irradiance_floor[1] / np.pi
-        r = _edge_corners(np.ascontiguousarray(decode_8bit(f.image_bgr)[..., 1]), c, INK_ALBEDO * E, rig.paper_albedo * E)
+        gray = np.ascontiguousarray(decode_8bit(f.image_bgr)[..., 1])
+        r = _edge_corners(gray, c, INK_ALBEDO * E, rig.paper_albedo * E)
         refined.append(np.linalg.norm(r - f.truth.corners_px, axis=1))
         paper = cv2.erode((f.truth.surface == SURFACE_PAPER).astype(np.uint8), np.ones((5, 5))).astype(bool)
         want = f.truth.exposure * rig.paper_albedo * f.truth.irradiance_floor / np.pi

@@ -1,0 +1,169 @@
+"""The per-frame probe update on synthetic frames with exact ground truth (probelit.synth)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from probelit.core.color import decode_8bit
+from probelit.core.envmap import equirect_directions, resize_equirect
+from probelit.core.types import Pose
+from probelit.probe.capture import capture_environment
+from probelit.probe.extract import ProbeRejected, locate_probe
+
+synth = pytest.importorskip("probelit.synth")
+
+CAM = synth.default_camera()
+RIG = synth.default_rig()
+POSE = synth.orbit_pose(0.45, 45, -60, (0, 0.05, 0))
+NORMALS = np.array([[0, 0, 1], [0.5, 0, 0.866], [-0.5, 0, 0.866], [0, 0.5, 0.866], [0, -0.5, 0.866],
+                    [0.7, 0.7, 0.2], [-0.6, 0.3, 0.74]])
+
+
+def angle_deg(a, b):
+    a = np.asarray(a) / np.linalg.norm(a)
+    b = np.asarray(b) / np.linalg.norm(b)
+    return float(np.degrees(np.arccos(np.clip(a @ b, -1, 1))))
+
+
+@pytest.fixture(scope="module")
+def room():
+    """A room at auto exposure (paper at code 215): only its lamps clip."""
+    env = synth.procedural_room_env(256, 128, seed=1)
+    exp = synth.auto_exposure(env)
+    fr = synth.render_frame(CAM, RIG, POSE, env, exposure=exp, seed=1)
+    return env, exp, fr
+
+
+@pytest.fixture(scope="module")
+def lamp_frames():
+    """Two frames of rooms with bright lamps that clip at auto exposure."""
+    out = []
+    for i, (el, az) in enumerate([(40, -70), (55, 30)]):
+        env = synth.add_lamps(synth.procedural_room_env(256, 128, seed=10 + i),
+                              [synth.Lamp([0.3 - 0.3 * i, 0.2, 0.93], [3.0, 2.8, 2.5], 0.05),
+                               synth.Lamp([-0.6, 0.5, 0.6], [1.0, 1.0, 1.1], 0.04)])
+        exp = synth.auto_exposure(env)
+        pose = synth.orbit_pose(0.45, el, az, (0, 0.05, 0))
+        out.append((env, exp, pose, synth.render_frame(CAM, RIG, pose, env, exposure=exp, seed=i)))
+    return out
+
+
+def test_locate_probe_matches_projection(room):
+    _, _, fr = room
+    obs = locate_probe(decode_8bit(fr.image_bgr), CAM, RIG, POSE)
+    assert np.linalg.norm(obs.center_px - fr.truth.probe_center_px) < 0.3
+    assert obs.radius_px == pytest.approx(fr.truth.probe_radius_px, abs=0.05)
+    assert obs.visible_fraction == 1.0
+    assert obs.sharpness > 0.3
+    # The outline is the true perspective one: every point lies on synth's exact outline curve.
+    exact = locate_probe(decode_8bit(fr.image_bgr), CAM, RIG, POSE, refine=False).outline_px
+    a = fr.truth.probe_outline_px
+    b = np.roll(a, -1, axis=0)
+    t = np.clip(np.sum((exact[:, None] - a[None]) * (b - a)[None], -1) / np.sum((b - a) ** 2, -1)[None], 0, 1)
+    dist = np.linalg.norm(exact[:, None] - (a[None] + t[..., None] * (b - a)[None]), axis=-1).min(axis=1)
+    assert dist.max() < 0.01
+
+
+def test_edge_refinement_absorbs_pose_error(room):
+    _, _, fr = room
+    lin = decode_8bit(fr.image_bgr)
+    z = POSE.to_camera(RIG.probe.center_m)[2]
+    shift = np.array([1.4, -1.1])  # pixels
+    bad = Pose(POSE.R, POSE.t + np.array([shift[0] * z / CAM.fx, shift[1] * z / CAM.fy, 0.0]))
+    raw = locate_probe(lin, CAM, RIG, bad, refine=False)
+    fixed = locate_probe(lin, CAM, RIG, bad, refine=True)
+    truth = fr.truth.probe_center_px
+    assert np.linalg.norm(raw.center_px - truth) > 1.5
+    assert np.linalg.norm(fixed.center_px - truth) < 0.35
+    assert np.allclose(fixed.offset_px, -shift, atol=0.35)
+
+
+def test_unwrap_matches_true_radiance(room):
+    env, exp, fr = room
+    E = capture_environment(decode_8bit(fr.image_bgr), CAM, RIG, POSE, recover_clipped=False)
+    truth = resize_equirect(env, 256, 128) * exp
+    import cv2
+
+    near_clip = cv2.dilate(((truth * RIG.probe.reflectance).max(-1) > 0.9).astype(np.uint8), np.ones((5, 5), np.uint8))
+    good = (E.confidence > 0.5) & ~E.clipped & ~near_clip.astype(bool)
+    assert good.mean() > 0.5 and truth[good].mean() > 0.05
+    rel = np.abs(E.equirect - truth)[good] / (truth[good] + 0.01)
+    assert np.median(rel) < 0.03 and np.percentile(rel, 90) < 0.12
+    # Reflectance is divided out: the mean over seen texels matches, not 0.8 of it.
+    assert E.equirect[good].mean() == pytest.approx(truth[good].mean(), rel=0.02)
+    assert np.all(np.isfinite(E.equirect)) and E.equirect.shape == (128, 256, 3)
+    faces = E.meta["cube_faces"]
+    assert faces.shape == (6, 64, 64, 3) and np.all(np.isfinite(faces))
+    # The blind spot behind the ball and the camera's own reflection carry no confidence.
+    d = equirect_directions(256, 128)
+    v = E.meta["view_dir_m"]
+    assert np.all(E.confidence[d @ -v > np.cos(np.radians(E.meta["blind_spot_deg"] - 1))] == 0)
+    assert np.all(E.confidence[d @ v > np.cos(np.radians(7))] == 0)
+
+
+def test_view_direction_points_at_the_camera():
+    v = capture_environment(np.zeros((480, 640, 3), np.float32), CAM, RIG, POSE, recover_clipped=False,
+                            check_sharpness=False).meta["view_dir_m"]
+    assert angle_deg(v, POSE.camera_center_m - RIG.probe.center_m) < 1e-6
+
+
+def test_bright_spot_lands_at_its_direction():
+    lamp_dir = np.array([0.55, -0.2, 0.81])
+    dz = equirect_directions(256, 128)[..., 2:]
+    base = np.broadcast_to(0.5 + 0.3 * dz, (128, 256, 3)).astype(np.float32)
+    env = synth.add_lamps(base, [synth.Lamp(lamp_dir, [0.5, 0.5, 0.5], 0.03)])
+    exp = 0.9 / float(env.max()) / 0.8  # the lamp reads 0.9: nothing clips
+    fr = synth.render_frame(CAM, RIG, POSE, env, exposure=exp, seed=2)
+    E = capture_environment(decode_8bit(fr.image_bgr), CAM, RIG, POSE, recover_clipped=False)
+    d = equirect_directions(256, 128)
+    excess = np.clip(E.equirect.mean(-1) - resize_equirect(base, 256, 128).mean(-1) * exp, 0, None)
+    peak = d[np.unravel_index(np.argmax(excess), excess.shape)]
+    near = (d @ peak > np.cos(np.radians(8)))
+    centroid = (d[near] * excess[near][:, None]).sum(0)
+    assert angle_deg(centroid, lamp_dir) < 1.5
+
+
+def test_paper_recovery_halves_irradiance_error(lamp_frames):
+    before, after = [], []
+    for env, exp, pose, fr in lamp_frames:
+        lin = decode_8bit(fr.image_bgr)
+        e0 = capture_environment(lin, CAM, RIG, pose, recover_clipped=False)
+        e1 = capture_environment(lin, CAM, RIG, pose)
+        assert e0.clipped.any() and np.all(e1.meta["energy_scale"] > 2)
+        E_floor = fr.truth.irradiance_floor * exp
+        assert np.allclose(e1.meta["paper_irradiance"], E_floor, rtol=0.03)
+        for n in NORMALS:
+            t = synth.irradiance(env, n) * exp
+            before.append(np.abs(synth.irradiance(e0.equirect, n) - t).mean() / t.mean())
+            after.append(np.abs(synth.irradiance(e1.equirect, n) - t).mean() / t.mean())
+        # +Z is matched by construction.
+        assert np.allclose(synth.irradiance(e1.equirect, (0, 0, 1)), E_floor, rtol=0.03)
+    assert np.mean(after) <= 0.5 * np.mean(before)
+
+
+def test_blurred_ball_is_rejected(room):
+    env, exp, _ = room
+    blurred = synth.render_frame(CAM, RIG, POSE, env, exposure=exp, seed=1, supersample=1, blur_px=5.0)
+    with pytest.raises(ProbeRejected, match="blurred"):
+        locate_probe(decode_8bit(blurred.image_bgr), CAM, RIG, POSE)
+    obs = locate_probe(decode_8bit(blurred.image_bgr), CAM, RIG, POSE, check_sharpness=False)
+    assert obs.sharpness < 0.1
+
+
+def test_unusable_balls_are_rejected():
+    blank = np.zeros((480, 640, 3), np.float32)
+    far = synth.orbit_pose(3.0, 45, -60, (0, 0.05, 0))
+    with pytest.raises(ProbeRejected, match="too small"):
+        locate_probe(blank, CAM, RIG, far)
+    away = Pose.look_at(POSE.camera_center_m, 2 * POSE.camera_center_m - np.array([0, 0.05, 0]))
+    with pytest.raises(ProbeRejected, match="behind"):
+        locate_probe(blank, CAM, RIG, away)
+    c = POSE.to_camera(RIG.probe.center_m)
+    u = CAM.fx * c[0] / c[2] + CAM.cx
+    edge = Pose(POSE.R, POSE.t + np.array([(CAM.width - 2 - u) * c[2] / CAM.fx, 0, 0]))
+    with pytest.raises(ProbeRejected, match="frame edge"):
+        locate_probe(blank, CAM, RIG, edge)
+    from probelit.core.errors import ProbelitError
+
+    assert issubclass(ProbeRejected, ProbelitError)
