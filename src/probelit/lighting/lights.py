@@ -25,7 +25,7 @@ import numpy as np
 import cv2
 
 from probelit.core.color import luminance
-from probelit.core.envmap import equirect_directions, equirect_solid_angles
+from probelit.core.envmap import equirect_directions, equirect_solid_angles, resize_equirect
 from probelit.lighting.types import Light
 
 __all__ = [
@@ -113,6 +113,16 @@ class MedianCutRegions:
         return self.moment / np.maximum(n, 1e-30)
 
 
+def _working_map(env: np.ndarray, coarse_width: int) -> np.ndarray:
+    """The map at a size the coarse grid divides: unchanged when W is a multiple of
+    ``coarse_width`` (up to 16 x) and H = W / 2; else area-resized to 4 x ``coarse_width``."""
+    env = np.asarray(env, np.float32)
+    H, W = env.shape[:2]
+    if W % coarse_width == 0 and W // coarse_width <= 16 and 2 * H == W and (H // 2) % (W // coarse_width) == 0:
+        return env
+    return resize_equirect(env, 4 * coarse_width, 2 * coarse_width)
+
+
 def median_cut(env_equirect: np.ndarray, levels: int = 6, *, coarse_width: int = 64) -> MedianCutRegions:
     """Median cut of the upper hemisphere of ``env_equirect`` (H, W, 3) into up to 2^levels boxes.
 
@@ -120,11 +130,9 @@ def median_cut(env_equirect: np.ndarray, levels: int = 6, *, coarse_width: int =
     each box is split across its longer side, measured as an angle (the azimuthal side shrinks
     with sin(theta)), at the position that halves its energy. Vectorised per level.
     """
-    env = np.asarray(env_equirect, np.float32)
+    env = _working_map(env_equirect, coarse_width)
     H, W = env.shape[:2]
-    block = max(1, W // coarse_width)
-    if W % block or (H // 2) % block:
-        block = 1
+    block = W // coarse_width
     cells = _upper_moments(env, block)
     h, w = cells.shape[:2]
     # Summed-area table of the cell sums (cv2.integral: ten times numpy's two cumsums here).
@@ -223,7 +231,7 @@ def median_cut_lights(env_equirect: np.ndarray, *, levels: int = 6, coarse_width
     lamp, not sky); the strongest light is kept in any case so that there is always a shadow,
     soft if it is wide.
     """
-    env = np.asarray(env_equirect, np.float32)
+    env = _working_map(env_equirect, coarse_width)
     H, W = env.shape[:2]
     reg = regions if regions is not None else median_cut(env, levels, coarse_width=coarse_width)
     total = float(reg.energy.sum())

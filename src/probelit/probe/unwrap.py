@@ -198,19 +198,6 @@ def table_row(distance_ratio: float) -> np.ndarray:
     return (1.0 - w) * T[j] + w * T[j + 1]
 
 
-def _lerp_row(row: np.ndarray, gamma: np.ndarray) -> np.ndarray:
-    """Linear interpolation of row (_N_GAMMA, C) at gamma (...) radians -> (..., C)."""
-    x = gamma * ((_N_GAMMA - 1) / np.pi)
-    i0 = np.minimum(x.astype(np.intp), _N_GAMMA - 2)
-    f = x - i0
-    cols = []
-    for k in range(row.shape[1]):
-        r = row[:, k]
-        lo = r.take(i0)
-        cols.append(lo + f * (r.take(i0 + 1) - lo))
-    return np.stack(cols, -1)
-
-
 def max_gamma(distance_ratio: float) -> float:
     """Largest angle (radians) between a direction the ball shows and v0: pi - asin(r/|c|)."""
     return float(np.pi - np.arcsin(1.0 / distance_ratio)) if np.isfinite(distance_ratio) else np.pi

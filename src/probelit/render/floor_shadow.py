@@ -438,18 +438,16 @@ class FloorShadowCaster:
         h = max(self._height, 1e-3)
         lights = s.directions[s.kind == 0]
 
-        def square(extra_pad: float) -> np.ndarray:
-            # Main lights' shadows (reach limited for grazing lights), and the ambient's
-            # occlusion around the footprint, which fades within about the object's height.
-            a = shadow_rect(self._hull, lights, pad + extra_pad, self.light_reach * h)
-            b = shadow_rect(self._hull, s.directions[s.kind == 1], pad + extra_pad)
-            lo, hi = np.minimum(a[:2], b[:2]), np.maximum(a[2:], b[2:])
-            c, half = (lo + hi) / 2, float((hi - lo).max()) / 2
-            return np.array([c[0] - half, c[1] - half, c[0] + half, c[1] + half])
-
-        # Texel size depends on the rect, the rect on the padding: pad two texels more once known.
-        rect = square(0.0)
-        rect = square(2 * (rect[2] - rect[0]) / self.resolution)
+        # Main lights' shadows (reach limited for grazing lights), and the ambient's occlusion
+        # (its directions are steep enough that all of it fits).
+        a = shadow_rect(self._hull, lights, pad, self.light_reach * h)
+        b = shadow_rect(self._hull, s.directions[s.kind == 1], pad)
+        lo, hi = np.minimum(a[:2], b[:2]), np.maximum(a[2:], b[2:])
+        # The union as a square, two texels more all round (the blur reads zero there).
+        half = float((hi - lo).max()) / 2
+        half *= self.resolution / (self.resolution - 4.0)
+        c = (lo + hi) / 2
+        rect = np.array([c[0] - half, c[1] - half, c[0] + half, c[1] + half])
         n = len(s.directions)
         # One window depth per instance, decreasing, so that with depth test LESS each
         # instance writes a texel at most once (overlapping triangles would count twice).
