@@ -103,7 +103,7 @@ def evaluate(frames, quick: bool) -> None:
             except Exception as err:  # noqa: BLE001 - report and go on
                 print(f"{name:28s} {res:>9s} {kind:>5s}  probe failed: {err}")
                 continue
-            L = lighting_from_env(env)
+            L = lighting_from_env(env, work_width=128)  # as estimate_lighting does
             err = angle_deg(L.lights[0].direction, lamp) if L.lights else 180.0
             blind = env.confidence <= 0
             rm_t = sh_rmse(np.where(blind[..., None], true_map, env.equirect), true_map)
@@ -140,13 +140,14 @@ def timing(frames640, n_iter: int) -> None:
         t0 = time.perf_counter()
         env = capture_environment(img, truth.camera, truth.rig, truth.pose)
         t1 = time.perf_counter()
-        L = lighting_from_env(env)
+        L = lighting_from_env(env, work_width=128)  # as estimate_lighting does
         t2 = time.perf_counter()
         filt.update(L)
         t3 = time.perf_counter()
-        irradiance_sh(env.equirect)
+        small = resize_equirect(env.equirect, 128, 64)
+        irradiance_sh(small)
         t4 = time.perf_counter()
-        find_lights(env.equirect)
+        find_lights(small)
         t5 = time.perf_counter()
         t_probe.append(t1 - t0)
         t_stage.append(t2 - t1)
@@ -165,6 +166,34 @@ def timing(frames640, n_iter: int) -> None:
           f"(aim well under 1.5 ms)")
 
 
+def irradiance_errors(paths) -> None:
+    """Mean relative irradiance error over normals (64 x 32 grid, solid-angle weighted) against
+    the brute-force cosine convolution, per real map: SH9, the seed's blurred cube map, and
+    ambient SH + median-cut lights as a renderer adds them."""
+    from probelit.lighting.irradiance import exact_irradiance, irradiance_relative_error, seed_diffuse_irradiance
+
+    n, w = equirect_directions(64, 32), equirect_solid_angles(64, 32)
+    print("\nirradiance error vs exact (mean relative over normals), per map:")
+    rows = []
+    for p in paths:
+        env = read_env(p)
+        E = exact_irradiance(env, n)
+        L = lighting_from_env(resize_equirect(env, 256, 128))
+        e_sh = irradiance_relative_error(sh_irradiance(irradiance_sh(env), n), E, w)[0]
+        e_seed = irradiance_relative_error(seed_diffuse_irradiance(env, n), E, w)[0]
+        direct = sh_irradiance(L.sh_ambient, n)
+        for li in L.lights:
+            cos = np.maximum(n @ li.direction.astype(np.float32), 0)[..., None]
+            direct = direct + cos * li.color.astype(np.float32)
+        e_al = irradiance_relative_error(direct, E, w)[0]
+        rows.append((e_sh, e_seed, e_al))
+        print(f"  {p.name:30s} SH9 {100 * e_sh:5.1f} %   seed blur {100 * e_seed:6.1f} %   "
+              f"ambient SH + lights {100 * e_al:5.1f} %")
+    r = np.array(rows)
+    print(f"  median over {len(r)} maps: SH9 {100 * np.median(r[:, 0]):.1f} %, seed {100 * np.median(r[:, 1]):.1f} %, "
+          f"ambient SH + lights {100 * np.median(r[:, 2]):.1f} %")
+
+
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="3 maps, 640x480 only")
@@ -172,8 +201,9 @@ def main(argv: list[str]) -> int:
     if not DATA.is_dir():
         print(f"shared data not found: {DATA}; nothing to measure")
         return 1
-    paths = sorted(p for p in DATA.rglob("*") if p.suffix in (".hdr", ".exr"))
-    paths = paths[::7] if args.quick else paths[::2]
+    all_paths = sorted(p for p in DATA.rglob("*") if p.suffix in (".hdr", ".exr"))
+    irradiance_errors(all_paths[::7] if args.quick else all_paths)
+    paths = all_paths[::7] if args.quick else all_paths[::2]
     rig = default_rig()
     rng = np.random.default_rng(7)
     resolutions = [(640, 480)] if args.quick else [(640, 480), (1280, 720)]

@@ -2,8 +2,10 @@
 
 A ~20k-triangle model (Keenan Crane's spot subdivided once, or an icosphere when the shared
 data is absent) with everything on: pbr (or seed) shading, the prefiltered environment
-rebuilt every frame (set_lighting), soft self-shadows from two lights, MSAA 4, per-vertex AO
-(baked at load), and read-back of the object's rectangle and of the whole layer. Prints the
+rebuilt every frame (set_lighting), soft self-shadows (PCSS) from two lights, msaa=4 (FXAA on
+llvmpipe, see Renderer's ``aa``; ``--aa msaa`` forces hardware MSAA), per-vertex AO (baked at
+load), and read-back of the object's rectangle and of the whole layer. The shadow maps are
+cached while the lights stay put (their redraw time is printed separately). Prints the
 median frame time / FPS over N frames (default 200) at 640x480 and 1280x720, and the median
 time of each part, so it is clear where the time goes. Targets (2-core machine, llvmpipe):
 >= 30 FPS at 640x480, >= 20 FPS at 1280x720 for the render stage (pbr, rectangle read-back).
@@ -27,7 +29,7 @@ from probelit.core.sh import project_sh  # noqa: E402
 from probelit.core.types import Camera, Pose  # noqa: E402
 from probelit.lighting.types import Light, Lighting  # noqa: E402
 from probelit.probe.environment import Environment  # noqa: E402
-from probelit.render.model import Material, Model, load_model  # noqa: E402
+from probelit.render.model import Material, Model  # noqa: E402
 from probelit.render.renderer import Renderer  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
@@ -66,8 +68,17 @@ def bench_lighting() -> Lighting:
 def run(width: int, height: int, shading: str, frames: int, model: Model, lighting: Lighting, aa: str = "auto") -> dict:
     cam = Camera.from_fov(width, height, 60.0)
     r = Renderer(cam, shading=shading, msaa=4, aa=aa)
-    r.set_model(model)
+    t0 = time.perf_counter()
+    r.set_model(model)  # uploads and bakes the per-vertex AO
+    r.ctx.finish()
+    t_model = time.perf_counter() - t0
     r.set_lighting(lighting)
+    redraw = []
+    for _ in range(5):  # shadow maps are redrawn only when a light moves; what that costs
+        t0 = time.perf_counter()
+        r._update_shadows(force=True)
+        r.ctx.finish()
+        redraw.append(time.perf_counter() - t0)
     lo, hi = model.bounds_m
     c = (lo + hi) / 2
     size = float(np.linalg.norm(hi - lo))
@@ -103,6 +114,8 @@ def run(width: int, height: int, shading: str, frames: int, model: Model, lighti
     out["frame+full read"] = out["frame"] + out["read full"]
     out["rect"] = rect
     out["aa"] = r.aa
+    out["set_model"] = 1000 * t_model
+    out["shadow redraw"] = 1000 * float(np.median(redraw))
     return out
 
 
@@ -111,11 +124,12 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--aa", default="auto", choices=["auto", "msaa", "fxaa"],
                     help="edge anti-aliasing for msaa=4 (auto: fxaa on llvmpipe, msaa on a GPU)")
+    ap.add_argument("--shading", nargs="+", default=["pbr", "seed"], choices=["pbr", "seed"])
     args = ap.parse_args()
     model, lighting = bench_model(), bench_lighting()
     print(f"model: {model.n_triangles} triangles; LP_NUM_THREADS={os.environ.get('LP_NUM_THREADS')}; "
           f"{args.frames} frames, medians")
-    for shading in ("pbr", "seed"):
+    for shading in args.shading:
         for w, h, target in ((640, 480, 30), (1280, 720, 20)):
             res = run(w, h, shading, args.frames, model, lighting, args.aa)
             fps = 1000 / res["frame"]
@@ -125,7 +139,8 @@ def main() -> None:
                 print(f"      {k:38s} {res[k]:7.2f} ms")
             print(f"      {'CPU time of the frame (all threads)':38s} {res['frame cpu']:7.2f} ms  "
                   f"(/ {os.cpu_count()} cores = {res['frame cpu'] / (os.cpu_count() or 1):.2f} ms: the wall time an idle machine would need at best)")
-            print(f"      object rectangle {res['rect']}")
+            print(f"      object rectangle {res['rect']}; set_model (upload + AO bake) {res['set_model']:.0f} ms; "
+                  f"shadow-map redraw when a light moves {res['shadow redraw']:.1f} ms (not per frame)")
 
 
 if __name__ == "__main__":

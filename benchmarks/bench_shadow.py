@@ -7,7 +7,8 @@ Prints: the cost of one full floor-shadow rebuild with 25 and 64 jittered lights
 decimated to 4000 triangles or not; median of ``--repeats``), the per-frame cost of a progressive rebuild step, the per-frame cost of the
 cached shadow + composite + read-back at 640x480 and 1280x720, and accuracy figures against
 geometry (shadow extent of a cube under a point light, offset under a 35-degree light,
-umbra darkness). Writes a composite PNG for a look to ``--out``.
+umbra darkness), and the whole pipeline's cost per stage on a synthetic capture. Writes the
+composite PNGs for a look to ``--out``.
 """
 
 from __future__ import annotations
@@ -170,10 +171,37 @@ def accuracy(ctx) -> None:
     c.release()
 
 
+def bench_pipeline(n: int) -> None:
+    """ARPipeline.process per stage on a synthetic 640x480 capture (static camera, so the
+    cached shadow and renderer lighting are reused after the first frame)."""
+    from probelit.apps.pipeline import ARPipeline
+    from probelit.render.model import Model
+    from probelit.synth import default_camera, default_rig, orbit_pose, static_sequence
+
+    cam, rig = default_camera(), default_rig()
+    frames = [f.image_bgr for f in static_sequence(n, orbit_pose(0.45, 50, -110), supersample=1)]
+    sphere = trimesh.creation.icosphere(5, 0.03)
+    sphere.apply_translation((0, 0, 0.03))
+    pipe = ARPipeline(cam, rig, Model.from_trimesh(sphere))
+    rows = []
+    for f in frames:
+        t0 = time.perf_counter()
+        _, info = pipe.process(f)
+        rows.append(dict(info.timings_ms, total=1e3 * (time.perf_counter() - t0)))
+    later = rows[1:] or rows
+    keys = list(rows[0])
+    print(f"whole pipeline per frame, 640x480 synthetic capture, 20k-triangle sphere ({n} frames):")
+    print("  first frame: " + ", ".join(f"{k} {rows[0][k]:.0f}" for k in keys) + " ms")
+    print("  later (median): " + ", ".join(f"{k} {statistics.median(r[k] for r in later):.0f}" for k in keys)
+          + " ms")
+    pipe.release()
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--out", default="/tmp/bench_shadow", help="folder for the composite PNGs ('' for none)")
+    ap.add_argument("--pipeline-frames", type=int, default=6, help="frames for the whole-pipeline timing (0: skip)")
     args = ap.parse_args()
     ctx = gl_context()
     print(f"GL: {ctx.info['GL_RENDERER']}")
@@ -183,6 +211,8 @@ def main() -> int:
     bench_rebuild(ctx, tris, args.repeats)
     bench_composite(ctx, tris, args.repeats, args.out or None)
     accuracy(ctx)
+    if args.pipeline_frames > 0:
+        bench_pipeline(args.pipeline_frames)
     return 0
 
 

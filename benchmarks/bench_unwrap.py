@@ -38,6 +38,11 @@ def clock() -> float:
     return time.thread_time()
 
 
+def clock_all() -> float:
+    """CPU time of the whole process (any helper threads a library starts count too)."""
+    return time.process_time()
+
+
 def pin_one_core() -> None:
     cv2.setNumThreads(1)
     try:
@@ -96,17 +101,22 @@ def _render_ortho_ball(size: int, ss: int = 4) -> np.ndarray:
     return cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
 
 
-def bench_vs_skylibs(repeats: int = 5) -> None:
+def bench_vs_skylibs(repeats: int = 5, png_dir: str | None = None) -> None:
+    from probelit.probe import formats
     from probelit.probe.formats import B_TO_M, convert
 
     ball = _render_ortho_ball(512)
-    truth = _analytic_env(equirect_directions(1024, 512))
     dirs = equirect_directions(1024, 512)
+    truth = _analytic_env(dirs)
+    formats._plan.cache_clear()
+    t = clock_all()
+    ours = convert(ball, "ball", "equirect", 1024)
+    t_cold = clock_all() - t
     ts = []
     for _ in range(repeats):
-        t = clock()
+        t = clock_all()
         ours = convert(ball, "ball", "equirect", 1024)
-        ts.append(clock() - t)
+        ts.append(clock_all() - t)
     t_ours = min(ts)
     try:
         import envmap as skylibs  # skylibs==0.7.7 (benchmark-only dependency)
@@ -115,29 +125,37 @@ def bench_vs_skylibs(repeats: int = 5) -> None:
         return
     ts = []
     for _ in range(max(2, repeats // 2)):
-        t = clock()
-        e = skylibs.EnvironmentMap(ball.copy(), "sphere")
-        e = e.convertTo("latlong", 512)
-        ts.append(clock() - t)
+        t = clock_all()
+        e = skylibs.EnvironmentMap(ball.copy(), "sphere").convertTo("latlong", 512)
+        ts.append(clock_all() - t)
     t_sky = min(ts)
     sky = np.asarray(e.data, np.float32)[..., :3]
-    # skylibs' latlong: find the rotation/flip of its axes onto ours by its own world vectors.
+    # Align skylibs' axes: its sphere format shows world -z at the ball's centre (x right, y up),
+    # so its world (x, y, z) is our probe-image frame B as (x, y, -z); B enters M by B_TO_M.
     sh, sw = sky.shape[:2]
-    ex, ey, ez, valid = skylibs.EnvironmentMap(np.zeros((sh, sw, 3)), "latlong").worldCoordinates()
-    # skylibs' world frame for the sphere format is the ball frame (x right, y up, z to the camera):
-    # our M direction of each skylibs latlong pixel is B_TO_M @ (x, y, z).
-    d_sky = np.stack([ex, ey, ez], -1) @ B_TO_M.T
+    ex, ey, ez, _ = skylibs.EnvironmentMap(np.zeros((sh, sw, 3)), "latlong").worldCoordinates()
+    d_sky = np.stack([ex, ey, -ez], -1) @ B_TO_M.T
     truth_sky = _analytic_env(d_sky)
-    # Accuracy where both are meaningful: 150 degrees around the ball's centre direction.
+    # Accuracy where both are meaningful: within 150 degrees of the ball's centre direction.
     cam_dir = B_TO_M @ np.array([0.0, 0.0, 1.0])
     sel_ours = dirs @ cam_dir > np.cos(np.radians(150))
     sel_sky = d_sky @ cam_dir > np.cos(np.radians(150))
     err_ours = np.abs(ours - truth)[sel_ours].mean()
     err_sky = np.abs(sky - truth_sky)[sel_sky].mean()
-    print("offline unwrap, 512x512 ball photo -> 1024x512 equirect (best of runs):")
-    print(f"  ours    {1e3 * t_ours:8.1f} ms   mean abs error vs analytic {err_ours:.4f}")
-    print(f"  skylibs {1e3 * t_sky:8.1f} ms   mean abs error vs analytic {err_sky:.4f}   (axes aligned)")
-    print(f"  speed ratio {t_sky / t_ours:.1f}x (target >= 30x); error ratio ours/skylibs {err_ours / err_sky:.2f}")
+    print("offline unwrap, 512x512 orthographic ball photo -> 1024x512 equirect, one core, CPU time:")
+    print(f"  ours, first call (maps computed) {1e3 * t_cold:8.1f} ms")
+    print(f"  ours, maps cached                {1e3 * t_ours:8.1f} ms   mean abs error vs analytic {err_ours:.5f}")
+    print(f"  skylibs                          {1e3 * t_sky:8.1f} ms   mean abs error vs analytic {err_sky:.5f}"
+          "   (its axes aligned to ours)")
+    print(f"  speed ratio {t_sky / t_ours:.1f}x cached, {t_sky / t_cold:.1f}x first call (target >= 30x); "
+          f"error ours/skylibs {err_ours / err_sky:.2f}")
+    if png_dir:
+        from probelit.core.color import encode_8bit
+
+        os.makedirs(png_dir, exist_ok=True)
+        cv2.imwrite(os.path.join(png_dir, "bench_ours.png"), encode_8bit(np.clip(ours, 0, 1)))
+        cv2.imwrite(os.path.join(png_dir, "bench_skylibs.png"), encode_8bit(np.clip(np.nan_to_num(sky), 0, 1)))
+        cv2.imwrite(os.path.join(png_dir, "bench_truth.png"), encode_8bit(np.clip(truth, 0, 1)))
 
 
 def bench_energy(n: int = 4) -> None:
@@ -170,11 +188,12 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--skip-skylibs", action="store_true")
+    ap.add_argument("--png", default=None, help="folder to write the unwraps to, to look at")
     args = ap.parse_args()
     pin_one_core()
     bench_per_frame(args.frames)
     if not args.skip_skylibs:
-        bench_vs_skylibs()
+        bench_vs_skylibs(png_dir=args.png)
     bench_energy()
 
 

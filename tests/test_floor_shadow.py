@@ -58,6 +58,13 @@ def extent_along(shadow, axis: int, threshold: float, offset=0.0) -> tuple[float
     return float(dark.min()), float(dark.max())
 
 
+def assert_border_unshadowed(shadow):
+    """Nothing falls outside the square: its outermost texels are exactly 1."""
+    r = shadow.read()
+    for edge in (r[0], r[-1], r[:, 0], r[:, -1]):
+        assert np.all(edge == 1.0)
+
+
 def test_overhead_point_light_shadow_is_the_footprint(caster):
     caster.set_model(box_triangles(lift=0.004))
     s = caster.build(lighting([Light([0, 0, 1], [1.0, 1.0, 1.0], 1e-4, 0.0)]))
@@ -84,6 +91,7 @@ def test_light_at_45_degrees_offsets_the_shadow(caster):
     assert hi == pytest.approx(SIDE / 2 - lift, abs=1.5 * t)
     ylo, yhi = extent_along(s, 1, 0.5, offset=-0.05)
     assert yhi - ylo == pytest.approx(SIDE - t, abs=1.5 * t)
+    assert_border_unshadowed(s)
 
 
 def test_two_lights_each_shadow_is_as_dark_as_its_share_and_offset_by_h_over_tan(caster):
@@ -106,6 +114,7 @@ def test_two_lights_each_shadow_is_as_dark_as_its_share_and_offset_by_h_over_tan
     m = np.abs(r - e1 / (e1 + e2)) < 1e-3
     assert abs(X[m].mean()) < s.texel_m
     assert Y[m].mean() == pytest.approx(-offset, abs=s.texel_m)
+    assert_border_unshadowed(s)
 
 
 def box_visible_fraction(point_xy, lo, hi, cut_deg, n=400) -> float:
@@ -154,6 +163,7 @@ def test_ambient_darkens_the_contact_of_a_standing_cube():
     for p in [(SIDE / 2 + 0.004, 0.0), (SIDE / 2 + 0.02, 0.01), (0.0, -SIDE / 2 - 0.04), (0.15, 0.15)]:
         truth = box_visible_fraction(p, lo, hi, 20.0)
         assert s.sample(np.array([p]))[0, 0] == pytest.approx(truth, abs=0.05), p
+    assert_border_unshadowed(s)
     near = s.sample(np.array([[SIDE / 2 + 0.004, 0.0]]))[0, 0]
     assert near < 0.7  # a real contact shadow under diffuse light alone
 
@@ -200,6 +210,7 @@ def test_area_light_gives_a_penumbra_wider_far_from_the_contact(caster):
 
     near, far = band(-SIDE / 2 - 0.005), band(-SIDE / 2 - 0.06)
     assert far > near * 1.5
+    assert_border_unshadowed(s)
     assert s.read().min() < 0.05  # still a full umbra at the contact
 
 

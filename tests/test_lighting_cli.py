@@ -112,3 +112,16 @@ def test_brackets_option_runs(frame):
     assert main(_args(frame, "--json", str(d / "B.json"), "--brackets", str(d / "dark.png"))) == 0
     raw = json.loads((d / "B.json").read_text())
     assert raw["marker_found"] is True and raw["lights"]
+
+
+def test_ball_out_of_frame_exits_2_with_marker_in_json(frame, tmp_path, capsys):
+    rig = DEFAULT_RIG_FILE.read_text().replace("center: [0.0, 0.11, 0.035]", "center: [0.0, 2.0, 0.035]")
+    assert "2.0, 0.035" in rig
+    (tmp_path / "rig.yml").write_text(rig)
+    out = tmp_path / "L.json"
+    rc = main(["lighting", str(frame["dir"] / "frame.png"), "--camera", str(DEFAULT_CAMERA_FILE),
+               "--rig", str(tmp_path / "rig.yml"), "--json", str(out)])
+    assert rc == 2
+    assert "frame.png" in capsys.readouterr().err
+    raw = json.loads(out.read_text())
+    assert raw["marker_found"] is True and raw["pose"] is not None and raw["sh"] is None

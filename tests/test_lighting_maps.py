@@ -18,6 +18,7 @@ from probelit.lighting.estimate import lighting_from_env
 from probelit.lighting.irradiance import (
     exact_irradiance,
     irradiance_relative_error,
+    irradiance_rms_error,
     seed_diffuse_irradiance,
 )
 from probelit.lighting.lights import median_cut, median_cut_lights, seed_brightest_light
@@ -85,21 +86,26 @@ def test_sh9_and_seed_irradiance_error_on_real_hdris():
         e_seed = irradiance_relative_error(seed_diffuse_irradiance(env, N64), E, W64)[0]
         lighting = lighting_from_env(resize_equirect(env, W, H))
         e_al = irradiance_relative_error(_direct_plus_ambient(lighting, N64), E, W64)[0]
-        rows.append((p.name, e_sh, e_seed, e_al))
+        rms_sh = irradiance_rms_error(sh_irradiance(sh, N64), E, W64)
+        rows.append((p.name, e_sh, e_seed, e_al, rms_sh))
     print("\nmean relative irradiance error over normals (per map): SH9, seed blur, ambient SH + lights")
-    for name, a, b, c in rows:
-        print(f"  {name:32s} SH9 {100 * a:5.1f} %   seed {100 * b:6.1f} %   SH+lights {100 * c:5.1f} %")
+    for name, a, b, c, r in rows:
+        print(f"  {name:32s} SH9 {100 * a:5.1f} %   seed {100 * b:6.1f} %   SH+lights {100 * c:5.1f} %"
+              f"   (SH9 RMS error / RMS irradiance {100 * r:4.1f} %)")
     sh_err = np.array([r[1] for r in rows])
     seed_err = np.array([r[2] for r in rows])
     al_err = np.array([r[3] for r in rows])
+    rms = np.array([r[4] for r in rows])
     print(f"  median: SH9 {100 * np.median(sh_err):.1f} %, seed {100 * np.median(seed_err):.1f} %, "
-          f"SH+lights {100 * np.median(al_err):.1f} %")
-    # Measured: SH9 1.7..27 % (median ~5 %; sun-dominated maps worst), seed 17..100 %, SH+lights 1..7 %.
+          f"SH+lights {100 * np.median(al_err):.1f} %; SH9 RMS / RMS {100 * np.median(rms):.1f} %")
+    # Measured: SH9 1.7..27 % (median 5.1 %; sun-dominated maps worst), seed 17..100 % (median
+    # 26 %), ambient SH + lights 0.9..4.2 % (median 1.6 %).
     assert np.median(sh_err) < 0.07
+    assert np.median(rms) < 0.04
     assert np.all(sh_err < 0.35)
     assert np.all(seed_err > sh_err)  # the seed's blur is the worse representation on every map
-    assert np.all(al_err < 0.08)
-    assert np.median(al_err) < 0.03
+    assert np.all(al_err < 0.06)
+    assert np.median(al_err) < 0.025
 
 
 def test_median_cut_regions_have_equal_energy_and_tile_the_hemisphere():
@@ -184,3 +190,14 @@ def test_lighting_from_env_rejects_bad_maps():
         lighting_from_env(_sky(), method="brightest")
     L = lighting_from_env(_sky(), method="seed")
     assert len(L.lights) == 1 and L.lights[0].direction[2] > 0
+
+
+@pytest.mark.parametrize("size", [(1024, 512), (200, 100), (128, 64)])
+def test_lights_on_maps_of_other_sizes(size):
+    w, h = size
+    z = equirect_directions(w, h)[..., 2:3]
+    truth = _dir(50, -70)
+    env = add_lamps(np.repeat(0.3 + 0.2 * z, 3, axis=2).astype(np.float32), [Lamp(truth, 5.0, 0.05)])
+    lighting = lighting_from_env(env)
+    assert _angle_deg(lighting.lights[0].direction, truth) < 1.0
+    np.testing.assert_allclose(lighting.lights[0].color, 5.0, rtol=0.12)

@@ -48,7 +48,8 @@ def test_still_scene_does_not_flicker():
             out_changes.append(abs(_e_up(out) / prev_out - 1))
         prev_raw, prev_out = _e_up(raw), _e_up(out)
         assert not out.meta["filter"]["snapped"] or i == 0
-        assert out.lights and np.dot(out.lights[0].direction, np.array([0.3, 0.2, 0.9]) / np.linalg.norm([0.3, 0.2, 0.9])) > 0.999
+        lamp = np.array([0.3, 0.2, 0.9]) / np.linalg.norm([0.3, 0.2, 0.9])
+        assert out.lights and np.dot(out.lights[0].direction, lamp) > 0.999
     print(f"\nframe-to-frame change of E(+Z): raw mean {100 * np.mean(raw_changes):.2f} %, "
           f"filtered mean {100 * np.mean(out_changes):.2f} %, max {100 * np.max(out_changes):.2f} %")
     assert np.max(out_changes) < 0.01

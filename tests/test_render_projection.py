@@ -42,10 +42,10 @@ def _white_lighting() -> Lighting:
     return Lighting(sh=sh, lights=[])
 
 
-def _render_alpha(camera: Camera, msaa: int) -> np.ndarray:
+def _render_alpha(camera: Camera, msaa: int, aa: str = "auto") -> np.ndarray:
     from probelit.render.renderer import Renderer
 
-    r = Renderer(camera, msaa=msaa, ao=False, shadow_size=0)
+    r = Renderer(camera, msaa=msaa, ao=False, shadow_size=0, aa=aa)
     r.set_model(_marker_model())
     r.set_lighting(_white_lighting())
     layer = r.render(_pose())
@@ -130,12 +130,14 @@ def _corners_from_alpha(alpha: np.ndarray, poly: np.ndarray) -> np.ndarray:
     return np.array(corners)
 
 
-@pytest.mark.parametrize("msaa", [4])
-def test_marker_corners_within_half_pixel(msaa):
+@pytest.mark.parametrize("aa", ["fxaa", "msaa"])
+def test_marker_corners_within_half_pixel(aa):
+    """The square's corners, located from the anti-aliased coverage, vs cv2.projectPoints."""
     cam = _camera()
     pose = _pose()
     ref = cv2.projectPoints(marker_object_points(SIZE_M), pose.rvec, pose.t, cam.K, np.zeros(5))[0].reshape(4, 2)
-    alpha = _render_alpha(cam, msaa=msaa)
+    alpha = _render_alpha(cam, msaa=4, aa=aa)
+    assert ((alpha > 0.05) & (alpha < 0.95)).sum() > 100  # edges really are anti-aliased
     found = _corners_from_alpha(alpha, ref)
     err = np.linalg.norm(found - ref, axis=1)
     assert err.max() < 0.5, err
@@ -163,3 +165,26 @@ def test_distorted_camera_overlay_lines_up():
     for c in ref:
         x, y = int(round(c[0])), int(round(c[1]))
         assert 0.1 < alpha[y - 1:y + 2, x - 1:x + 2].mean() < 0.9
+
+
+def test_layer_rect_read_and_depth():
+    from probelit.render.renderer import Renderer
+
+    cam, pose = _camera(), _pose()
+    r = Renderer(cam, ao=False, shadow_size=0)
+    r.set_model(_marker_model())
+    r.set_lighting(_white_lighting())
+    layer = r.render(pose)
+    full = layer.read()
+    part, (x0, y0) = layer.read_rect()
+    x0_, y0_, x1, y1 = layer.rect
+    assert (x0, y0) == (x0_, y0_)
+    np.testing.assert_array_equal(part, full[y0:y1, x0:x1])
+    assert full[..., 3].sum() == pytest.approx(part[..., 3].sum())  # nothing outside the rect
+    depth = np.frombuffer(layer.depth.read(), np.float32).reshape(cam.height, cam.width)
+    assert np.all(depth[full[..., 3] > 0.99] < 1.0) and np.all(depth[full[..., 3] == 0] == 1.0)
+    # Off-screen: an empty rectangle and an empty layer.
+    away = Pose(pose.R, pose.t + np.array([5.0, 0.0, 0.0]))
+    layer = r.render(away)
+    assert layer.rect is None and layer.read()[..., 3].max() == 0.0
+    r.release()

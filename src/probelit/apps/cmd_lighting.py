@@ -75,7 +75,12 @@ def run(args: argparse.Namespace) -> int:
         linear = merge_brackets([frame, *[read_image(b) for b in args.brackets]], names)
     else:
         linear = decode_8bit(frame)
-    lighting = estimate_lighting(linear, camera, rig, pose, method=args.lights)
+    try:
+        lighting = estimate_lighting(linear, camera, rig, pose, method=args.lights)
+    except ProbelitError as err:  # e.g. the ball is out of frame or blurred: say so in the JSON too
+        if args.json:
+            write_lighting_json(args.json, None, pose, None, True, None)
+        raise ProbelitError(f"{args.frame}: {err}") from None
     obs = lighting.env.observation
     if args.env:
         from probelit.core.envmap import write_env

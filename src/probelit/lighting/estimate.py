@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from probelit.core.color import decode_8bit
+from probelit.core.envmap import resize_equirect
 from probelit.core.errors import ProbelitError
 from probelit.core.types import Camera, Pose, Rig
 from probelit.lighting.lights import find_lights, upper_hemisphere_energy
@@ -40,11 +41,15 @@ def observation_confidence(env: Environment | None, *, pose_stable: bool = True,
 
 
 def lighting_from_env(env: np.ndarray | Environment, *, method: str = "median_cut",
-                      max_lights: int = 4, pose_stable: bool = True, **light_kw) -> Lighting:
+                      max_lights: int = 4, pose_stable: bool = True, work_width: int | None = None,
+                      **light_kw) -> Lighting:
     """Lighting (SH, main lights, ambient SH) of an equirect map (H, W, 3) or an Environment.
 
     ``method``: 'median_cut' (default; up to ``max_lights`` lights) or 'seed' (the original's
-    brightest region, one light). ``light_kw`` go to the light finder.
+    brightest region, one light). ``work_width``: area-resize the map to this width (and half
+    the height) for the SH and the lights, e.g. 128 for a probe map in a live loop (the probe's
+    map is no sharper than that, and it halves the memory touched); default: the map as given.
+    ``Lighting.env`` is always the map as given. ``light_kw`` go to the light finder.
     """
     if method not in LIGHT_METHODS:
         raise ProbelitError(f"--lights {method!r}: unknown method (use {' or '.join(LIGHT_METHODS)})")
@@ -55,12 +60,15 @@ def lighting_from_env(env: np.ndarray | Environment, *, method: str = "median_cu
     # One pass detects NaN/inf; a copy is made only when the map needs cleaning.
     if not np.isfinite(float(eq.sum())) or float(eq.min()) < 0.0:
         eq = np.maximum(np.nan_to_num(eq, nan=0.0, posinf=0.0, neginf=0.0), 0.0)
-    sh = irradiance_sh(eq)
+    work = eq
+    if work_width and work_width < eq.shape[1]:
+        work = resize_equirect(eq, int(work_width), int(work_width) // 2)
+    sh = irradiance_sh(work)
     if method == "median_cut":
-        lights = find_lights(eq, "median_cut", max_lights=max_lights, **light_kw)
+        lights = find_lights(work, "median_cut", max_lights=max_lights, **light_kw)
     else:
-        lights = find_lights(eq, "seed", **light_kw)
-    meta = {"method": method, "upper_energy": upper_hemisphere_energy(eq)}
+        lights = find_lights(work, "seed", **light_kw)
+    meta = {"method": method, "upper_energy": upper_hemisphere_energy(work)}
     if environment is not None:
         meta.update({k: v for k, v in environment.meta.items() if k != "cube_faces"})
     return Lighting(sh=sh, lights=lights, sh_ambient=sh_ambient_from_lights(sh, lights),
@@ -83,16 +91,17 @@ def _frame_linear(frame: np.ndarray) -> np.ndarray:
 def estimate_lighting(frame_bgr_or_linear: np.ndarray, camera: Camera, rig: Rig, pose: Pose, *,
                       method: str = "median_cut", max_lights: int = 4, width: int = 256,
                       height: int = 128, cube_size: int = 64, recover_clipped: bool = True,
-                      pose_stable: bool = True, **light_kw) -> Lighting:
+                      pose_stable: bool = True, work_width: int | None = 128, **light_kw) -> Lighting:
     """The lighting at the marker from one frame with a known pose.
 
     ``frame_bgr_or_linear``: a BGR uint8 frame (sRGB-decoded) or linear RGB float32 (H, W, 3).
     The probe stage unwraps the mirror ball (``width`` x ``height`` map, ``cube_size`` faces);
-    raises the probe's ProbeRejected (a ProbelitError) when the ball cannot be used.
+    raises the probe's ProbeRejected (a ProbelitError) when the ball cannot be used. SH and
+    lights are computed at ``work_width`` (see :func:`lighting_from_env`).
     """
     from probelit.probe.capture import capture_environment
 
     env = capture_environment(_frame_linear(frame_bgr_or_linear), camera, rig, pose, width=width,
                               height=height, cube_size=cube_size, recover_clipped=recover_clipped)
     return lighting_from_env(env, method=method, max_lights=max_lights, pose_stable=pose_stable,
-                             **light_kw)
+                             work_width=work_width, **light_kw)

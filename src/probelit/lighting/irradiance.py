@@ -30,6 +30,7 @@ __all__ = [
     "seed_diffuse_cube",
     "seed_diffuse_irradiance",
     "irradiance_relative_error",
+    "irradiance_rms_error",
 ]
 
 
@@ -117,11 +118,12 @@ def sample_cube(cube: np.ndarray, d: np.ndarray) -> np.ndarray:
     return v.reshape(*np.shape(d)[:-1], cube.shape[-1]).astype(np.float32)
 
 
-def seed_diffuse_cube(env_equirect: np.ndarray, size: int = 32, blur_deg: float = 25.0) -> np.ndarray:
+def seed_diffuse_cube(env_equirect: np.ndarray, size: int = 32, blur_deg: float = 35.0) -> np.ndarray:
     """(6, n, n, 3) the seed's diffuse map: each cube face Gaussian-blurred on its own.
 
-    ``blur_deg`` is the Gaussian's sigma as an angle (a face spans 90 degrees); 25 degrees is
-    about the per-axis spread of the cosine lobe. The faces are blurred independently with
+    ``blur_deg`` is the Gaussian's sigma as an angle (a face spans 90 degrees); 35 degrees is
+    about the per-axis spread of the cosine lobe (RMS angle 49 degrees) and gave the seed its
+    smallest error on the real HDRIs (20..35 tried). The faces are blurred independently with
     replicated borders, as a cube-map blur on the GPU did: cheap, and wrong across the seams.
     """
     # Area-average first so a small sun is neither missed nor over-counted by point sampling.
@@ -133,7 +135,7 @@ def seed_diffuse_cube(env_equirect: np.ndarray, size: int = 32, blur_deg: float 
 
 
 def seed_diffuse_irradiance(env_equirect: np.ndarray, normals: np.ndarray, *, size: int = 32,
-                            blur_deg: float = 25.0) -> np.ndarray:
+                            blur_deg: float = 35.0) -> np.ndarray:
     """Irradiance (..., 3) by the seed's method: pi x the blurred cube map along the normal.
 
     For a constant environment L this gives pi L, the exact irradiance.
@@ -155,3 +157,13 @@ def irradiance_relative_error(estimate: np.ndarray, reference: np.ndarray,
     ok = nref > 1e-9 * max(nref.max(), 1e-30)
     rel = np.linalg.norm(est - ref, axis=1)[ok] / nref[ok]
     return float(np.sum(rel * w[ok]) / np.sum(w[ok])), float(rel.max())
+
+
+def irradiance_rms_error(estimate: np.ndarray, reference: np.ndarray,
+                         weights: np.ndarray | None = None) -> float:
+    """sqrt(sum w |E_est - E_ref|^2 / sum w |E_ref|^2): the error relative to the overall level
+    (dark-side normals count for little), closer to how Ramamoorthi & Hanrahan state theirs."""
+    est = np.asarray(estimate, np.float64).reshape(-1, 3)
+    ref = np.asarray(reference, np.float64).reshape(-1, 3)
+    w = np.ones(len(ref)) if weights is None else np.asarray(weights, np.float64).ravel()
+    return float(np.sqrt(np.sum(w[:, None] * (est - ref) ** 2) / max(np.sum(w[:, None] * ref ** 2), 1e-300)))

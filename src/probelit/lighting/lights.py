@@ -12,7 +12,9 @@ Two finders:
 Every Light carries direction (unit, M), color = radiance integrated over its region (the
 irradiance it gives a surface facing it, RGB), solid_angle (sr) and extent_rad (angular radius),
 strongest first. Statistics are accumulated from the full-resolution map, so directions are
-finer than the coarse grid the cuts are made on.
+finer than the coarse grid the cuts are made on; a light's angular radius is that of its
+half-maximum core. Boxes do not wrap in azimuth, but a lamp on the seam is one light again
+after merging by angle.
 """
 
 from __future__ import annotations

@@ -31,18 +31,11 @@ def blind_spot_deg(view: BallView, radius_px: float, *, blind_deg: float = 10.0,
 
 
 def sample_frame(frame: np.ndarray, map_x: np.ndarray, map_y: np.ndarray) -> np.ndarray:
-    """cv2.remap (bilinear) of the frame region the maps reach (less memory to touch);
-    texels with negative coordinates (invalid) read 0."""
-    sel = map_x >= 0
-    if not sel.any():
-        return np.zeros((*map_x.shape, frame.shape[2]), np.float32)
-    x0, x1 = int(map_x[sel].min()), int(np.ceil(map_x.max())) + 2
-    y0, y1 = int(map_y[sel].min()), int(np.ceil(map_y.max())) + 2
-    roi = frame[y0:min(y1, frame.shape[0]), x0:min(x1, frame.shape[1])]
-    if roi.dtype != np.float32:
-        roi = roi.astype(np.float32)
-    return cv2.remap(roi, map_x - np.float32(x0), map_y - np.float32(y0), cv2.INTER_LINEAR,
-                     borderMode=cv2.BORDER_CONSTANT)
+    """cv2.remap (bilinear) of the frame (H, W, 3) at the maps (h, w); texels whose
+    coordinates are -1 (invalid) read 0."""
+    if frame.dtype != np.float32:
+        frame = frame.astype(np.float32)
+    return cv2.remap(frame, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
 
 
 class _Stages:
@@ -112,12 +105,10 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     clock("extract")
     view = BallView.from_pose(camera, rig, pose, center_c=obs.center_c)
     blind = blind_spot_deg(view, obs.radius_px, blind_deg=blind_deg, rim_px=rim_px, height=height, lowres=lowres)
-    maps = equirect_maps(view, width, height, lowres, max_gamma_deg=180.0 - blind)
-    cg = maps.cos_gamma
-    seen = maps.valid & (cg > np.float32(np.cos(np.radians(180.0 - blind)))) & (cg < np.float32(np.cos(np.radians(camera_deg))))
+    maps = equirect_maps(view, width, height, lowres, max_gamma_deg=180.0 - blind, min_gamma_deg=camera_deg)
+    seen = maps.valid  # shown by the ball, in the frame, outside the blind spot and the camera's reflection
     clock("maps")
-    off = np.float32(-10.0)
-    sample = sample_frame(frame_linear_rgb, np.where(seen, maps.map_x, off), np.where(seen, maps.map_y, off))
+    sample = sample_frame(frame_linear_rgb, maps.map_x, maps.map_y)
     clipped_rgb = sample >= clip_level  # unseen texels read 0
     clipped = cv2.inRange(sample, (-np.inf,) * 3, (float(np.nextafter(np.float32(clip_level), np.float32(0))),) * 3) == 0
     radiance = cv2.transform(sample, np.diag(1.0 / view.reflectance).astype(np.float32))
@@ -137,6 +128,6 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
             meta.update(energy_scale=scale, paper_irradiance=E_obs, predicted_irradiance=E_pred)
     clock("recover")
     meta["cube_faces"] = equirect_to_cube(env, cube_size)
-    confidence = np.where(seen, maps.confidence, np.float32(0.0))
+    confidence = maps.confidence
     clock("cube")
     return Environment(equirect=env, confidence=confidence, clipped=clipped, observation=obs, meta=meta)

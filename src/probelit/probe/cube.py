@@ -85,9 +85,9 @@ def cube_solid_angles(n: int) -> np.ndarray:
 
 @lru_cache(maxsize=16)
 def _equirect_to_cube_maps(n: int, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
-    """remap maps (6n, n) into an equirect padded by one column each side (for the seam)."""
+    """remap maps (6n, n) into an equirect (its columns wrap: BORDER_WRAP)."""
     col, row = direction_to_equirect_px(cube_directions(n), width, height)
-    mx = np.ascontiguousarray((col + 1.0).reshape(6 * n, n), np.float32)
+    mx = np.ascontiguousarray(col.reshape(6 * n, n), np.float32)
     my = np.ascontiguousarray(row.reshape(6 * n, n), np.float32)
     return mx, my
 
@@ -97,8 +97,8 @@ def equirect_to_cube(env: np.ndarray, n: int = 64) -> np.ndarray:
     equirect (H, W, C) in M. Down-sizing beyond 2x should be area-resized first by the caller."""
     h, w = env.shape[:2]
     mx, my = _equirect_to_cube_maps(n, w, h)
-    padded = np.concatenate([env[:, -1:], env, env[:, :1]], axis=1).astype(np.float32, copy=False)
-    out = cv2.remap(padded, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    # Rows never leave [-0.5, H - 0.5] for cube directions, so wrapping only matters at the seam.
+    out = cv2.remap(np.ascontiguousarray(env, np.float32), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
     return out.reshape(6, n, n, *env.shape[2:])
 
 

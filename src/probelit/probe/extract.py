@@ -8,6 +8,8 @@ image edges absorbs a pixel or two of pose error.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import cv2
 import numpy as np
 
@@ -22,20 +24,32 @@ class ProbeRejected(ProbelitError):
     """The ball is not usable in this frame (too small, behind the camera, cut, blurred)."""
 
 
+@lru_cache(maxsize=8)
+def _circle(n: int) -> tuple[np.ndarray, np.ndarray]:
+    t = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    return np.cos(t)[:, None], np.sin(t)[:, None]
+
+
+def _perpendicular_basis(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors (3,) completing the unit vector ``a`` to an orthonormal basis."""
+    x, y, z = float(a[0]), float(a[1]), float(a[2])
+    e1 = np.array([0.0, z, -y]) if abs(x) < 0.9 else np.array([-z, 0.0, x])  # a x e_x or e_y x a
+    e1 /= np.sqrt(e1 @ e1)
+    e2 = np.array([y * e1[2] - z * e1[1], z * e1[0] - x * e1[2], x * e1[1] - y * e1[0]])  # a x e1
+    return e1, e2
+
+
 def sphere_outline_c(center_c: np.ndarray, radius_m: float, n: int = 64) -> np.ndarray:
     """(n, 3) points in C where the tangent cone from the camera centre touches the sphere."""
     c = np.asarray(center_c, np.float64)
-    D = np.linalg.norm(c)
+    D = float(np.sqrt(c @ c))
     a = c / D
-    e = np.eye(3)[np.argmin(np.abs(a))]
-    e1 = np.cross(a, e)
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(a, e1)
-    # The tangent circle: centre at a (D - r^2/D), radius r sqrt(1 - r^2/D^2).
+    e1, e2 = _perpendicular_basis(a)
+    # The tangent circle: centre a (D - r^2/D), radius r sqrt(1 - r^2/D^2).
     ct = a * (D - radius_m ** 2 / D)
     rt = radius_m * np.sqrt(max(1.0 - (radius_m / D) ** 2, 0.0))
-    t = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
-    return ct + rt * (np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2)
+    cos_t, sin_t = _circle(n)
+    return ct + (rt * cos_t) * e1 + (rt * sin_t) * e2
 
 
 def sphere_outline_px(camera: Camera, center_c: np.ndarray, radius_m: float, n: int = 64) -> np.ndarray:
@@ -52,14 +66,6 @@ def _outline_normals(outline: np.ndarray) -> np.ndarray:
     return np.where(outward[:, None], nrm, -nrm)
 
 
-def _sample(img: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """Bilinear samples of a single- or multi-channel float32 image at points xy (..., 2)."""
-    shape = xy.shape[:-1]
-    m = np.ascontiguousarray(xy.reshape(-1, 1, 2), np.float32)
-    out = cv2.remap(img, m, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    return out.reshape(*shape, *img.shape[2:])
-
-
 def _roi(camera: Camera, outline: np.ndarray, margin: float) -> tuple[int, int, int, int]:
     x0 = int(np.clip(np.floor(outline[:, 0].min() - margin), 0, camera.width - 1))
     x1 = int(np.clip(np.ceil(outline[:, 0].max() + margin) + 1, x0 + 1, camera.width))
@@ -73,28 +79,32 @@ def refine_offset(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, se
     """(2,) image shift of the outline that maximises the mean edge strength across it.
 
     ``gray`` is the (smoothed) image region the outline coordinates refer to. The best grid
-    offset is refined to sub-pixel by a parabola per axis; a best offset on the search border
-    means the edge is not there, and gives (0, 0).
+    offset (``step_px`` apart within +-``search_px``) is refined to sub-pixel by a parabola per
+    axis; a best offset on the search border means the edge is not there, and gives (0, 0).
     """
     gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
     gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
-    g = np.dstack([gx, gy])
     k = int(round(search_px / step_px))
     offs = np.arange(-k, k + 1) * step_px
-    ox, oy = np.meshgrid(offs, offs)  # (2k+1, 2k+1)
-    pts = outline[None, None] + np.stack([ox, oy], -1)[:, :, None, :]  # (2k+1, 2k+1, n, 2)
-    gs = _sample(g, pts)  # (.., n, 2)
-    score = np.abs(np.sum(gs * normals, axis=-1)).mean(axis=-1)  # (2k+1, 2k+1)
-    iy, ix = np.unravel_index(np.argmax(score), score.shape)
-    if ix in (0, 2 * k) or iy in (0, 2 * k):
+    m = 2 * k + 1
+    # Sample both gradients at every shifted outline point in one remap: rows = offsets.
+    ox = np.repeat(offs, m)[:, None]  # (m*m, 1): x shift varies slowest
+    oy = np.tile(offs, m)[:, None]
+    mapx = (outline[None, :, 0] + ox).astype(np.float32)
+    mapy = (outline[None, :, 1] + oy).astype(np.float32)
+    sx = cv2.remap(gx, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    sy = cv2.remap(gy, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    score = np.abs(sx * normals[None, :, 0] + sy * normals[None, :, 1]).mean(axis=1).reshape(m, m)  # [ix, iy]
+    ix, iy = np.unravel_index(int(np.argmax(score)), score.shape)
+    if ix in (0, m - 1) or iy in (0, m - 1):
         return np.zeros(2)
 
     def parabola(sm, s0, sp):
         den = sm - 2 * s0 + sp
         return 0.0 if den >= 0 else float(np.clip(0.5 * (sm - sp) / den, -0.5, 0.5))
 
-    dx = parabola(score[iy, ix - 1], score[iy, ix], score[iy, ix + 1])
-    dy = parabola(score[iy - 1, ix], score[iy, ix], score[iy + 1, ix])
+    dx = parabola(score[ix - 1, iy], score[ix, iy], score[ix + 1, iy])
+    dy = parabola(score[ix, iy - 1], score[ix, iy], score[ix, iy + 1])
     return np.array([offs[ix] + dx * step_px, offs[iy] + dy * step_px])
 
 
@@ -105,11 +115,13 @@ def edge_sharpness(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, r
     1 / (2.5 sigma); a crisp edge about 1. 1.0 where no part of the outline has contrast."""
     w = float(np.clip(0.5 * radius_px, 3.0, 12.0))
     t = np.arange(-w, w + 1e-9, 0.5)
-    prof = _sample(gray, outline[:, None, :] + t[None, :, None] * normals[:, None, :])  # (n, m)
+    px = (outline[:, None, 0] + t[None, :] * normals[:, None, 0]).astype(np.float32)
+    py = (outline[:, None, 1] + t[None, :] * normals[:, None, 1]).astype(np.float32)
+    prof = cv2.remap(gray, px, py, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)  # (n, m)
     band = max(2, len(t) // 4)
     contrast = np.abs(prof[:, -band:].mean(axis=1) - prof[:, :band].mean(axis=1))
     slope = np.abs(np.diff(prof, axis=1)).max(axis=1) / 0.5
-    scale = np.percentile(np.abs(prof), 90) + 1e-12
+    scale = float(np.abs(prof).max()) + 1e-12
     strong = contrast > max(0.05 * scale, np.median(contrast))
     if np.count_nonzero(strong) < 4:
         return 1.0

@@ -27,6 +27,9 @@ The cube faces for rendering (OpenGL order, in M) are in :mod:`probelit.probe.cu
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from functools import lru_cache
+
 import cv2
 import numpy as np
 
@@ -228,6 +231,84 @@ def rotation_ypr(yaw_deg: float = 0.0, pitch_deg: float = 0.0, roll_deg: float =
     return B_TO_M @ R_b @ B_TO_M.T
 
 
+@dataclass(frozen=True)
+class _Plan:
+    """Everything about a conversion that does not depend on the pixel values (cached)."""
+
+    map1: np.ndarray  # cv2.convertMaps fixed-point maps into the (prefiltered) source
+    map2: np.ndarray
+    border: int  # cv2 border mode (BORDER_WRAP for an equirect source)
+    inside: np.ndarray | None  # (h, w) uint8 of output pixels in the format's picture; None = all
+    hole: np.ndarray | None  # (h, w) bool of inside pixels the source does not show; None = none
+    hole_dirs: np.ndarray | None  # (N, 3) source directions of the hole pixels (for a non-equirect output)
+
+
+def _ortho_ball_to_equirect_maps(sw: int, sh: int, w: int, h: int, Rot: np.ndarray,
+                                 blind: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Remap maps (h, w) float32 from an orthographic ball photo into an equirect, and the
+    (h, w) bool of texels it shows outside the blind cone, on 2-D planes (no (h, w, 3) arrays:
+    the equirect's directions are outer products of per-row and per-column terms)."""
+    theta = (np.pi * (np.arange(h) + 0.5) / h).astype(np.float32)
+    phi = (2 * np.pi * (np.arange(w) + 0.5) / w - np.pi).astype(np.float32)
+    st, ct = np.sin(theta)[:, None], np.cos(theta)[:, None]
+    sc, ss = (st * np.cos(phi)[None]), (st * np.sin(phi)[None])  # d_M x, y planes; z = ct
+    Rb = (B_TO_M.T @ Rot).astype(np.float32)  # M (output) -> B of the source
+    xb = Rb[0, 0] * sc + Rb[0, 1] * ss + Rb[0, 2] * ct
+    yb = Rb[1, 0] * sc + Rb[1, 1] * ss + Rb[1, 2] * ct
+    zb = Rb[2, 0] * sc + Rb[2, 1] * ss + Rb[2, 2] * ct
+    # Normal n = normalize(d_B + z_B): |d + z|^2 = 2 + 2 z_B.
+    k = 1.0 / np.sqrt(np.maximum(2.0 + 2.0 * zb, 1e-12))
+    x = (xb * k + 1.0) * (0.5 * sw) - 0.5
+    y = (1.0 - yb * k) * (0.5 * sh) - 0.5
+    ok = zb > -np.float32(np.cos(np.radians(blind)))
+    return x, y, ok
+
+
+@lru_cache(maxsize=16)
+def _plan(src: str, dst: str, sw: int, sh: int, w: int, h: int, src_fov: float, dst_fov: float,
+          rot: bytes, blind: float) -> _Plan:
+    Rot = np.frombuffer(rot, np.float64).reshape(3, 3)
+    if src == "ball" and dst == "equirect" and src_fov >= 360.0:  # the common case, on 2-D planes
+        x, y, ok = _ortho_ball_to_equirect_maps(sw, sh, w, h, Rot, blind)
+        m1, m2 = cv2.convertMaps(x, y, cv2.CV_16SC2)
+        return _Plan(m1, m2, cv2.BORDER_REPLICATE, None, None if ok.all() else ~ok, None)
+    d, inside = format_directions(dst, w, h, dst_fov)
+    d = d @ Rot.T  # source directions
+    x, y, ok = format_pixels(src, d, sw, sh, src_fov)
+    border = cv2.BORDER_REPLICATE
+    if src == "equirect":  # columns wrap; rows stay inside (the poles replicate)
+        x = np.mod(x, sw).astype(np.float32)
+        y = np.clip(y, 0.0, sh - 1.0).astype(np.float32)
+        border = cv2.BORDER_WRAP
+    if src == "ball":
+        back = -(B_TO_M @ np.array([0.0, 0.0, 1.0]))  # straight behind the ball
+        ok &= d @ back < np.cos(np.radians(blind))
+    m1, m2 = cv2.convertMaps(np.ascontiguousarray(x, np.float32), np.ascontiguousarray(y, np.float32), cv2.CV_16SC2)
+    hole = inside & ~ok
+    return _Plan(m1, m2, border, None if inside.all() else inside.view(np.uint8),
+                 hole if hole.any() else None, d[hole] if hole.any() and dst != "equirect" else None)
+
+
+def _fill_local(out: np.ndarray, hole: np.ndarray) -> np.ndarray:
+    """Fill ``hole`` (H, W) of an equirect ``out`` working only on a window around it, sized to
+    multiples of 4 so the coarse push-pull applies (the blind spot is small in a big map)."""
+    h, w = hole.shape
+    rows = np.flatnonzero(hole.any(axis=1))
+    cols = np.flatnonzero(hole.any(axis=0))
+    m = max(8, int(0.5 * max(rows[-1] - rows[0], 1)))
+    r0, r1 = max(rows[0] - m, 0), min(rows[-1] + m + 1, h)
+    c0, c1 = cols[0] - m, cols[-1] + m + 1
+    if c1 - c0 >= w // 2 or c0 < 0 or c1 > w:  # wide or across the seam: the whole map
+        return fill_holes(out, ~hole, lowres=4 if (h % 4 == 0 and w % 4 == 0) else 1)
+    r1 = min(r0 + 4 * -(-(r1 - r0) // 4), h)
+    r0 = max(r1 - 4 * -(-(r1 - r0) // 4), 0)
+    c1 = min(c0 + 4 * -(-(c1 - c0) // 4), w)
+    c0 = max(c1 - 4 * -(-(c1 - c0) // 4), 0)
+    k = 4 if ((r1 - r0) % 4 == 0 and (c1 - c0) % 4 == 0) else 1
+    out[r0:r1, c0:c1] = fill_holes(out[r0:r1, c0:c1], ~hole[r0:r1, c0:c1], lowres=k, wrap=False)
+    return out
+
+
 def convert(img: np.ndarray, src: str, dst: str, size: int, *, src_fov_deg: float = 360.0,
             dst_fov_deg: float = 360.0, reflectance=1.0, blind_deg: float | None = None,
             rotation: np.ndarray | None = None) -> np.ndarray:
@@ -237,7 +318,8 @@ def convert(img: np.ndarray, src: str, dst: str, size: int, *, src_fov_deg: floa
     directions behind the ball that its rim shows too compressed, ``blind_deg``, default from
     :func:`ball_blind_deg`) is masked and filled smoothly from around it; a ``ball`` output is
     multiplied by it. Pixels outside a ball/angular disc are 0. ``rotation`` (3, 3) in M (e.g.
-    :func:`rotation_ypr`): output direction d shows the source's ``rotation @ d``.
+    :func:`rotation_ypr`): output direction d shows the source's ``rotation @ d``. The maps of
+    a conversion are cached, so converting more images of the same shapes costs one remap each.
     """
     for f in (src, dst):
         if f not in FORMATS:
@@ -248,37 +330,40 @@ def convert(img: np.ndarray, src: str, dst: str, size: int, *, src_fov_deg: floa
     w, h = format_shape(dst, size)
     img = _prefilter(img, src, w)
     sh, sw = img.shape[:2]
-    refl = np.broadcast_to(np.asarray(reflectance, np.float32), (img.shape[2],)) if img.shape[2] == 3 else \
-        np.float32(np.mean(reflectance))
-    if src == "ball":
-        img = img / refl
-    d, inside = format_directions(dst, w, h, dst_fov_deg)
+    nc = img.shape[2]
+    refl = np.broadcast_to(np.asarray(reflectance, np.float64), (3,)) if nc == 3 else np.full(nc, np.mean(reflectance))
+    blind = (ball_blind_deg(sw, src_fov_deg) if blind_deg is None else float(blind_deg)) if src == "ball" else 0.0
     Rot = np.eye(3) if rotation is None else np.asarray(rotation, np.float64)
-    d = d @ Rot.T  # source directions
-    x, y, ok = format_pixels(src, d, sw, sh, src_fov_deg)
-    out = _sample(img, src, x, y).reshape(h, w, -1)
-    if src == "ball":
-        blind = ball_blind_deg(sw, src_fov_deg) if blind_deg is None else blind_deg
-        back = -(B_TO_M @ np.array([0.0, 0.0, 1.0]))  # straight behind the ball
-        ok &= d @ back < np.cos(np.radians(blind))
-    hole = inside & ~ok
-    if hole.any():
+    plan = _plan(src, dst, sw, sh, w, h, float(src_fov_deg), float(dst_fov_deg),
+                 np.ascontiguousarray(Rot, np.float64).tobytes(), blind)
+    if src == "ball" and np.any(refl != 1.0):
+        img = _scale_channels(img, 1.0 / refl)
+    out = cv2.remap(np.ascontiguousarray(img), plan.map1, plan.map2, cv2.INTER_LINEAR, borderMode=plan.border)
+    if out.ndim == 2:
+        out = out[..., None]
+    if plan.hole is not None:
         if dst == "equirect":
-            out = fill_holes(out, ~hole, lowres=1 if (h % 4 or w % 4) else 4)
+            out = _fill_local(out, plan.hole)
         else:
             ew = 256
-            ed = equirect_directions(ew, ew // 2).astype(np.float64)  # source directions
-            ex, ey, eok = format_pixels(src, ed, sw, sh, src_fov_deg)
-            env = _sample(img, src, ex, ey).reshape(ew // 2, ew, -1)
-            if src == "ball":
-                eok &= ed @ back < np.cos(np.radians(blind))
-            env = fill_holes(env, eok)
-            hx, hy, _ = format_pixels("equirect", d[hole], ew, ew // 2)
-            out[hole] = _sample(env, "equirect", hx, hy)
-    out[~inside] = 0.0
-    if dst == "ball":
-        out = out * refl
+            env = convert(img, src, "equirect", ew, src_fov_deg=src_fov_deg, blind_deg=blind)  # filled
+            hx, hy, _ = format_pixels("equirect", plan.hole_dirs, ew, ew // 2)
+            out[plan.hole] = _sample(env, "equirect", hx, hy)
+    if plan.inside is not None:
+        out = cv2.copyTo(out, plan.inside, np.zeros_like(out))
+        if out.ndim == 2:
+            out = out[..., None]
+    if dst == "ball" and np.any(refl != 1.0):
+        out = _scale_channels(out, refl)
     return out
+
+
+def _scale_channels(img: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """(H, W, C) float32 times per-channel factors ``k`` (C,)."""
+    k = np.asarray(k, np.float64)
+    if np.all(k == k[0]):
+        return img * np.float32(k[0])
+    return cv2.transform(img, np.diag(k).astype(np.float32)) if img.shape[2] == 3 else img * k.astype(np.float32)
 
 
 def crop_pixels(img: np.ndarray, top: int, bot: int, left: int, right: int) -> np.ndarray:

@@ -20,6 +20,7 @@ from probelit.core.types import Camera, Pose, Rig
 from probelit.probe.unwrap import project_c
 
 
+@lru_cache(maxsize=8)
 def paper_ring_points_m(marker_size_m: float, inner: float = 0.08, outer: float = 0.30,
                         n: int = 24) -> np.ndarray:
     """(N, 3) sample points on z = 0 in a square ring around the marker's black square: from
@@ -29,7 +30,9 @@ def paper_ring_points_m(marker_size_m: float, inner: float = 0.08, outer: float 
     X, Y = np.meshgrid(a, a)
     m = np.maximum(np.abs(X), np.abs(Y))
     sel = (m >= h + inner * marker_size_m) & (m <= h + outer * marker_size_m)
-    return np.stack([X[sel], Y[sel], np.zeros(np.count_nonzero(sel))], axis=1)
+    pts = np.stack([X[sel], Y[sel], np.zeros(np.count_nonzero(sel))], axis=1)
+    pts.setflags(write=False)
+    return pts
 
 
 def _shadowed(points_m: np.ndarray, center_m: np.ndarray, radius_m: float, light_dirs_m: np.ndarray,
@@ -55,7 +58,7 @@ def paper_irradiance(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pos
     from ``light_dirs_m`` (K, 3), points outside the frame or facing away, and clipped pixels;
     the robust median of the rest is the paper's radiance.
     """
-    pts = paper_ring_points_m(rig.marker.size_m, inner, outer)
+    pts = paper_ring_points_m(float(rig.marker.size_m), float(inner), float(outer))
     pc = pose.to_camera(pts)
     # The camera must see the paper's front (+Z of M faces the camera).
     if pose.camera_center_m[2] <= 0:

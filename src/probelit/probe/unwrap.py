@@ -299,7 +299,8 @@ class EquirectMaps:
 
 
 def equirect_maps(view: BallView, width: int = 256, height: int = 128, lowres: int = 4,
-                  exact: bool = False, rim_refine_deg: float = 110.0, max_gamma_deg: float = 180.0) -> EquirectMaps:
+                  exact: bool = False, rim_refine_deg: float = 125.0, max_gamma_deg: float = 180.0,
+                  min_gamma_deg: float = 0.0) -> EquirectMaps:
     """Remap maps from the frame to a ``width`` x ``height`` equirect in M.
 
     The maps are computed on a grid ``lowres`` times coarser than the output (``lowres=1`` or
@@ -308,6 +309,8 @@ def equirect_maps(view: BallView, width: int = 256, height: int = 128, lowres: i
     ``rim_refine_deg`` and ``max_gamma_deg``, beyond which the caller masks texels anyway) the
     upsampled map bends too fast to interpolate and those texels are computed at full
     resolution. The density is the Jacobian determinant of the map (frame pixels per steradian).
+    Texels closer than ``min_gamma_deg`` to the camera direction or farther than
+    ``max_gamma_deg`` are invalid (the caller's masks), with map coordinates -1 (remap reads 0).
     """
     k = 1 if (exact or lowres <= 1 or width % lowres or height % lowres) else lowres
     (hp, wp), flat, d_full, d_rows, omega = _grid_cache(width, height, k)
@@ -356,6 +359,10 @@ def equirect_maps(view: BallView, width: int = 256, height: int = 128, lowres: i
             mx.reshape(-1)[idx] = np.where(bok, bu, np.nan)
             my.reshape(-1)[idx] = np.where(bok, bv, np.nan)
     valid = mx == mx  # not NaN
+    if max_gamma_deg < 180.0:
+        valid &= cos_gamma > np.float32(np.cos(np.radians(max_gamma_deg)))
+    if min_gamma_deg > 0.0:
+        valid &= cos_gamma < np.float32(np.cos(np.radians(min_gamma_deg)))
     if not valid.all():
         bad = ~valid
         mx[bad] = -1.0

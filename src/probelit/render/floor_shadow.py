@@ -87,6 +87,24 @@ def area_light_samples(direction: np.ndarray, extent_rad: float, grid: int,
     return out / np.linalg.norm(out, axis=1, keepdims=True)
 
 
+def area_light_rim(direction: np.ndarray, extent_rad: float, min_elevation_deg: float,
+                   n: int = 32) -> np.ndarray:
+    """(<= n + 1, 3) the centre and n rim directions of a disc light of angular radius
+    ``extent_rad`` (rim a little outside, so that the polygon holds the disc), those above
+    ``min_elevation_deg``."""
+    d = np.asarray(direction, np.float64)
+    d = d / np.linalg.norm(d)
+    if extent_rad <= 1e-6:
+        out = d[None]
+    else:
+        t1, t2 = _tangent_frame(d)
+        phi = 2 * np.pi * np.arange(n) / n
+        ang = extent_rad / np.cos(np.pi / n)
+        rim = np.cos(ang) * d + np.sin(ang) * (np.cos(phi)[:, None] * t1 + np.sin(phi)[:, None] * t2)
+        out = np.vstack([d, rim])
+    return out[out[:, 2] > np.sin(np.radians(min_elevation_deg))]
+
+
 def hemisphere_samples(grid: int, rng: np.random.Generator) -> np.ndarray:
     """(grid*grid, 3) cosine-distributed unit directions over z > 0 (Malley: jittered strata
     on the disc lifted to the hemisphere), each standing for pi / N of cosine-weighted solid
@@ -184,6 +202,16 @@ def shadow_samples(lighting: Lighting, object_height_m: float, *, light_grid: in
                          float(min(sigma_l, 0.25 * object_height_m)), float(sigma_amb))
 
 
+def _hull_2d(q: np.ndarray) -> np.ndarray:
+    """The vertices of the 2-D convex hull of points (N, 2) (all of them when degenerate)."""
+    try:
+        from scipy.spatial import ConvexHull
+
+        return q[ConvexHull(q).vertices]
+    except Exception:  # collinear or too few points
+        return q
+
+
 def shadow_rect(points_m: np.ndarray, directions: np.ndarray, pad_m: float,
                 max_reach_m: float | None = None) -> np.ndarray:
     """(4,) square x0, y0, x1, y1 in M holding the planar shadows of ``points_m`` (P, 3) along
@@ -199,8 +227,11 @@ def shadow_rect(points_m: np.ndarray, directions: np.ndarray, pad_m: float,
     lo, hi = foot_lo.copy(), foot_hi.copy()
     if len(directions):
         D = np.asarray(directions, np.float64)
-        xy = (P[None, :, :2] - D[:, None, :2] * (z[None, :, None] / D[:, None, 2:3])).reshape(-1, 2)
-        lo, hi = np.minimum(lo, xy.min(0)), np.maximum(hi, xy.max(0))
+        for axis in (0, 1):
+            # x' = x - (d_x / d_z) z depends on (x, z) only: its extremes lie on their 2-D hull.
+            q = _hull_2d(np.c_[P[:, axis], z])
+            proj = q[None, :, 0] - (D[:, axis] / D[:, 2])[:, None] * q[None, :, 1]
+            lo[axis], hi[axis] = min(lo[axis], proj.min()), max(hi[axis], proj.max())
     if max_reach_m is not None:
         lo, hi = np.maximum(lo, foot_lo - max_reach_m), np.minimum(hi, foot_hi + max_reach_m)
     lo, hi = lo - pad_m, hi + pad_m
@@ -436,13 +467,20 @@ class FloorShadowCaster:
                            ambient_min_elevation_deg=self.ambient_min_elevation_deg, seed=self.seed)
         pad = 3.0 * max(s.sigma_lights_m, s.sigma_ambient_m)
         h = max(self._height, 1e-3)
-        lights = s.directions[s.kind == 0]
 
-        # Main lights' shadows (reach limited for grazing lights), and the ambient's occlusion
-        # (its directions are steep enough that all of it fits).
-        a = shadow_rect(self._hull, lights, pad, self.light_reach * h)
-        b = shadow_rect(self._hull, s.directions[s.kind == 1], pad)
-        lo, hi = np.minimum(a[:2], b[:2]), np.maximum(a[2:], b[2:])
+        # Main lights' shadows (reach limited for grazing lights): the directions over a disc
+        # light map to a convex region of the floor (gnomonic projection), bounded by the rim's.
+        rim = [area_light_rim(L.direction, L.extent_rad, self.min_elevation_deg)
+               for L in lighting.lights[:self.max_lights]]
+        rim = np.concatenate(rim) if rim else np.zeros((0, 3))
+        a = shadow_rect(self._hull, rim, pad + 0.02 * h, self.light_reach * h)
+        # The ambient's directions above its cut throw each point's shadow within a disc of
+        # radius z / tan(cut) around it.
+        lo, hi = a[:2], a[2:]
+        if np.any(s.kind == 1):
+            reach = np.clip(self._hull[:, 2], 0, None)[:, None] / np.tan(np.radians(self.ambient_min_elevation_deg))
+            lo = np.minimum(lo, (self._hull[:, :2] - reach).min(0) - pad)
+            hi = np.maximum(hi, (self._hull[:, :2] + reach).max(0) + pad)
         # The union as a square, two texels more all round (the blur reads zero there).
         half = float((hi - lo).max()) / 2
         half *= self.resolution / (self.resolution - 4.0)

@@ -6,11 +6,13 @@ units; 1.0 = sensor clip) with alpha = coverage, resolved from MSAA, at the came
 row 0 = the top image row (see :mod:`probelit.render.camera`). The compositing stage applies
 the camera response afterwards.
 
-Per frame: one shaded pass of the model into a multisampled RGBA16F target (fragments are
-shaded once per pixel, not per sample), a resolve blit, and, for a camera with distortion, a
-distortion pass (rendered undistorted, then warped with a map computed once). Per lighting
+Per frame: a depth pre-pass, one shaded pass of the model into an RGBA16F target (multisampled
+on a GPU, resolved by a blit; on llvmpipe, which shades every MSAA sample, a 1x target plus an
+FXAA pass over the object's rectangle instead: see ``aa``), and, for a camera with distortion,
+a distortion pass (rendered undistorted, then warped with a map computed once). Per lighting
 change: the environment cubes are rebuilt (:mod:`probelit.render.env_gpu`) and the lights'
-shadow maps redrawn (:mod:`probelit.render.self_shadow`). Per model: buffers, textures and the
+shadow maps redrawn when a light moved more than SHADOW_REDRAW_DEG
+(:mod:`probelit.render.self_shadow`). Per model: buffers, textures and the
 baked per-vertex AO (:mod:`probelit.render.ao`).
 
 Shading ``pbr`` (default): GGX split sum + SH9 diffuse + shadowed main lights; ``seed``: the
@@ -140,6 +142,22 @@ def _write(prog: moderngl.Program, name: str, data: bytes) -> None:
         u.write(data[:size] if len(data) > size else data)
 
 
+def _hull_points(model: Model) -> np.ndarray:
+    """(K, 3) float64 vertices of the model's convex hull (its bounding-box corners when the
+    hull is degenerate, e.g. a flat model)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    p = np.concatenate([part.positions_m for part in model.parts]).astype(np.float64)
+    lo, hi = p.min(0), p.max(0)
+    box = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    if len(p) < 5:
+        return box
+    try:
+        return p[ConvexHull(p).vertices]
+    except (QhullError, ValueError):
+        return box
+
+
 def _clip_rect(lo_px, hi_px, cam: Camera) -> tuple[int, int, int, int] | None:
     x0, y0 = np.floor(lo_px).astype(int)
     x1, y1 = np.ceil(hi_px).astype(int)
@@ -167,7 +185,7 @@ class Renderer:
     """
 
     def __init__(self, camera: Camera, *, shading: str = "pbr", msaa: int = 4, ctx: moderngl.Context | None = None,
-                 env_size: int = 64, env_levels: int = 5, env_samples: int = 16, shadow_size: int = 1024,
+                 env_size: int = 64, env_levels: int = 5, env_samples: int = 16, shadow_size: int = 512,
                  pcf_taps: int = 6, ao: bool = True, near: float = 0.01, far: float = 20.0,
                  aa: str = "auto", depth_prepass: bool = True) -> None:
         if shading not in SHADINGS:
@@ -246,6 +264,7 @@ class Renderer:
             part.ao = ao
         self._parts = [_PartGPU(self.ctx, part, ao) for part, ao in zip(model.parts, aos)]
         self.model = model
+        self._hull_m = _hull_points(model)
         self._update_shadows(force=True)
 
     def set_lighting(self, lighting) -> None:
@@ -292,8 +311,7 @@ class Renderer:
         """(undistorted rectangle, layer rectangle) of the model's bounding box, or Nones."""
         cam = self.camera
         full = (0, 0, cam.width, cam.height)
-        lo, hi = self.model.bounds_m
-        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        corners = self._hull_m  # the model's convex-hull vertices: a tight image rectangle
         Xc = pose.to_camera(corners)
         if np.any(Xc[:, 2] <= self.near):
             return full, full
