@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 
 from probelit.core.color import decode_8bit
-from probelit.core.envmap import equirect_directions, resize_equirect
+from probelit.core.envmap import equirect_directions
 from probelit.probe import capture as cap
 
 
@@ -65,20 +65,22 @@ def bench_per_frame(n_frames: int) -> None:
         frames.append((decode_8bit(fr.image_bgr), pose))
     for lin, pose in frames:  # warm caches (tables, grids)
         cap.capture_environment(lin, cam, rig, pose)
-    stages: dict[str, list] = {}
-    for i in range(n_frames):
-        lin, pose = frames[i % len(frames)]
-        t = {}
-        t0 = clock()
-        cap.capture_environment(lin, cam, rig, pose, timings=t)
-        t["capture_environment"] = clock() - t0
-        for k, v in t.items():
-            stages.setdefault(k, []).append(1e3 * v)
-    print(f"per-frame probe update, 640x480 frame, 256x128 equirect + 6x64x64 cube, one core, median of {n_frames}:")
-    for k, v in stages.items():
-        print(f"  {k:20s} {np.median(v):7.3f} ms   (p10 {np.percentile(v, 10):.3f}, p90 {np.percentile(v, 90):.3f})")
-    print(f"  target: total under 1.5 ms -> {'met' if np.median(stages['capture_environment']) < 1.5 else 'NOT met'}"
-          " (capture_environment, median)")
+    for label, static in (("moving camera (new pose every frame)", False), ("static camera (maps reused)", True)):
+        stages: dict[str, list] = {}
+        for i in range(n_frames):
+            lin, pose = frames[0 if static else i % len(frames)]
+            t = {}
+            t0 = clock()
+            cap.capture_environment(lin, cam, rig, pose, timings=t)
+            t["capture_environment"] = clock() - t0
+            for k, v in t.items():
+                stages.setdefault(k, []).append(1e3 * v)
+        print(f"per-frame probe update, {label}: 640x480 frame, 256x128 equirect + 6x64x64 cube, "
+              f"one core, median of {n_frames}:")
+        for k, v in stages.items():
+            print(f"  {k:20s} {np.median(v):7.3f} ms   (p10 {np.percentile(v, 10):.3f}, p90 {np.percentile(v, 90):.3f})")
+        print(f"  target: under 1.5 ms -> {'met' if np.median(stages['capture_environment']) < 1.5 else 'NOT met'}"
+              " (capture_environment, median)")
 
 
 def _analytic_env(d: np.ndarray) -> np.ndarray:
@@ -191,6 +193,10 @@ def main() -> None:
     ap.add_argument("--png", default=None, help="folder to write the unwraps to, to look at")
     args = ap.parse_args()
     pin_one_core()
+    try:
+        print("load average (1, 5, 15 min): %.2f %.2f %.2f on %d CPUs" % (*os.getloadavg(), os.cpu_count() or 0))
+    except OSError:
+        pass
     bench_per_frame(args.frames)
     if not args.skip_skylibs:
         bench_vs_skylibs(png_dir=args.png)

@@ -167,3 +167,40 @@ def test_unusable_balls_are_rejected():
     from probelit.core.errors import ProbelitError
 
     assert issubclass(ProbeRejected, ProbelitError)
+
+
+def test_distorted_noisy_jpeg_frame():
+    """A camera with strong radial distortion, sensor noise and JPEG: same unwrap quality."""
+    from probelit.core.types import Camera
+
+    cam = Camera(CAM.K, np.array([-0.28, 0.09, 0.001, -0.0005, 0.0]), CAM.width, CAM.height)
+    env = synth.procedural_room_env(256, 128, seed=2)
+    exp = synth.auto_exposure(env)
+    pose = synth.orbit_pose(0.45, 35, 150, (0, 0.05, 0))
+    fr = synth.render_frame(cam, RIG, pose, env, exposure=exp, seed=1, noise_std=0.004, jpeg_quality=85,
+                            supersample=1)
+    E = capture_environment(decode_8bit(fr.image_bgr), cam, RIG, pose, recover_clipped=False)
+    assert np.linalg.norm(E.observation.center_px - fr.truth.probe_center_px) < 0.3
+    truth = resize_equirect(env, 256, 128) * exp
+    good = (E.confidence > 0.5) & ~E.clipped & ((truth * RIG.probe.reflectance).max(-1) < 0.9)
+    rel = np.abs(E.equirect - truth)[good] / (truth[good] + 0.01)
+    assert np.median(rel) < 0.05 and np.percentile(rel, 90) < 0.2
+
+
+def test_map_reuse_gives_the_same_environment(room):
+    _, _, fr = room
+    lin = decode_8bit(fr.image_bgr)
+    a = capture_environment(lin, CAM, RIG, POSE, reuse_maps=False)
+    b1 = capture_environment(lin, CAM, RIG, POSE)  # fills the cache
+    b2 = capture_environment(lin, CAM, RIG, POSE)  # reuses it
+    assert np.array_equal(a.equirect, b2.equirect) and np.array_equal(a.confidence, b2.confidence)
+    b2.confidence[:] = 0  # callers own their arrays: the cache is not touched
+    assert np.array_equal(capture_environment(lin, CAM, RIG, POSE).confidence, b1.confidence)
+    # A different pose must not reuse the maps.
+    moved = synth.orbit_pose(0.45, 46, -58, (0, 0.05, 0))
+    fr2 = synth.render_frame(CAM, RIG, moved, synth.procedural_room_env(256, 128, seed=1),
+                             exposure=fr.truth.exposure, seed=1, supersample=1)
+    lin2 = decode_8bit(fr2.image_bgr)
+    c = capture_environment(lin2, CAM, RIG, moved)
+    assert np.array_equal(c.equirect, capture_environment(lin2, CAM, RIG, moved, reuse_maps=False).equirect)
+    assert not np.allclose(c.meta["view_dir_m"], a.meta["view_dir_m"])

@@ -142,3 +142,16 @@ def test_unwrap_command_bad_input(tmp_path, capsys):
     assert main(["unwrap", str(img), "-o", str(tmp_path / "x.hdr"), "--crop", "10", "10", "0", "0"]) == 2
     assert "--crop" in capsys.readouterr().err
     assert main(["unwrap", str(img), "-o", str(tmp_path / "x.txt")]) == 2
+
+
+def test_fast_ball_to_equirect_path_matches_generic_mapping():
+    """The 2-D-plane path used for ball -> equirect agrees with the general format mapping."""
+    from probelit.probe.formats import _ortho_ball_to_equirect_maps
+
+    Rot = rotation_ypr(15, 24, -3)
+    x, y, ok = _ortho_ball_to_equirect_maps(300, 300, 256, 128, Rot, 10.0)
+    d = equirect_directions(256, 128).astype(np.float64) @ Rot.T
+    gx, gy, gok = format_pixels("ball", d, 300, 300)
+    back = d @ -(B_TO_M @ [0, 0, 1]) < np.cos(np.radians(10))
+    assert np.array_equal(ok, back & gok)
+    assert np.abs(x - gx)[ok].max() < 1e-2 and np.abs(y - gy)[ok].max() < 1e-2

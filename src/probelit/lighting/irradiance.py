@@ -14,18 +14,12 @@ import numpy as np
 
 import cv2
 
-from probelit.core.envmap import (
-    equirect_directions,
-    equirect_solid_angles,
-    resize_equirect,
-    sample_equirect,
-)
+from probelit.core.envmap import equirect_directions, equirect_solid_angles, resize_equirect
+from probelit.probe.cube import direction_to_cube, equirect_to_cube
 
 __all__ = [
     "exact_irradiance",
     "exact_irradiance_map",
-    "equirect_to_cube",
-    "cube_directions",
     "sample_cube",
     "seed_diffuse_cube",
     "seed_diffuse_irradiance",
@@ -60,62 +54,19 @@ def exact_irradiance_map(env_equirect: np.ndarray, width: int = 64, height: int 
     return exact_irradiance(env_equirect, equirect_directions(width, height), **kw)
 
 
-# Cube map faces in M, OpenGL order and orientation: +X, -X, +Y, -Y, +Z, -Z. For face pixel
-# (row i, col j) of an n x n face, a = 2 (j + 0.5) / n - 1 and b = 2 (i + 0.5) / n - 1.
-def _face_dirs(a: np.ndarray, b: np.ndarray) -> list[np.ndarray]:
-    one = np.ones_like(a)
-    return [
-        np.stack([one, -b, -a], -1),
-        np.stack([-one, -b, a], -1),
-        np.stack([a, one, b], -1),
-        np.stack([a, -one, -b], -1),
-        np.stack([a, -b, one], -1),
-        np.stack([-a, -b, -one], -1),
-    ]
-
-
-def cube_directions(size: int) -> np.ndarray:
-    """(6, n, n, 3) float32 unit directions at the face pixel centres (faces +X -X +Y -Y +Z -Z)."""
-    c = 2 * (np.arange(size) + 0.5) / size - 1
-    a, b = np.meshgrid(c, c)
-    d = np.stack(_face_dirs(a, b)).astype(np.float32)
-    return d / np.linalg.norm(d, axis=-1, keepdims=True)
-
-
-def equirect_to_cube(env_equirect: np.ndarray, size: int = 64) -> np.ndarray:
-    """(6, n, n, 3) cube map sampled bilinearly from an equirect map (H, W, 3)."""
-    return sample_equirect(np.asarray(env_equirect, np.float32), cube_directions(size))
-
-
-def _direction_to_cube(d: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Face index, continuous column and row (pixel centres at integers) for directions (N, 3)."""
-    x, y, z = d[:, 0], d[:, 1], d[:, 2]
-    ax, ay, az = np.abs(x), np.abs(y), np.abs(z)
-    face = np.where((ax >= ay) & (ax >= az), np.where(x > 0, 0, 1),
-                    np.where(ay >= az, np.where(y > 0, 2, 3), np.where(z > 0, 4, 5)))
-    m = np.choose(face // 2, [ax, ay, az])
-    m = np.maximum(m, 1e-12)
-    # Invert _face_dirs: (a, b) per face from the direction divided by its major component.
-    a = np.choose(face, [-z / m, z / m, x / m, x / m, x / m, -x / m])
-    b = np.choose(face, [-y / m, -y / m, z / m, -z / m, -y / m, -y / m])
-    col = (a + 1) * size / 2 - 0.5
-    row = (b + 1) * size / 2 - 0.5
-    return face, col, row
-
-
 def sample_cube(cube: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """Bilinear look-up (clamped within each face) of ``cube`` (6, n, n, C) along ``d`` (..., 3)."""
+    """Bilinear look-up (clamped within each face) of ``cube`` (6, n, n, C) along ``d`` (..., 3).
+
+    Faces in the project's one cube order and orientation (probelit.probe.cube).
+    """
     n = cube.shape[1]
     flat = np.asarray(d, np.float32).reshape(-1, 3)
-    face, col, row = _direction_to_cube(flat, n)
-    col = np.clip(col, 0, n - 1)
-    row = np.clip(row, 0, n - 1)
-    c0 = np.minimum(np.floor(col).astype(int), n - 2)
-    r0 = np.minimum(np.floor(row).astype(int), n - 2)
-    fc, fr = (col - c0)[:, None], (row - r0)[:, None]
-    v = (cube[face, r0, c0] * (1 - fc) * (1 - fr) + cube[face, r0, c0 + 1] * fc * (1 - fr)
-         + cube[face, r0 + 1, c0] * (1 - fc) * fr + cube[face, r0 + 1, c0 + 1] * fc * fr)
-    return v.reshape(*np.shape(d)[:-1], cube.shape[-1]).astype(np.float32)
+    face, col, row = direction_to_cube(flat, n)
+    col = np.clip(col, 0.0, n - 1.0).reshape(-1, 1)
+    row = (np.clip(row, 0.0, n - 1.0) + face.astype(np.float32) * n).reshape(-1, 1)
+    stack = np.ascontiguousarray(cube.reshape(6 * n, n, cube.shape[-1]), np.float32)
+    out = cv2.remap(stack, col, row.astype(np.float32), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return out.reshape(*np.shape(d)[:-1], cube.shape[-1])
 
 
 def seed_diffuse_cube(env_equirect: np.ndarray, size: int = 32, blur_deg: float = 35.0) -> np.ndarray:

@@ -30,12 +30,36 @@ def blind_spot_deg(view: BallView, radius_px: float, *, blind_deg: float = 10.0,
     return float(max(blind_deg, hidden, rim))
 
 
-def sample_frame(frame: np.ndarray, map_x: np.ndarray, map_y: np.ndarray) -> np.ndarray:
-    """cv2.remap (bilinear) of the frame (H, W, 3) at the maps (h, w); texels whose
-    coordinates are -1 (invalid) read 0."""
+def sample_frame(frame: np.ndarray, map_xy: np.ndarray) -> np.ndarray:
+    """cv2.remap (bilinear) of the frame (H, W, 3) at a map (h, w, 2) of pixel (x, y);
+    texels at (-1, -1) (invalid) read 0."""
     if frame.dtype != np.float32:
         frame = frame.astype(np.float32)
-    return cv2.remap(frame, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    return cv2.remap(frame, map_xy, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+
+
+class _MapCache:
+    """The last frame's maps, reused while the ball has not moved by more than ``tol_px`` in the
+    image nor turned by more than ``tol_rad`` (a camera on a tripod, a paused video)."""
+
+    def __init__(self) -> None:
+        self.key = None
+        self.view: BallView | None = None
+        self.maps = None
+
+    def get(self, key, view: BallView, tol_px: float = 0.01, tol_rad: float = 1e-4):
+        if self.key != key or self.view is None:
+            return None
+        c0, c1 = self.view.center_c, view.center_c
+        shift_px = float(np.linalg.norm(c1 - c0)) * view.camera.fx / max(float(c1[2]), 1e-9)
+        turn = float(np.linalg.norm(view.R - self.view.R))
+        return self.maps if shift_px < tol_px and turn < tol_rad else None
+
+    def put(self, key, view: BallView, maps) -> None:
+        self.key, self.view, self.maps = key, view, maps
+
+
+_MAP_CACHE = _MapCache()
 
 
 class _Stages:
@@ -80,6 +104,7 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
                         recover_clipped: bool = True, clip_level: float = 0.999,
                         refine: bool = True, blind_deg: float = 10.0, camera_deg: float = 8.0,
                         rim_px: float = 1.5, lowres: int = 4, observation: ProbeObservation | None = None,
+                        paper_ring: tuple[float, float] = (0.08, 0.30), reuse_maps: bool = True,
                         timings: dict | None = None, **locate_kwargs) -> Environment:
     """The environment around the ball in one frame.
 
@@ -97,18 +122,27 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     map before recovery), "paper_samples".
 
     Raises :class:`~probelit.probe.extract.ProbeRejected` when the ball is not usable
-    (``locate_kwargs`` go to :func:`~probelit.probe.extract.locate_probe`). A ``timings`` dict
-    receives the CPU seconds of each stage (for benchmarks).
+    (``locate_kwargs`` go to :func:`~probelit.probe.extract.locate_probe`). ``paper_ring``: the
+    paper is sampled from ``inner`` to ``outer`` marker sizes beyond the black square's edge
+    (keep it on the white paper). ``reuse_maps``: keep the previous call's maps while the ball
+    stays put (within 0.01 px and 1e-4 rad; they would not change). A ``timings`` dict receives
+    the CPU seconds of each stage.
     """
     clock = _Stages(timings)
     obs = observation or locate_probe(frame_linear_rgb, camera, rig, pose, refine=refine, **locate_kwargs)
     clock("extract")
     view = BallView.from_pose(camera, rig, pose, center_c=obs.center_c)
     blind = blind_spot_deg(view, obs.radius_px, blind_deg=blind_deg, rim_px=rim_px, height=height, lowres=lowres)
-    maps = equirect_maps(view, width, height, lowres, max_gamma_deg=180.0 - blind, min_gamma_deg=camera_deg)
+    key = (camera.K.tobytes(), camera.dist.tobytes(), camera.width, camera.height, width, height, lowres,
+           round(blind, 6), float(camera_deg), float(rig.probe.radius_m))
+    maps = _MAP_CACHE.get(key, view) if reuse_maps else None
+    if maps is None:
+        maps = equirect_maps(view, width, height, lowres, max_gamma_deg=180.0 - blind, min_gamma_deg=camera_deg)
+        if reuse_maps:
+            _MAP_CACHE.put(key, view, maps)
     seen = maps.valid  # shown by the ball, in the frame, outside the blind spot and the camera's reflection
     clock("maps")
-    sample = sample_frame(frame_linear_rgb, maps.map_x, maps.map_y)
+    sample = sample_frame(frame_linear_rgb, maps.map_xy)
     clipped_rgb = sample >= clip_level  # unseen texels read 0
     clipped = cv2.inRange(sample, (-np.inf,) * 3, (float(np.nextafter(np.float32(clip_level), np.float32(0))),) * 3) == 0
     radiance = cv2.transform(sample, np.diag(1.0 / view.reflectance).astype(np.float32))
@@ -121,13 +155,14 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     if recover_clipped:
         lights = light_directions(clipped, lowres=lowres)
         E_obs, n_used = paper_irradiance(frame_linear_rgb, camera, rig, pose, ball_center_px=obs.center_px,
-                                         ball_radius_px=obs.radius_px, light_dirs_m=lights, clip_level=clip_level)
+                                         ball_radius_px=obs.radius_px, light_dirs_m=lights, clip_level=clip_level,
+                                         inner=paper_ring[0], outer=paper_ring[1])
         meta["paper_samples"] = n_used
         if E_obs is not None:
             env, scale, E_pred = recover_clipped_energy(env, clipped_rgb, E_obs)
             meta.update(energy_scale=scale, paper_irradiance=E_obs, predicted_irradiance=E_pred)
     clock("recover")
     meta["cube_faces"] = equirect_to_cube(env, cube_size)
-    confidence = maps.confidence
+    confidence = maps.confidence.copy()  # the maps may be reused by the next frame
     clock("cube")
     return Environment(equirect=env, confidence=confidence, clipped=clipped, observation=obs, meta=meta)

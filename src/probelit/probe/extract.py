@@ -17,7 +17,7 @@ from probelit.core.color import luminance
 from probelit.core.errors import ProbelitError
 from probelit.core.types import Camera, Pose, Rig
 from probelit.probe.environment import ProbeObservation
-from probelit.probe.unwrap import project_c
+from probelit.probe.unwrap import perpendicular_basis, project_c
 
 
 class ProbeRejected(ProbelitError):
@@ -30,21 +30,12 @@ def _circle(n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.cos(t)[:, None], np.sin(t)[:, None]
 
 
-def _perpendicular_basis(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors (3,) completing the unit vector ``a`` to an orthonormal basis."""
-    x, y, z = float(a[0]), float(a[1]), float(a[2])
-    e1 = np.array([0.0, z, -y]) if abs(x) < 0.9 else np.array([-z, 0.0, x])  # a x e_x or e_y x a
-    e1 /= np.sqrt(e1 @ e1)
-    e2 = np.array([y * e1[2] - z * e1[1], z * e1[0] - x * e1[2], x * e1[1] - y * e1[0]])  # a x e1
-    return e1, e2
-
-
 def sphere_outline_c(center_c: np.ndarray, radius_m: float, n: int = 64) -> np.ndarray:
     """(n, 3) points in C where the tangent cone from the camera centre touches the sphere."""
     c = np.asarray(center_c, np.float64)
     D = float(np.sqrt(c @ c))
     a = c / D
-    e1, e2 = _perpendicular_basis(a)
+    e1, e2 = perpendicular_basis(a)
     # The tangent circle: centre a (D - r^2/D), radius r sqrt(1 - r^2/D^2).
     ct = a * (D - radius_m ** 2 / D)
     rt = radius_m * np.sqrt(max(1.0 - (radius_m / D) ** 2, 0.0))

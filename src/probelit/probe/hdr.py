@@ -14,8 +14,10 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from probelit.core.color import _SRGB_LUT
+from probelit.core.color import srgb_to_linear
 from probelit.core.errors import ProbelitError
+
+_SRGB_LUT = srgb_to_linear(np.arange(256, dtype=np.float32) / 255.0)  # as core.color.decode_8bit
 
 # Hat weight on 8-bit codes: 0 at 0 and 255, 1 in the middle.
 HAT = (1.0 - np.abs(np.arange(256, dtype=np.float32) - 127.5) / 127.5).astype(np.float32)

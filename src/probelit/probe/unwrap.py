@@ -251,6 +251,15 @@ def direction_to_pixel_rows(view: BallView, d_m_rows: np.ndarray) -> tuple[np.nd
 # --- equirect maps ----------------------------------------------------------------------------
 
 
+def perpendicular_basis(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors (3,) completing the unit vector ``a`` (3,) to an orthonormal basis."""
+    x, y, z = float(a[0]), float(a[1]), float(a[2])
+    e1 = np.array([0.0, z, -y]) if abs(x) < 0.9 else np.array([-z, 0.0, x])  # a x e_x or e_y x a
+    e1 /= np.sqrt(e1 @ e1)
+    e2 = np.array([y * e1[2] - z * e1[1], z * e1[0] - x * e1[2], x * e1[1] - y * e1[0]])  # a x e1
+    return e1, e2
+
+
 def _padded_equirect_directions(w: int, h: int, pad: int) -> np.ndarray:
     """(h + 2 pad, w + 2 pad, 3) directions of an equirect grid extended ``pad`` texels past
     every edge (columns wrap in azimuth, rows continue over the poles)."""
@@ -278,23 +287,32 @@ def _grid_cache(width: int, height: int, lowres: int):
 class EquirectMaps:
     """Where each texel of a W x H equirect (in M) falls in the frame.
 
-    ``map_x``, ``map_y`` (H, W) float32 frame pixels for cv2.remap; ``valid`` (H, W) bool (the
-    ball shows the direction and it lands inside the frame); ``cos_gamma`` (H, W) cosine of the
-    angle to the direction towards the camera; ``confidence`` (H, W) float32 in [0, 1], frame
-    pixels per steradian relative to ``density_ref``, the density (frame pixels per steradian)
-    at the ball's camera-facing point, where the ball is seen best; 0 where not valid.
+    ``map_xy`` (H, W, 2) float32 frame pixels (x, y), a cv2.remap map (``map_x``/``map_y``
+    are views of it); ``valid`` (H, W) bool (the ball shows the direction, it lands inside the
+    frame, and it passes the caller's cone limits); ``cos_gamma`` (H, W) cosine of the angle to
+    the direction towards the camera; ``confidence`` (H, W) float32 in [0, 1], frame pixels per
+    steradian relative to ``density_ref``, the density (frame pixels per steradian) at the
+    ball's camera-facing point, where the ball is seen best; 0 where not valid. Invalid texels
+    map to (-1, -1).
     """
 
-    map_x: np.ndarray
-    map_y: np.ndarray
+    map_xy: np.ndarray
     valid: np.ndarray
     cos_gamma: np.ndarray
     confidence: np.ndarray
     density_ref: float
 
+    @property
+    def map_x(self) -> np.ndarray:
+        return self.map_xy[..., 0]
+
+    @property
+    def map_y(self) -> np.ndarray:
+        return self.map_xy[..., 1]
+
     def coverage_px(self) -> np.ndarray:
         """(H, W) frame pixels per texel (where the confidence is below 1)."""
-        h, w = self.map_x.shape
+        h, w = self.valid.shape
         return self.confidence * self.density_ref * equirect_solid_angles(w, h)
 
 
@@ -317,9 +335,7 @@ def equirect_maps(view: BallView, width: int = 256, height: int = 128, lowres: i
     # Three stencil directions at the ball's camera-facing point give the reference density.
     eps = 1e-3
     v0 = view.view_dir_m
-    e1 = np.cross(v0, np.eye(3)[np.argmin(np.abs(v0))])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(v0, e1)
+    e1, e2 = perpendicular_basis(v0)
     flat = flat.copy()
     flat[:, -3:] = np.stack([v0, v0 + eps * e1, v0 + eps * e2], 1)
     if exact:
@@ -341,31 +357,41 @@ def equirect_maps(view: BallView, width: int = 256, height: int = 128, lowres: i
     conf = np.minimum(det / omega, 1.0)
     okc = ok[1:-1, 1:-1] & ok[1:-1, 2:] & ok[1:-1, :-2] & ok[2:, 1:-1] & ok[:-2, 1:-1]
     # Invalid samples are NaN, so any texel that interpolates one becomes invalid.
-    lo = np.where(okc[..., None], np.dstack([px[1:-1, 1:-1], conf]), np.nan).astype(np.float32)
+    lo_xy = np.where(okc[..., None], px[1:-1, 1:-1], np.nan).astype(np.float32)
+    lo_cf = np.repeat(np.where(okc, conf, np.nan).astype(np.float32)[..., None], 2, axis=2)  # 2-ch resizes faster
     if k > 1:
         # Upsample the (w+2, h+2) grid; full-res texel x sits at padded-upsampled x + k.
-        up = cv2.resize(lo, ((wp - 2) * k, (hp - 2) * k), interpolation=cv2.INTER_LINEAR)
-        up = np.ascontiguousarray(up[k:k + height, k:k + width])
+        size = ((wp - 2) * k, (hp - 2) * k)
+        xy = np.ascontiguousarray(cv2.resize(lo_xy, size, interpolation=cv2.INTER_LINEAR)[k:k + height, k:k + width])
+        cf = np.ascontiguousarray(cv2.resize(lo_cf, size, interpolation=cv2.INTER_LINEAR)[k:k + height, k:k + width, 0])
     else:
-        up = lo[1:-1, 1:-1]
+        xy = np.ascontiguousarray(lo_xy[1:-1, 1:-1])
+        cf = np.ascontiguousarray(lo_cf[1:-1, 1:-1, 0])
     cos_gamma = (d_full @ v0.astype(np.float32)).reshape(height, width)
-    mx, my, cf = cv2.split(up)  # 2-D planes: NumPy is slow broadcasting over a 3-channel axis
+    mx = xy[..., 0]
     if k > 1 and rim_refine_deg < max_gamma_deg:
         band = ((cos_gamma < np.float32(np.cos(np.radians(rim_refine_deg))))
                 & (cos_gamma > np.float32(np.cos(np.radians(max_gamma_deg)))) & (mx == mx)).ravel()
         idx = np.flatnonzero(band)
         if len(idx):
             bu, bv, bok = direction_to_pixel_rows(view, d_rows[:, idx])
-            mx.reshape(-1)[idx] = np.where(bok, bu, np.nan)
-            my.reshape(-1)[idx] = np.where(bok, bv, np.nan)
+            flat = xy.reshape(-1, 2)
+            flat[idx, 0] = np.where(bok, bu, np.nan)
+            flat[idx, 1] = np.where(bok, bv, np.nan)
     valid = mx == mx  # not NaN
     if max_gamma_deg < 180.0:
         valid &= cos_gamma > np.float32(np.cos(np.radians(max_gamma_deg)))
     if min_gamma_deg > 0.0:
         valid &= cos_gamma < np.float32(np.cos(np.radians(min_gamma_deg)))
     if not valid.all():
-        bad = ~valid
-        mx[bad] = -1.0
-        my[bad] = -1.0
-        cf[bad] = 0.0
-    return EquirectMaps(mx, my, valid, cos_gamma, np.maximum(cf, np.float32(0.0)), density_ref)
+        bad = (~valid).view(np.uint8)
+        cv2.copyTo(_constant(height, width, 2, -1.0), bad, xy)  # masked fill; NumPy's is slower
+        cv2.copyTo(_constant(height, width, 1, 0.0), bad, cf)
+    return EquirectMaps(xy, valid, cos_gamma, np.maximum(cf, np.float32(0.0)), density_ref)
+
+
+@lru_cache(maxsize=8)
+def _constant(h: int, w: int, c: int, value: float) -> np.ndarray:
+    a = np.full((h, w, c) if c > 1 else (h, w), value, np.float32)
+    a.setflags(write=False)
+    return a

@@ -53,7 +53,7 @@ def bake_vertex_ao(ctx: moderngl.Context, model, *, n_directions: int = 64, map_
     depth = ctx.depth_texture((map_size, map_size))
     depth.repeat_x = depth.repeat_y = False
     depth.compare_func = ""
-    depth.filter = (moderngl.NEAREST, moderngl.NEAREST)
+    depth.filter = (moderngl.LINEAR, moderngl.LINEAR)
     depth_fbo = ctx.framebuffer(depth_attachment=depth)
     acc = ctx.texture((width, height), 4, dtype="f4")
     acc_fbo = ctx.framebuffer([acc])

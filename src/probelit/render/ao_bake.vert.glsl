@@ -20,16 +20,11 @@ void main() {
     vec3 p = in_pos + n * (1.5 * u_texel_m) + u_dir * (0.5 * u_texel_m);
     vec4 c = u_vp * vec4(p, 1.0);
     vec3 s = c.xyz / c.w * 0.5 + 0.5;
-    // 3 x 3 PCF on the raw depth, counting only occluders nearer than u_radius.
-    vec2 tx = 1.0 / vec2(textureSize(u_depth, 0));
-    float open = 0.0;
-    for (int j = -1; j <= 1; ++j)
-        for (int i = -1; i <= 1; ++i) {
-            float d = texture(u_depth, s.xy + vec2(i, j) * tx).r;
-            float dist = (s.z - d) * u_range;
-            open += (dist > 0.0 && dist < u_radius) ? 0.0 : 1.0;
-        }
-    open /= 9.0;
+    // One bilinear look-up of the depth (the many directions smooth the result), counting
+    // only occluders nearer than u_radius.
+    float d = texture(u_depth, s.xy).r;
+    float dist = (s.z - d) * u_range;
+    float open = (dist > 0.0 && dist < u_radius) ? 0.0 : 1.0;
     if (u_floor > 0.5 && u_dir.z < 0.0) {
         float hit = max(in_pos.z, 0.0) / -u_dir.z;  // distance to the floor along u_dir
         if (hit < u_radius) open = 0.0;

@@ -126,7 +126,8 @@ class EnvironmentGPU:
         env = np.asarray(equirect, np.float32)
         if env.shape[:2] != (2 * S, 4 * S):
             env = cv2.resize(env, (4 * S, 2 * S), interpolation=cv2.INTER_AREA)
-        env = np.ascontiguousarray(env[..., :3])
+        # The cubes are half floats: keep the radiance finite and within their range.
+        env = np.ascontiguousarray(np.clip(np.nan_to_num(env[..., :3], nan=0.0, posinf=6e4), 0.0, 6e4))
         if self._equirect is None:
             self._equirect = self.ctx.texture((4 * S, 2 * S), 3, dtype="f4")
             self._equirect.repeat_y = False
