@@ -204,3 +204,27 @@ def test_map_reuse_gives_the_same_environment(room):
     c = capture_environment(lin2, CAM, RIG, moved)
     assert np.array_equal(c.equirect, capture_environment(lin2, CAM, RIG, moved, reuse_maps=False).equirect)
     assert not np.allclose(c.meta["view_dir_m"], a.meta["view_dir_m"])
+
+
+def test_recovered_energy_is_shared_between_lamps_by_their_clipped_area():
+    """Two clipped lamps: each gets back a share of the missing energy within 2x of its truth
+    (the paper measures only the sum; a lamp one or two pixels wide on the ball still marks its
+    texels as clipped)."""
+    import cv2
+
+    from probelit.core.envmap import equirect_solid_angles
+
+    env = synth.add_lamps(synth.procedural_room_env(256, 128, seed=1), [synth.Lamp([0.3, 0.2, 0.93], [3, 3, 3], 0.05)])
+    exp = synth.auto_exposure(env)
+    fr = synth.render_frame(CAM, RIG, POSE, env, exposure=exp, seed=1, supersample=1)
+    E = capture_environment(decode_8bit(fr.image_bgr), CAM, RIG, POSE)
+    d = equirect_directions(256, 128)
+    w = np.maximum(d[..., 2], 0) * equirect_solid_angles(256, 128)
+    clip = ((env * exp * RIG.probe.reflectance).max(-1) > 1).astype(np.uint8)
+    n, lab = cv2.connectedComponents(cv2.dilate(clip, np.ones((5, 5), np.uint8)))
+    assert n - 1 == 2
+    for i in (1, 2):
+        m = lab == i
+        truth = (w[m][:, None] * env[m] * exp).sum(0).mean()
+        got = (w[m][:, None] * E.equirect[m]).sum(0).mean()
+        assert 0.5 < got / truth < 2.0

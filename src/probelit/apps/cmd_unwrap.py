@@ -26,7 +26,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--from", dest="src", choices=FORMATS, default="ball", help="input format (default ball)")
     p.add_argument("--to", dest="dst", choices=FORMATS, default="equirect", help="output format (default equirect)")
     p.add_argument("--size", type=int, default=None, metavar="W",
-                   help="output width in pixels (default 1024, or the input's size for a ball/angular input, at most 2048)")
+                   help="output width in pixels (default: twice a ball or angular input's width for an equirect, else 1024; at most 2048)")
     p.add_argument("--crop", nargs=4, type=int, default=None, metavar=("TOP", "BOT", "LEFT", "RIGHT"),
                    help="pixels to cut off each edge of the input first (FrostKiwi mediaData.js 'crop')")
     p.add_argument("--reflectance", nargs="+", type=float, default=[1.0], metavar="R",

@@ -115,6 +115,7 @@ class Compositor:
         (layer or self._dummy).use(2)
         (floor_shadow.texture if floor_shadow is not None else self._dummy).use(3)
         self._lut.use(4)
+        self.ctx.clear_samplers(0, 5)  # a sampler object left on a unit would override our textures' filters
         for name, unit in (("u_frame", 0), ("u_rays", 1), ("u_layer", 2), ("u_ratio", 3), ("u_lut", 4)):
             p[name].value = unit
         p["u_has_layer"].value = layer is not None

@@ -38,6 +38,32 @@ def sample_frame(frame: np.ndarray, map_xy: np.ndarray) -> np.ndarray:
     return cv2.remap(frame, map_xy, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
 
 
+def clipped_texels(frame: np.ndarray, map_xy: np.ndarray, outline_px: np.ndarray, clip_level: float) -> np.ndarray:
+    """(h, w, 3) bool: per channel, texels whose bilinear footprint touches a clipped frame pixel
+    (a lamp a pixel or two wide on the ball still marks its texels, though its interpolated
+    value is below the clip level). Works on the ball's bounding box of the frame."""
+    H, W = frame.shape[:2]
+    x0 = max(int(np.floor(outline_px[:, 0].min())) - 2, 0)
+    y0 = max(int(np.floor(outline_px[:, 1].min())) - 2, 0)
+    x1 = min(int(np.ceil(outline_px[:, 0].max())) + 3, W)
+    y1 = min(int(np.ceil(outline_px[:, 1].max())) + 3, H)
+    if x1 <= x0 or y1 <= y0:
+        return np.zeros((*map_xy.shape[:2], 3), bool)
+    # 255 where clipped: the uint8 bilinear result is non-zero for any footprint weight > 0.2%.
+    # Written into a zero frame-sized buffer (kept between calls) so the maps apply unchanged.
+    buf = _zero_frame(H, W)
+    buf[y0:y1, x0:x1] = (frame[y0:y1, x0:x1] >= clip_level).view(np.uint8) * np.uint8(255)
+    try:
+        return cv2.remap(buf, map_xy, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT) > 0
+    finally:
+        buf[y0:y1, x0:x1] = 0
+
+
+@lru_cache(maxsize=2)
+def _zero_frame(h: int, w: int) -> np.ndarray:
+    return np.zeros((h, w, 3), np.uint8)
+
+
 class _MapCache:
     """The last frame's maps, reused while the ball has not moved by more than ``tol_px`` in the
     image nor turned by more than ``tol_rad`` (a camera on a tripod, a paused video)."""
@@ -143,8 +169,8 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     seen = maps.valid  # shown by the ball, in the frame, outside the blind spot and the camera's reflection
     clock("maps")
     sample = sample_frame(frame_linear_rgb, maps.map_xy)
-    clipped_rgb = sample >= clip_level  # unseen texels read 0
-    clipped = cv2.inRange(sample, (-np.inf,) * 3, (float(np.nextafter(np.float32(clip_level), np.float32(0))),) * 3) == 0
+    clipped_rgb = clipped_texels(frame_linear_rgb, maps.map_xy, obs.outline_px, clip_level)
+    clipped = cv2.inRange(clipped_rgb.view(np.uint8), (0, 0, 0), (0, 0, 0)) == 0  # any channel
     radiance = cv2.transform(sample, np.diag(1.0 / view.reflectance).astype(np.float32))
     clock("remap")
     env = fill_holes(radiance, seen, lowres=lowres, invalid_is_zero=True)
@@ -159,7 +185,7 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
                                          inner=paper_ring[0], outer=paper_ring[1])
         meta["paper_samples"] = n_used
         if E_obs is not None:
-            env, scale, E_pred = recover_clipped_energy(env, clipped_rgb, E_obs)
+            env, scale, E_pred = recover_clipped_energy(env, clipped_rgb, E_obs, clipped_any=clipped)
             meta.update(energy_scale=scale, paper_irradiance=E_obs, predicted_irradiance=E_pred)
     clock("recover")
     meta["cube_faces"] = equirect_to_cube(env, cube_size)

@@ -50,7 +50,9 @@ def sphere_outline_px(camera: Camera, center_c: np.ndarray, radius_m: float, n: 
 
 def _outline_normals(outline: np.ndarray) -> np.ndarray:
     """(n, 2) unit outward normals of a closed polygon (n, 2)."""
-    tang = np.roll(outline, -1, axis=0) - np.roll(outline, 1, axis=0)
+    nxt = np.concatenate([outline[1:], outline[:1]])
+    prv = np.concatenate([outline[-1:], outline[:-1]])
+    tang = nxt - prv
     nrm = np.stack([tang[:, 1], -tang[:, 0]], axis=1)
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True) + 1e-12
     outward = np.sum(nrm * (outline - outline.mean(axis=0)), axis=1) >= 0
@@ -152,8 +154,9 @@ def locate_probe(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: P
         if np.any(offset):
             # Move the centre parallel to the image plane so its projection shifts by ``offset``.
             c = c + c[2] * np.array([offset[0] / camera.fx, offset[1] / camera.fy, 0.0])
-            outline = sphere_outline_px(camera, c, r, n_outline)
-            local = outline - np.array([x0, y0])
+            # A shift of a pixel or two leaves the outline's shape as it is (to ~1e-3 px).
+            outline = outline + offset
+            local = local + offset
     sharp = edge_sharpness(gray, local[inside], normals[inside], radius_px)
     if check_sharpness and sharp < min_sharpness:
         raise ProbeRejected(f"mirror ball: too blurred (edge sharpness {sharp:.2f} < {min_sharpness:g})")

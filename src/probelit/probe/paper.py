@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from functools import lru_cache
 
-import cv2
 import numpy as np
 
 from probelit.core.envmap import equirect_directions, equirect_solid_angles
@@ -89,20 +88,14 @@ def upward_weights(width: int, height: int) -> np.ndarray:
     return wts
 
 
-@lru_cache(maxsize=8)
-def _upper_mask3(width: int, height: int) -> np.ndarray:
-    """(H, W, 3) float32 1 above the horizon, 0 below."""
-    m = np.repeat((equirect_directions(width, height)[..., 2:] > 0).astype(np.float32), 3, axis=2)
-    m.setflags(write=False)
-    return m
-
-
 def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np.ndarray, *,
+                           clipped_any: np.ndarray | None = None,
                            max_scale: float = 1e4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Scale the clipped texels of ``env`` (H, W, 3) so that its +Z irradiance equals
     ``paper_E`` (3,).
 
-    ``clipped_rgb`` (H, W, 3) bool marks, per channel, the texels observed at the clip level.
+    ``clipped_rgb`` (H, W, 3) bool marks, per channel, the texels observed at the clip level
+    (``clipped_any`` (H, W), their any-channel mask, saves a pass when the caller has it).
     Only texels above the horizon change. Returns the new map, the per-channel factor applied to
     those texels (1 where nothing is missing or nothing is clipped in the upper hemisphere), and
     the irradiance the map predicted before. The factor never lowers a texel: a prediction above
@@ -110,15 +103,23 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     """
     h, w = env.shape[:2]
     env = np.ascontiguousarray(env, np.float32)
-    wf = upward_weights(w, h).reshape(1, -1)
-    E_pred = (wf @ env.reshape(-1, 3)).astype(np.float64)[0]
-    # Same-shape products only (broadcasting over the colour axis is slow in NumPy).
-    clipped_part = env * clipped_rgb.astype(np.float32) * _upper_mask3(w, h)
-    C = (wf @ clipped_part.reshape(-1, 3)).astype(np.float64)[0]
+    wts = upward_weights(w, h)
+    E_pred = (wts.reshape(1, -1) @ env.reshape(-1, 3)).astype(np.float64)[0]
+    if clipped_any is None:
+        clipped_any = clipped_rgb.reshape(-1, 3).any(axis=1).reshape(h, w)
+    # Clipped lamps are few texels: work on those only.
+    idx = np.flatnonzero(clipped_any & (wts > 0))
+    scale = np.ones(3)
+    if not len(idx):
+        return env, scale, E_pred
+    flat = env.reshape(-1, 3)
+    part = flat[idx] * clipped_rgb.reshape(-1, 3)[idx]  # per channel: only the clipped channels
+    C = (wts.reshape(-1)[idx] @ part).astype(np.float64)
     missing = np.asarray(paper_E, np.float64) - E_pred
     scale = np.where((C > 1e-12) & (missing > 0), 1.0 + missing / np.maximum(C, 1e-12), 1.0)
     scale = np.clip(scale, 1.0, max_scale)
     if np.all(scale == 1.0):
         return env, scale, E_pred
-    out = env + cv2.transform(clipped_part, np.diag(scale - 1.0).astype(np.float32))
+    out = env.copy()
+    out.reshape(-1, 3)[idx] += part * (scale - 1.0).astype(np.float32)
     return out, scale, E_pred

@@ -534,6 +534,7 @@ class FloorShadowCaster:
         self._blur["u_offset"].value = list(offsets) + [0.0] * pad
         self._blur["u_weight"].value = list(weights) + [0.0] * pad
         self._blur["u_src"].value = 0
+        ctx.clear_samplers(0, 1)  # a sampler object left bound would override the texture's filter
         for tex, out, step in passes:
             out.use()
             tex.use(0)
@@ -550,6 +551,7 @@ class FloorShadowCaster:
         self._fbo_ratio[back].use()
         self._blur_l.use(0)
         self._blur_a.use(1)
+        self.ctx.clear_samplers(0, 2)
         self._combine["u_lights"].value = 0
         self._combine["u_ambient"].value = 1
         self._combine["u_total"].value = tuple(float(v) for v in s.total)

@@ -352,6 +352,9 @@ class Renderer:
                 self._bind_material(prog, part)
                 part.vao(ctx, prog).render(moderngl.TRIANGLES)
             ctx.depth_func = "<"
+            # Unbind the shadow maps' sampler objects: left bound, they override the filtering
+            # (and depth compare) of any texture later used on these units by other stages.
+            ctx.clear_samplers(_U_SHADOW, _U_SHADOW_RAW + 1)
         if self.ms_fbo is not self.resolve_fbo:
             ctx.copy_framebuffer(self.resolve_fbo, self.ms_fbo)
         layer_tex, layer_fbo = self.color, self.resolve_fbo
