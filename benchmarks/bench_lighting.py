@@ -217,7 +217,7 @@ def main(argv: list[str]) -> int:
         true_map = resize_equirect(env, 256, 128) * np.float32(exposure)
         for w, h in resolutions:
             cam = default_camera(w, h)
-            fr = render_frame(cam, rig, pose, env, exposure=exposure, noise_std=0.002, supersample=2,
+            fr = render_frame(cam, rig, pose, env, exposure=exposure, noise_std=0.002, supersample=2, ball_shadow=True, blur_px=0.5,
                               seed=int(rng.integers(1 << 30)))
             frames.append((p.name, f"{w}x{h}", fr, lamp, true_map))
             if w == 640:

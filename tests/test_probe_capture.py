@@ -228,3 +228,37 @@ def test_recovered_energy_is_shared_between_lamps_by_their_clipped_area():
         truth = (w[m][:, None] * env[m] * exp).sum(0).mean()
         got = (w[m][:, None] * E.equirect[m]).sum(0).mean()
         assert 0.5 < got / truth < 2.0
+
+
+def test_ball_shadow_tells_which_clipped_region_is_the_lamp():
+    """A strong lamp and the room's own clipped lamps and window: from one 8-bit frame, the ball's
+    shadow on the paper sends the missing energy to the right region, so the strongest light
+    found is the strong lamp (a common factor for every clipped texel puts it elsewhere)."""
+    from probelit.lighting.estimate import lighting_from_env
+
+    d_lamp = np.array([0.45, -0.35, 0.82])
+    d_lamp /= np.linalg.norm(d_lamp)
+    room = synth.procedural_room_env(256, 128, seed=2)
+    env = synth.add_lamps(room, [synth.Lamp(d_lamp, 3.0 * synth.floor_irradiance(room), np.radians(3))])
+    exp = synth.auto_exposure(env)
+    # a big window a little over the clip level: many clipped texels, little energy
+    d_win = np.array([-0.6, 0.5, 0.62])
+    d_win /= np.linalg.norm(d_win)
+    omega_win = 2 * np.pi * (1 - np.cos(np.radians(14)))
+    env = synth.add_lamps(env, [synth.Lamp(d_win, np.full(3, 1.6 / exp / 0.8 * omega_win), np.radians(14))])
+    pose = synth.orbit_pose(0.45, 50, -110, (0, 0.05, 0))
+    fr = synth.render_frame(CAM, RIG, pose, env, exposure=exp, seed=3, ball_shadow=True, blur_px=0.5,
+                            noise_std=0.002)
+    E = capture_environment(decode_8bit(fr.image_bgr), CAM, RIG, pose)
+    lights = lighting_from_env(E).lights
+    assert angle_deg(lights[0].direction, d_lamp) < 3.0
+    truth_up = synth.floor_irradiance(env) * exp
+    got_up = (np.maximum(equirect_directions(256, 128)[..., 2:], 0)
+              * E.equirect * _solid(256, 128)[..., None]).sum((0, 1))
+    np.testing.assert_allclose(got_up, truth_up, rtol=0.05)
+
+
+def _solid(w, h):
+    from probelit.core.envmap import equirect_solid_angles
+
+    return equirect_solid_angles(w, h)

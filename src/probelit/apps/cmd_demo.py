@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
 
     print(f"probelit demo: ray-casting {args.frames} frames of the rig at {args.width}x{args.height} ...",
           flush=True)
-    frames = list(synth.orbit_sequence(args.frames, env, camera=camera, rig=rig, noise_std=0.004,
+    frames = list(synth.orbit_sequence(args.frames, env, camera=camera, rig=rig, noise_std=0.004, ball_shadow=True,
                                        blur_px=0.4))
     with VideoWriter(out / "input.mp4", fps=30) as vw:
         for f in frames:

@@ -14,7 +14,7 @@ from probelit.probe.cube import equirect_to_cube
 from probelit.probe.environment import Environment, ProbeObservation
 from probelit.probe.extract import locate_probe
 from probelit.probe.fill import fill_holes
-from probelit.probe.paper import paper_irradiance, recover_clipped_energy
+from probelit.probe.paper import ball_shadow_share, paper_irradiance, recover_clipped_energy
 from probelit.probe.unwrap import BallView, equirect_maps, max_gamma, rim_gamma
 
 
@@ -185,7 +185,14 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
                                          inner=paper_ring[0], outer=paper_ring[1])
         meta["paper_samples"] = n_used
         if E_obs is not None:
-            env, scale, E_pred = recover_clipped_energy(env, clipped_rgb, E_obs, clipped_any=clipped)
+            open_L = E_obs * float(rig.paper_albedo) / np.pi  # the unshadowed paper's radiance
+
+            def shadow_share(d_m):  # the light's share of the floor's irradiance, from the ball's shadow
+                return ball_shadow_share(frame_linear_rgb, camera, rig, pose, d_m, open_L,
+                                         ball_center_px=obs.center_px, ball_radius_px=obs.radius_px)
+
+            env, scale, E_pred = recover_clipped_energy(env, clipped_rgb, E_obs, clipped_any=clipped,
+                                                        shadow_share=shadow_share)
             meta.update(energy_scale=scale, paper_irradiance=E_obs, predicted_irradiance=E_pred)
     clock("recover")
     meta["cube_faces"] = equirect_to_cube(env, cube_size)

@@ -5,7 +5,10 @@ marker is a diffuse reflector of known albedo (``Rig.paper_albedo``) in the floo
 and it is lit by the whole upper hemisphere, lamps included: its radiance gives the true
 irradiance ``E_obs = pi L_paper / albedo`` on +Z. The clipped environment predicts
 ``E_pred = sum L max(d.z, 0) d_omega``; the difference is put back into the clipped texels of
-the upper hemisphere, scaled by a common factor per colour channel.
+the upper hemisphere. How it splits between several clipped regions (a lamp, a window, the
+sky) is read off the ball's own shadow on the paper where it can be seen (a light's share of the
+floor's irradiance is how dark the ball's shadow from it is), else from a size prior (small
+regions are lamps, far over the clip level; large ones windows or sky, a little over it).
 """
 
 from __future__ import annotations
@@ -88,38 +91,157 @@ def upward_weights(width: int, height: int) -> np.ndarray:
     return wts
 
 
+def clipped_components(clipped_any: np.ndarray) -> tuple[int, np.ndarray]:
+    """Connected regions of a clipped mask on an equirect map, joined across the azimuth seam.
+
+    Returns (count, labels (H, W) int32 with 0 = not clipped, 1..count the regions).
+    """
+    import cv2
+
+    n, labels = cv2.connectedComponents(clipped_any.astype(np.uint8), connectivity=8)
+    if n <= 2:
+        return n - 1, labels
+    # The first and last columns are neighbours: union the labels that meet there.
+    parent = np.arange(n)
+
+    def find(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    left, right = labels[:, 0], labels[:, -1]
+    for a, b in set(zip(left[(left > 0) & (right > 0)].tolist(), right[(left > 0) & (right > 0)].tolist())):
+        ra, rb = find(a), find(b)
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+    roots = np.array([find(i) for i in range(n)])
+    _, compact = np.unique(roots, return_inverse=True)
+    return int(compact.max()), compact[labels].astype(np.int32)
+
+
+def ball_shadow_share(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: Pose,
+                      direction_m: np.ndarray, open_radiance: np.ndarray, *,
+                      ball_center_px: np.ndarray | None = None, ball_radius_px: float | None = None,
+                      min_elevation_deg: float = 12.0, reach_m: float = 0.08, min_samples: int = 4) -> float | None:
+    """Share of the floor's irradiance that comes from a light along ``direction_m`` (unit, M),
+    read off the mirror ball's own shadow on the paper; None where it cannot be seen.
+
+    A small light behind the ball puts the paper inside the ball's shadow (an ellipse round the
+    point where the line from the ball's centre along -direction meets z = 0) in the dark by
+    exactly that light's share: share = 1 - L_shadow / L_open, with ``open_radiance`` (3,) the
+    unshadowed paper. Samples must lie on the paper near the ball (within ``reach_m`` of its
+    foot), off the marker's black square, in the frame and not behind the ball's image.
+    """
+    from probelit.core.color import luminance
+
+    d = np.asarray(direction_m, np.float64)
+    if d[2] < np.sin(np.radians(min_elevation_deg)):
+        return None
+    c, r = rig.probe.center_m, float(rig.probe.radius_m)
+    centre = c - d * (c[2] / d[2])
+    horiz = d[:2] / max(np.linalg.norm(d[:2]), 1e-9)
+    a = np.array([horiz[0], horiz[1], 0.0])
+    b = np.array([-horiz[1], horiz[0], 0.0])
+    u, v = np.meshgrid(np.linspace(-0.45, 0.45, 5), np.linspace(-0.45, 0.45, 5))
+    inside = u**2 + v**2 <= 0.45**2
+    pts = centre + r * (u[inside, None] * a / d[2] + v[inside, None] * b)
+    half = rig.marker.size_m / 2 + 0.004
+    keep = ~((np.abs(pts[:, 0]) < half) & (np.abs(pts[:, 1]) < half))
+    keep &= np.linalg.norm(pts[:, :2] - c[:2], axis=1) < reach_m
+    pc = pose.to_camera(pts)
+    keep &= pc[:, 2] > 1e-6
+    px = project_c(camera, np.where(keep[:, None], pc, 1.0))
+    keep &= (px[:, 0] >= 0) & (px[:, 0] <= camera.width - 1) & (px[:, 1] >= 0) & (px[:, 1] <= camera.height - 1)
+    if ball_center_px is not None and ball_radius_px is not None:
+        keep &= np.linalg.norm(px - np.asarray(ball_center_px)[None], axis=1) > 1.15 * ball_radius_px + 1.0
+    if np.count_nonzero(keep) < min_samples:
+        return None
+    ij = np.rint(px[keep]).astype(np.int64)
+    vals = np.asarray(frame_linear_rgb)[ij[:, 1], ij[:, 0]].astype(np.float32)
+    L_open = float(luminance(np.asarray(open_radiance, np.float32)))
+    if L_open <= 0:
+        return None
+    return float(np.clip(1.0 - np.median(luminance(vals)) / L_open, 0.0, 1.0))
+
+
 def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np.ndarray, *,
-                           clipped_any: np.ndarray | None = None,
-                           max_scale: float = 1e4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Scale the clipped texels of ``env`` (H, W, 3) so that its +Z irradiance equals
-    ``paper_E`` (3,).
+                           clipped_any: np.ndarray | None = None, size_prior: float = 2.0,
+                           min_region_sr: float = 0.01, shadow_share=None,
+                           max_scale: float = 1e5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Put the energy that clipping took back into the clipped texels of ``env`` (H, W, 3), so
+    that its +Z irradiance equals ``paper_E`` (3,).
 
     ``clipped_rgb`` (H, W, 3) bool marks, per channel, the texels observed at the clip level
     (``clipped_any`` (H, W), their any-channel mask, saves a pass when the caller has it).
-    Only texels above the horizon change. Returns the new map, the per-channel factor applied to
-    those texels (1 where nothing is missing or nothing is clipped in the upper hemisphere), and
-    the irradiance the map predicted before. The factor never lowers a texel: a prediction above
-    ``paper_E`` is left as it is.
+    Only texels above the horizon change, and a texel is never lowered.
+
+    The paper gives the total that is missing, one number per channel; how it splits between
+    several clipped regions (a lamp, a window, the sky) is decided per connected region c:
+    - measured, where ``shadow_share(direction) -> share | None`` (e.g. the ball's shadow on
+      the paper, :func:`ball_shadow_share`) says what share of the floor's irradiance the
+      light in that direction gives (ignored when the measured shares explain less than a
+      fifth of what is missing: then no shadow was seen where the light must be);
+    - otherwise by a size prior: small regions are lamps or the sun, far over the clip level,
+      large ones windows or sky, a little over it. Region c is raised in proportion to
+      (omega_ref / omega_c) ** ``size_prior`` (regions under ``min_region_sr`` count as that
+      size), sharing what the measured regions leave.
+    One factor per channel then makes the map's +Z irradiance match the paper exactly.
+
+    Returns the new map, the mean factor applied to the clipped texels per channel (1 where
+    nothing is missing or nothing is clipped in the upper hemisphere), and the irradiance the
+    map predicted before.
     """
+    from probelit.core.color import luminance
+
     h, w = env.shape[:2]
     env = np.ascontiguousarray(env, np.float32)
     wts = upward_weights(w, h)
     E_pred = (wts.reshape(1, -1) @ env.reshape(-1, 3)).astype(np.float64)[0]
     if clipped_any is None:
         clipped_any = clipped_rgb.reshape(-1, 3).any(axis=1).reshape(h, w)
-    # Clipped lamps are few texels: work on those only.
-    idx = np.flatnonzero(clipped_any & (wts > 0))
+    upper = clipped_any & (wts > 0)
     scale = np.ones(3)
-    if not len(idx):
-        return env, scale, E_pred
-    flat = env.reshape(-1, 3)
-    part = flat[idx] * clipped_rgb.reshape(-1, 3)[idx]  # per channel: only the clipped channels
-    C = (wts.reshape(-1)[idx] @ part).astype(np.float64)
     missing = np.asarray(paper_E, np.float64) - E_pred
-    scale = np.where((C > 1e-12) & (missing > 0), 1.0 + missing / np.maximum(C, 1e-12), 1.0)
-    scale = np.clip(scale, 1.0, max_scale)
-    if np.all(scale == 1.0):
+    if not upper.any() or np.all(missing <= 0):
         return env, scale, E_pred
+    n, labels = clipped_components(upper)
+    idx = np.flatnonzero(upper)
+    lab = labels.reshape(-1)[idx] - 1
+    sa = equirect_solid_angles(w, h).reshape(-1)[idx].astype(np.float64)
+    wflat = wts.reshape(-1)[idx].astype(np.float64)
+    part = (env.reshape(-1, 3)[idx] * clipped_rgb.reshape(-1, 3)[idx]).astype(np.float64)  # clipped channels
+    part_irr = np.bincount(lab, wflat * luminance(part.astype(np.float32)), minlength=n)
+    omega = np.bincount(lab, sa, minlength=n)
+    # extra: the +Z irradiance (luminance) each region is to add
+    prior = (max(omega.min(), min_region_sr) / np.maximum(omega, min_region_sr)) ** float(size_prior)
+    prior_irr = prior * part_irr
+    missing_lum = float(luminance(np.maximum(missing, 0).astype(np.float32)))
+    E_lum = float(luminance(np.asarray(paper_E, np.float32)))
+    extra = np.full(n, np.nan)
+    if shadow_share is not None:
+        dirs = equirect_directions(w, h).reshape(-1, 3)[idx]
+        for c in np.argsort(-omega)[:8]:  # the largest regions, at most 8 looks
+            m = lab == c
+            dvec = (dirs[m] * sa[m, None]).sum(0)
+            dvec /= max(np.linalg.norm(dvec), 1e-12)
+            share = shadow_share(dvec)
+            if share is not None:
+                extra[c] = max(share * E_lum - part_irr[c], 0.0)
+    if np.nansum(extra) < 0.2 * missing_lum:  # no shadow where the light must be: not seen, use the prior
+        extra[:] = np.nan
+    measured = np.isfinite(extra)
+    rest = max(missing_lum - float(np.nansum(extra)), 0.0)
+    if (~measured).any():
+        p = prior_irr[~measured]
+        extra[~measured] = rest * p / max(p.sum(), 1e-12)
+    g = extra / np.maximum(part_irr, 1e-12)  # per-region factor on its clipped texels (minus one)
+    Wk = wflat * g[lab]
+    C = Wk @ part  # irradiance a unit k adds, per channel
+    C_plain = wflat @ part
+    k = np.where((C > 1e-12) & (missing > 0), missing / np.maximum(C, 1e-12), 0.0)
+    gain = np.minimum(g[lab][:, None] * k[None, :], max_scale - 1.0)  # per texel and channel
     out = env.copy()
-    out.reshape(-1, 3)[idx] += part * (scale - 1.0).astype(np.float32)
+    out.reshape(-1, 3)[idx] += (part * gain).astype(np.float32)
+    scale = np.where(C_plain > 1e-12, 1.0 + k * C / np.maximum(C_plain, 1e-12), 1.0)
     return out, scale, E_pred
