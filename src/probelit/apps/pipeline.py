@@ -48,11 +48,13 @@ class FrameInfo:
     timings_ms: dict = field(default_factory=dict)
 
 
-def lighting_changed(a: Lighting | None, b: Lighting | None, *, sh_tol: float = 0.02,
-                     direction_tol_deg: float = 2.0, color_tol: float = 0.05) -> bool:
-    """Whether ``a`` differs from ``b`` enough to re-light the renderer: relative SH irradiance
-    change above ``sh_tol``, a different number of lights, a light turned more than
-    ``direction_tol_deg`` or its colour changed by more than ``color_tol`` (relative)."""
+def lighting_changed(a: Lighting | None, b: Lighting | None, *, sh_tol: float = 0.03,
+                     direction_tol_deg: float = 3.0, color_tol: float = 0.15) -> bool:
+    """Whether ``a`` differs from ``b`` enough to re-light the renderer and recast the shadow:
+    relative SH irradiance change above ``sh_tol``, a different number of lights, a light of
+    ``a`` with no light of ``b`` within ``direction_tol_deg``, or its colour changed by more
+    than ``color_tol`` (relative). Lights are matched by direction, not by rank: two lights of
+    about equal strength swap ranks from frame to frame without anything changing."""
     if a is None or b is None:
         return a is not b
     from probelit.lighting.temporal import irradiance_change
@@ -60,9 +62,12 @@ def lighting_changed(a: Lighting | None, b: Lighting | None, *, sh_tol: float = 
     if irradiance_change(a.sh, b.sh) > sh_tol or len(a.lights) != len(b.lights):
         return True
     cos_tol = np.cos(np.radians(direction_tol_deg))
-    for la, lb in zip(a.lights, b.lights):
-        if float(la.direction @ lb.direction) < cos_tol:
+    for la in a.lights:
+        cos = [float(la.direction @ lb.direction) for lb in b.lights]
+        j = int(np.argmax(cos))
+        if cos[j] < cos_tol:
             return True
+        lb = b.lights[j]
         if np.linalg.norm(la.color - lb.color) > color_tol * max(np.linalg.norm(lb.color), 1e-9):
             return True
     return False
@@ -189,7 +194,8 @@ class ARPipeline:
 
         t0 = time.perf_counter()
         before = self.shadow_caster.rebuilds
-        shadow = self.shadow_caster.update(self.lighting)
+        # the shadow follows the lighting the object is drawn with (recast only on a re-light)
+        shadow = self.shadow_caster.update(self._renderer_lighting)
         info.shadow_rebuilt = self.shadow_caster.rebuilds != before
         t["floor_shadow"] = 1e3 * (time.perf_counter() - t0)
 

@@ -77,10 +77,10 @@ class PoseFilterParams:
     """
 
     min_cutoff_rot_hz: float = 0.2
-    beta_rot: float = 8.0  # Hz per rad/s
+    beta_rot: float = 12.0  # Hz per rad/s
     min_cutoff_trans_hz: float = 0.2
-    beta_trans: float = 40.0  # Hz per m/s
-    d_cutoff_hz: float = 0.5
+    beta_trans: float = 50.0  # Hz per m/s
+    d_cutoff_hz: float = 0.7
     still_angular_dps: float = 2.0  # "camera still": the filtered pose turned slower than this...
     still_linear_mps: float = 0.01  # ...and moved slower than this...
     still_frames: int = 10  # ...on average over the last this many frames
