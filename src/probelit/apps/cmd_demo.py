@@ -27,29 +27,30 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", type=int, default=36, help="length of the synthetic video")
     p.add_argument("--env", default=None, help="equirect .hdr/.exr to light the room with "
                    "(default: a room made here)")
-    p.add_argument("--model", default=None, help="model file (default: a ceramic block with a gold ball)")
+    p.add_argument("--model", default=None, help="model file (default: a ceramic column with a gold ball)")
     p.add_argument("--width", type=int, default=640)
     p.add_argument("--height", type=int, default=480)
 
 
 def demo_model():
-    """The default object: a white ceramic block (6 x 6 x 3 cm) with a gold ball on it.
+    """The default object: a white ceramic column (4.4 cm wide, 6 cm tall) with a gold ball on it.
 
-    Two materials so both diffuse IBL and glossy reflections show; the ball self-shadows the
-    block's top and the block casts a contact shadow.
+    Two materials, so both diffuse IBL and glossy reflections show; the ball self-shadows the
+    column, and the whole (11 cm tall) casts a floor shadow that reaches past the marker's black
+    square onto the white paper, where it can be seen. Returns (Model in M, trimesh in M).
     """
     import trimesh
 
     from probelit.render.model import Material, Model
 
-    block = trimesh.creation.box(extents=(0.06, 0.06, 0.03))
-    block.apply_translation((0.0, 0.0, 0.015))
-    ball = trimesh.creation.icosphere(subdivisions=4, radius=0.022)
-    ball.apply_translation((0.0, 0.0, 0.03 + 0.022))
+    column = trimesh.creation.cylinder(radius=0.022, height=0.06, sections=64)
+    column.apply_translation((0.0, 0.0, 0.03))
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=0.024)
+    ball.apply_translation((0.0, 0.0, 0.06 + 0.024))
     ceramic = Material.metallic_roughness((0.80, 0.78, 0.74), metallic=0.0, roughness=0.45, name="ceramic")
     gold = Material.metallic_roughness((1.0, 0.77, 0.34), metallic=1.0, roughness=0.22, name="gold")
-    return Model([Model.from_trimesh(block, ceramic).parts[0], Model.from_trimesh(ball, gold).parts[0]]), \
-        trimesh.util.concatenate([block, ball])
+    return Model([Model.from_trimesh(column, ceramic).parts[0], Model.from_trimesh(ball, gold).parts[0]]), \
+        trimesh.util.concatenate([column, ball])
 
 
 def _label(img: np.ndarray, text: str) -> np.ndarray:

@@ -21,6 +21,12 @@ void main() {
     // Specular occlusion from AO (Lagarde & de Rousiers 2014).
     float so = clamp(pow(n_dot_v + sf.ao, exp2(-16.0 * alpha - 1.0)) - 1.0 + sf.ao, 0.0, 1.0);
     color += pre * spec_albedo * so;
+    // What AO blocks is not black: it sees the neighbouring surfaces (the floor, the model),
+    // taken as albedo 0.4 lit like the floor is (ambient + main lights from above).
+    vec3 E_up = max(sh_irradiance(vec3(0.0, 0.0, 1.0)), vec3(0.0));
+    for (int i = 0; i < N_LIGHTS; ++i) E_up += u_light_color[i] * max(u_light_dir[i].z, 0.0);
+    vec3 bounce = 0.4 * E_up / PI;
+    color += (diffuse_albedo * (1.0 - spec_albedo) * (1.0 - sf.ao) + spec_albedo * (1.0 - so)) * bounce;
 
     // Main lights, shadowed; their highlight widened by the light's angular size.
     for (int i = 0; i < N_LIGHTS; ++i) {
