@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from functools import lru_cache
 
 import cv2
@@ -15,7 +16,7 @@ from probelit.probe.environment import Environment, ProbeObservation
 from probelit.probe.extract import locate_probe
 from probelit.probe.fill import fill_holes
 from probelit.probe.paper import ball_shadow_share, paper_irradiance, recover_clipped_energy
-from probelit.probe.unwrap import BallView, equirect_maps, max_gamma, rim_gamma
+from probelit.probe.unwrap import BallView, EquirectMaps, equirect_maps, max_gamma, rim_gamma
 
 
 def blind_spot_deg(view: BallView, radius_px: float, *, blind_deg: float = 10.0, rim_px: float = 1.5,
@@ -30,38 +31,89 @@ def blind_spot_deg(view: BallView, radius_px: float, *, blind_deg: float = 10.0,
     return float(max(blind_deg, hidden, rim))
 
 
-def sample_frame(frame: np.ndarray, map_xy: np.ndarray) -> np.ndarray:
-    """cv2.remap (bilinear) of the frame (H, W, 3) at a map (h, w, 2) of pixel (x, y);
-    texels at (-1, -1) (invalid) read 0."""
-    if frame.dtype != np.float32:
-        frame = frame.astype(np.float32)
-    return cv2.remap(frame, map_xy, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+@dataclass(frozen=True)
+class BallSampler:
+    """What :func:`sample_ball` needs of a map, built once per map by :meth:`from_maps` (and
+    reused with it while the ball stays put).
+
+    ``map1`` (h, w, 2) int16, ``map2`` (h, w) uint16: cv2.remap's own fixed-point form of the
+    float map (integer pixel of the footprint's top-left, and the 1/32-pixel fraction index);
+    a remap converts float maps to it on every call anyway, so this gives the same samples for
+    less work. ``taps`` (h, w, 3) uint8: per texel, bits 1, 2, 4, 8 set for the footprint's
+    top-left, top-right, bottom-left and bottom-right pixel where its bilinear weight is not 0
+    (the same in the three channels).
+    """
+
+    maps: EquirectMaps
+    map1: np.ndarray
+    map2: np.ndarray
+    taps: np.ndarray
+
+    @staticmethod
+    def from_maps(maps: EquirectMaps) -> "BallSampler":
+        m1, m2 = cv2.convertMaps(maps.map_xy, None, cv2.CV_16SC2)
+        taps = _taps_of_fraction_index().take(m2)
+        return BallSampler(maps, m1, m2, cv2.merge([taps, taps, taps]))
 
 
-def clipped_texels(frame: np.ndarray, map_xy: np.ndarray, outline_px: np.ndarray, clip_level: float) -> np.ndarray:
-    """(h, w, 3) bool: per channel, texels whose bilinear footprint touches a clipped frame pixel
-    (a lamp a pixel or two wide on the ball still marks its texels, though its interpolated
-    value is below the clip level). Works on the ball's bounding box of the frame."""
+@lru_cache(maxsize=1)
+def _taps_of_fraction_index() -> np.ndarray:
+    """(1024,) uint8: the :class:`BallSampler` ``taps`` bits of each cv2.remap fraction index
+    (y fraction * 32 + x fraction, in 1/32 pixel: cv2.INTER_TAB_SIZE)."""
+    i = np.arange(32 * 32)
+    fx, fy = (i % 32) > 0, (i // 32) > 0
+    return (1 + 2 * fx + 4 * fy + 8 * (fx & fy)).astype(np.uint8)
+
+
+def sample_ball(frame: np.ndarray, sampler: BallSampler, scale: np.ndarray,
+                clip_level: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sample the frame (H, W, 3) float32 at the sampler's equirect maps, on the ball only.
+
+    Returns ``radiance`` (h, w, 3) float32: the bilinear samples times ``scale`` (3,) (1 /
+    reflectance), 0 where invalid (maps at (-1, -1)); ``clipped_rgb`` (h, w, 3) bool: per
+    channel, texels whose bilinear footprint gives weight to a frame pixel at or above
+    ``clip_level`` (a lamp a pixel or two wide on the ball still marks its texels, though its
+    interpolated value is below the clip level); and ``clipped`` (h, w) bool, any channel.
+
+    Both remaps read zero frame-sized buffers (kept between calls) into which only the ball's
+    region ``maps.box_px`` is written, then zeroed again: the scaled frame, and per pixel the
+    clipped flags of its 2 x 2 block to the lower right packed in 4 bits, which a nearest
+    look-up at each footprint's top-left pixel reads and the texel's ``taps`` select.
+    """
+    maps = sampler.maps
     H, W = frame.shape[:2]
-    x0 = max(int(np.floor(outline_px[:, 0].min())) - 2, 0)
-    y0 = max(int(np.floor(outline_px[:, 1].min())) - 2, 0)
-    x1 = min(int(np.ceil(outline_px[:, 0].max())) + 3, W)
-    y1 = min(int(np.ceil(outline_px[:, 1].max())) + 3, H)
+    h, w = maps.valid.shape
+    x0, y0, x1, y1 = maps.box_px
     if x1 <= x0 or y1 <= y0:
-        return np.zeros((*map_xy.shape[:2], 3), bool)
-    # 255 where clipped: the uint8 bilinear result is non-zero for any footprint weight > 0.2%.
-    # Written into a zero frame-sized buffer (kept between calls) so the maps apply unchanged.
-    buf = _zero_frame(H, W)
-    buf[y0:y1, x0:x1] = (frame[y0:y1, x0:x1] >= clip_level).view(np.uint8) * np.uint8(255)
+        if not maps.valid.any():
+            z = np.zeros((h, w, 3), bool)
+            return np.zeros((h, w, 3), np.float32), z, np.zeros((h, w), bool)
+        x0, y0, x1, y1 = 0, 0, W, H  # maps built without a box: the whole frame
+    buf_f, buf_u8 = _zero_frames(H, W)
+    src = frame[y0:y1, x0:x1]
+    box_f, box_u8 = buf_f[y0:y1, x0:x1], buf_u8[y0:y1, x0:x1]
     try:
-        return cv2.remap(buf, map_xy, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT) > 0
+        s = np.broadcast_to(np.asarray(scale, np.float64), (3,))
+        cv2.multiply(src, (float(s[0]), float(s[1]), float(s[2]), 0.0), dst=box_f)
+        radiance = cv2.remap(buf_f, sampler.map1, sampler.map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        clip = (src >= clip_level).view(np.uint8)  # (bh, bw, 3) 0/1
+        box_u8[...] = clip  # bit 1: the pixel itself (top-left of the block)
+        box_u8[:, :-1] |= clip[:, 1:] << 1  # bit 2: right
+        box_u8[:-1] |= clip[1:] << 2  # bit 4: below
+        box_u8[:-1, :-1] |= clip[1:, 1:] << 3  # bit 8: below right
+        packed = cv2.remap(buf_u8, sampler.map1, None, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT)
     finally:
-        buf[y0:y1, x0:x1] = 0
+        box_f[...] = 0.0
+        box_u8[...] = 0
+    hits = cv2.bitwise_and(packed, sampler.taps)
+    clipped = cv2.inRange(hits, (0, 0, 0), (0, 0, 0)) == 0  # any channel
+    return radiance, hits != 0, clipped
 
 
 @lru_cache(maxsize=2)
-def _zero_frame(h: int, w: int) -> np.ndarray:
-    return np.zeros((h, w, 3), np.uint8)
+def _zero_frames(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """Zero (h, w, 3) float32 and uint8 buffers, kept between calls (see :func:`sample_ball`)."""
+    return np.zeros((h, w, 3), np.float32), np.zeros((h, w, 3), np.uint8)
 
 
 class _MapCache:
@@ -161,17 +213,18 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     blind = blind_spot_deg(view, obs.radius_px, blind_deg=blind_deg, rim_px=rim_px, height=height, lowres=lowres)
     key = (camera.K.tobytes(), camera.dist.tobytes(), camera.width, camera.height, width, height, lowres,
            round(blind, 6), float(camera_deg), float(rig.probe.radius_m))
-    maps = _MAP_CACHE.get(key, view) if reuse_maps else None
-    if maps is None:
+    cached = _MAP_CACHE.get(key, view) if reuse_maps else None
+    if cached is None:
         maps = equirect_maps(view, width, height, lowres, max_gamma_deg=180.0 - blind, min_gamma_deg=camera_deg)
+        cached = BallSampler.from_maps(maps)
         if reuse_maps:
-            _MAP_CACHE.put(key, view, maps)
+            _MAP_CACHE.put(key, view, cached)
+    sampler = cached
+    maps = sampler.maps
     seen = maps.valid  # shown by the ball, in the frame, outside the blind spot and the camera's reflection
     clock("maps")
-    sample = sample_frame(frame_linear_rgb, maps.map_xy)
-    clipped_rgb = clipped_texels(frame_linear_rgb, maps.map_xy, obs.outline_px, clip_level)
-    clipped = cv2.inRange(clipped_rgb.view(np.uint8), (0, 0, 0), (0, 0, 0)) == 0  # any channel
-    radiance = cv2.transform(sample, np.diag(1.0 / view.reflectance).astype(np.float32))
+    frame = np.asarray(frame_linear_rgb, np.float32)
+    radiance, clipped_rgb, clipped = sample_ball(frame, sampler, 1.0 / view.reflectance, clip_level)
     clock("remap")
     env = fill_holes(radiance, seen, lowres=lowres, invalid_is_zero=True)
     clock("fill")

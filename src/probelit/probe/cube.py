@@ -85,20 +85,22 @@ def cube_solid_angles(n: int) -> np.ndarray:
 
 @lru_cache(maxsize=16)
 def _equirect_to_cube_maps(n: int, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
-    """remap maps (6n, n) into an equirect (its columns wrap: BORDER_WRAP)."""
+    """remap maps (6n, n) into an equirect (its columns wrap: BORDER_WRAP), in cv2's fixed-point
+    form (CV_16SC2 + interpolation table indices): what a remap converts float maps to on
+    every call, done once."""
     col, row = direction_to_equirect_px(cube_directions(n), width, height)
     mx = np.ascontiguousarray(col.reshape(6 * n, n), np.float32)
     my = np.ascontiguousarray(row.reshape(6 * n, n), np.float32)
-    return mx, my
+    return cv2.convertMaps(mx, my, cv2.CV_16SC2)
 
 
 def equirect_to_cube(env: np.ndarray, n: int = 64) -> np.ndarray:
     """(6, n, n, C) cube faces (order and orientation above) resampled bilinearly from an
     equirect (H, W, C) in M. Down-sizing beyond 2x should be area-resized first by the caller."""
     h, w = env.shape[:2]
-    mx, my = _equirect_to_cube_maps(n, w, h)
+    m1, m2 = _equirect_to_cube_maps(n, w, h)
     # Rows never leave [-0.5, H - 0.5] for cube directions, so wrapping only matters at the seam.
-    out = cv2.remap(np.ascontiguousarray(env, np.float32), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+    out = cv2.remap(np.ascontiguousarray(env, np.float32), m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
     return out.reshape(6, n, n, *env.shape[2:])
 
 

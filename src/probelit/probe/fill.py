@@ -47,6 +47,18 @@ def push_pull_fill(img: np.ndarray, valid: np.ndarray, wrap: bool = True, max_le
     return out
 
 
+def dilate3(mask: np.ndarray) -> np.ndarray:
+    """(H, W) bool: ``mask`` (H, W) bool dilated by a 3 x 3 square (nothing beyond the edges);
+    separable, in place on two copies (cheaper than cv2.dilate's set-up on small masks)."""
+    d = mask.copy()
+    d[1:] |= mask[:-1]
+    d[:-1] |= mask[1:]
+    e = d.copy()
+    e[:, 1:] |= d[:, :-1]
+    e[:, :-1] |= d[:, 1:]
+    return e
+
+
 def fill_holes(img: np.ndarray, valid: np.ndarray, *, lowres: int = 4, cap_quantile: float = 0.9,
                wrap: bool = True, invalid_is_zero: bool = False) -> np.ndarray:
     """Fill the holes (``valid`` False) of an equirect (H, W, C) float32 by push-pull.
@@ -76,7 +88,7 @@ def fill_holes(img: np.ndarray, valid: np.ndarray, *, lowres: int = 4, cap_quant
     low = push_pull_fill(own, seen, wrap)
     # Cap at the ring of observed texels around the holes: no lamp gets smeared into a hole.
     hole = ~seen
-    ring = cv2.dilate(hole.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool) & seen
+    ring = dilate3(hole) & seen
     if wrap:
         ring[:, 0] |= seen[:, 0] & hole[:, -1]
         ring[:, -1] |= seen[:, -1] & hole[:, 0]

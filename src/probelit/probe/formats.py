@@ -241,6 +241,8 @@ class _Plan:
     inside: np.ndarray | None  # (h, w) uint8 of output pixels in the format's picture; None = all
     hole: np.ndarray | None  # (h, w) bool of inside pixels the source does not show; None = none
     hole_dirs: np.ndarray | None  # (N, 3) source directions of the hole pixels (for a non-equirect output)
+    window: tuple[int, int, int, int, int] | None = None  # equirect output: fill_window(hole)
+    valid_in_window: np.ndarray | None = None  # (r1 - r0, c1 - c0) bool: ~hole in the window
 
 
 def _ortho_ball_to_equirect_maps(sw: int, sh: int, w: int, h: int, Rot: np.ndarray,
@@ -271,7 +273,8 @@ def _plan(src: str, dst: str, sw: int, sh: int, w: int, h: int, src_fov: float, 
     if src == "ball" and dst == "equirect" and src_fov >= 360.0:  # the common case, on 2-D planes
         x, y, ok = _ortho_ball_to_equirect_maps(sw, sh, w, h, Rot, blind)
         m1, m2 = cv2.convertMaps(x, y, cv2.CV_16SC2)
-        return _Plan(m1, m2, cv2.BORDER_REPLICATE, None, None if ok.all() else ~ok, None)
+        hole = None if ok.all() else ~ok
+        return _Plan(m1, m2, cv2.BORDER_REPLICATE, None, hole, None, *_window_of(hole))
     d, inside = format_directions(dst, w, h, dst_fov)
     d = d @ Rot.T  # source directions
     x, y, ok = format_pixels(src, d, sw, sh, src_fov)
@@ -285,13 +288,26 @@ def _plan(src: str, dst: str, sw: int, sh: int, w: int, h: int, src_fov: float, 
         ok &= d @ back < np.cos(np.radians(blind))
     m1, m2 = cv2.convertMaps(np.ascontiguousarray(x, np.float32), np.ascontiguousarray(y, np.float32), cv2.CV_16SC2)
     hole = inside & ~ok
-    return _Plan(m1, m2, border, None if inside.all() else inside.view(np.uint8),
-                 hole if hole.any() else None, d[hole] if hole.any() and dst != "equirect" else None)
+    hole = hole if hole.any() else None
+    return _Plan(m1, m2, border, None if inside.all() else inside.view(np.uint8), hole,
+                 d[hole] if hole is not None and dst != "equirect" else None,
+                 *(_window_of(hole) if dst == "equirect" else (None, None)))
 
 
-def _fill_local(out: np.ndarray, hole: np.ndarray) -> np.ndarray:
-    """Fill ``hole`` (H, W) of an equirect ``out`` working only on a window around it, sized to
-    multiples of 4 so the coarse push-pull applies (the blind spot is small in a big map)."""
+def _window_of(hole: np.ndarray | None) -> tuple[tuple[int, int, int, int, int] | None, np.ndarray | None]:
+    """A plan's fill window and the valid mask inside it (None, None where there is no hole or
+    the whole map is filled)."""
+    win = None if hole is None else fill_window(hole)
+    if win is None:
+        return None, None
+    r0, r1, c0, c1, _ = win
+    return win, np.ascontiguousarray(~hole[r0:r1, c0:c1])
+
+
+def fill_window(hole: np.ndarray) -> tuple[int, int, int, int, int] | None:
+    """Where :func:`_fill_local` works for a ``hole`` (H, W) bool of an equirect: the window
+    (r0, r1, c0, c1) around it, sized to multiples of 4 so the coarse push-pull applies, and its
+    lowres factor (4 or 1); None when the hole is wide or crosses the seam (fill the whole map)."""
     h, w = hole.shape
     rows = np.flatnonzero(hole.any(axis=1))
     cols = np.flatnonzero(hole.any(axis=0))
@@ -299,13 +315,30 @@ def _fill_local(out: np.ndarray, hole: np.ndarray) -> np.ndarray:
     r0, r1 = max(rows[0] - m, 0), min(rows[-1] + m + 1, h)
     c0, c1 = cols[0] - m, cols[-1] + m + 1
     if c1 - c0 >= w // 2 or c0 < 0 or c1 > w:  # wide or across the seam: the whole map
-        return fill_holes(out, ~hole, lowres=4 if (h % 4 == 0 and w % 4 == 0) else 1)
+        return None
     r1 = min(r0 + 4 * -(-(r1 - r0) // 4), h)
     r0 = max(r1 - 4 * -(-(r1 - r0) // 4), 0)
     c1 = min(c0 + 4 * -(-(c1 - c0) // 4), w)
     c0 = max(c1 - 4 * -(-(c1 - c0) // 4), 0)
     k = 4 if ((r1 - r0) % 4 == 0 and (c1 - c0) % 4 == 0) else 1
-    out[r0:r1, c0:c1] = fill_holes(out[r0:r1, c0:c1], ~hole[r0:r1, c0:c1], lowres=k, wrap=False)
+    return int(r0), int(r1), int(c0), int(c1), k
+
+
+def _fill_local(out: np.ndarray, hole: np.ndarray, window: tuple[int, int, int, int, int] | None = None,
+                valid_in_window: np.ndarray | None = None) -> np.ndarray:
+    """Fill ``hole`` (H, W) of an equirect ``out`` working only on a window around it, sized to
+    multiples of 4 so the coarse push-pull applies (the blind spot is small in a big map).
+    ``window`` (from :func:`fill_window`) and ``valid_in_window`` (the window's ~hole,
+    contiguous) may be given precomputed (a cached plan)."""
+    h, w = hole.shape
+    if window is None:
+        window = fill_window(hole)
+    if window is None:
+        return fill_holes(out, ~hole, lowres=4 if (h % 4 == 0 and w % 4 == 0) else 1)
+    r0, r1, c0, c1, k = window
+    if valid_in_window is None:
+        valid_in_window = ~hole[r0:r1, c0:c1]
+    out[r0:r1, c0:c1] = fill_holes(out[r0:r1, c0:c1], valid_in_window, lowres=k, wrap=False)
     return out
 
 
@@ -343,7 +376,7 @@ def convert(img: np.ndarray, src: str, dst: str, size: int, *, src_fov_deg: floa
         out = out[..., None]
     if plan.hole is not None:
         if dst == "equirect":
-            out = _fill_local(out, plan.hole)
+            out = _fill_local(out, plan.hole, plan.window, plan.valid_in_window)
         else:
             ew = 256
             env = convert(img, src, "equirect", ew, src_fov_deg=src_fov_deg, blind_deg=blind)  # filled

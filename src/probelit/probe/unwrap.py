@@ -186,8 +186,9 @@ def reflection_table() -> np.ndarray:
     return table
 
 
-def table_row(distance_ratio: float) -> np.ndarray:
-    """(_N_GAMMA, 3) table row (a, b, q) for a camera ``distance_ratio`` = |c| / r (linear in s)."""
+def table_row(distance_ratio: float, column: int | None = None) -> np.ndarray:
+    """(_N_GAMMA, 3) table row (a, b, q) for a camera ``distance_ratio`` = |c| / r (linear in s);
+    (_N_GAMMA,) of one ``column`` only."""
     s = 0.0 if not np.isfinite(distance_ratio) else 1.0 / distance_ratio
     if s > _S_MAX:
         raise ValueError(f"camera too close to the ball: |c|/r = {distance_ratio:.2f}")
@@ -195,6 +196,8 @@ def table_row(distance_ratio: float) -> np.ndarray:
     j = min(int(x), _N_S - 2)
     w = x - j
     T = reflection_table()
+    if column is not None:
+        T = T[..., column]
     return (1.0 - w) * T[j] + w * T[j + 1]
 
 
@@ -206,9 +209,8 @@ def max_gamma(distance_ratio: float) -> float:
 def rim_gamma(view: BallView, radius_px: float, rim_px: float) -> float:
     """The angle gamma (radians) beyond which the ball point lies within ``rim_px`` pixels of
     the outline (for a ball whose outline radius is ``radius_px``)."""
-    q = table_row(view.distance_ratio)[:, 2]
-    ok = np.isfinite(q) & (q * radius_px >= rim_px)
-    idx = np.nonzero(ok)[0]
+    q = table_row(view.distance_ratio, column=2)
+    idx = np.flatnonzero(q * radius_px >= rim_px)  # NaN compares False
     return float(np.pi * idx[-1] / (_N_GAMMA - 1)) if len(idx) else 0.0
 
 
@@ -223,29 +225,40 @@ def direction_to_pixel(view: BallView, d_m: np.ndarray) -> tuple[np.ndarray, np.
 
 def direction_to_pixel_rows(view: BallView, d_m_rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`direction_to_pixel` on directions given as rows (3, N) (x, y and z rows): pixel
-    x (N,), y (N,) and a (N,) bool. Works on contiguous 1-D rows (cheap NumPy)."""
+    x (N,), y (N,) and a (N,) bool. Works on contiguous rows, a few NumPy calls on (3, N) or
+    (2, N) blocks rather than many on (N,) ones."""
     D = view.R @ np.asarray(d_m_rows, np.float64)  # (3, N) in C
-    v0 = view.view_dir_c
-    cg = np.clip(v0 @ D, -1.0, 1.0)
-    ab = table_row(view.distance_ratio)
-    x = np.arccos(cg) * ((_N_GAMMA - 1) / np.pi)
+    c, r = view.center_c, view.radius_m
+    v0 = -c / np.sqrt(c @ c)
+    x = np.arccos(np.clip(v0 @ D, -1.0, 1.0))
+    x *= (_N_GAMMA - 1) / np.pi  # continuous table index of gamma
     i0 = np.minimum(x.astype(np.intp), _N_GAMMA - 2)
     f = x - i0
-    a0, b0 = ab[:, 0].take(i0), ab[:, 1].take(i0)
-    a = a0 + f * (ab[:, 0].take(i0 + 1) - a0)
-    b = b0 + f * (ab[:, 1].take(i0 + 1) - b0)
+    ab = _table_row_ab(view.distance_ratio)  # (2, _N_GAMMA): rows a, b
+    lo = ab.take(i0, axis=1)
+    hi = ab.take(i0 + 1, axis=1)
+    hi -= lo
+    hi *= f
+    lo += hi  # (2, N) interpolated (a, b)
+    a, b = lo
     ok = np.isfinite(a)
-    r, c = view.radius_m, view.center_c
-    ra, rb = r * a, r * b
-    p = [c[i] + ra * D[i] + rb * v0[i] for i in range(3)]  # ball point in C
+    p = D * (r * a)  # ball point in C: c + r (a d + b v0)
+    p += np.multiply.outer(r * v0, b)
+    p += c[:, None]
     cam = view.camera
     if not cam.has_distortion:
+        K = cam.K
         iz = 1.0 / p[2]
-        u = cam.K[0, 0] * p[0] * iz + cam.K[0, 1] * p[1] * iz + cam.K[0, 2]
-        v = cam.K[1, 1] * p[1] * iz + cam.K[1, 2]
+        u = (K[0, 0] * p[0] + K[0, 1] * p[1]) * iz + K[0, 2]
+        v = (K[1, 1] * iz) * p[1] + K[1, 2]
         return u, v, ok
-    px = project_c(cam, np.stack(p, -1))
+    px = project_c(cam, p.T)
     return px[:, 0], px[:, 1], ok
+
+
+def _table_row_ab(distance_ratio: float) -> np.ndarray:
+    """(2, _N_GAMMA) contiguous rows a and b of :func:`table_row`."""
+    return np.ascontiguousarray(table_row(distance_ratio)[:, :2].T)
 
 
 # --- equirect maps ----------------------------------------------------------------------------
@@ -269,18 +282,39 @@ def _padded_equirect_directions(w: int, h: int, pad: int) -> np.ndarray:
     return np.stack(np.broadcast_arrays(st * np.cos(phi)[None], st * np.sin(phi)[None], ct), -1)
 
 
+@dataclass(frozen=True)
+class _EquirectGrid:
+    """What :func:`equirect_maps` needs of a (width, height, lowres) grid, independent of the
+    view (built once per size by :func:`_grid_cache`)."""
+
+    low_shape: tuple[int, int]  # (hp, wp): the low-res grid padded by 2 texels on every side
+    low_rows: np.ndarray  # (3, hp * wp) float64 directions of that grid, rows x, y, z
+    full_rows: np.ndarray  # (3, H * W) float64 full-res texel directions, rows x, y, z
+    full_f32: np.ndarray  # (H, W, 3) float32 the same directions
+    omega_low: np.ndarray  # (hl + 2, wl + 2) float64 low-res texel solid angles (edge-padded by 1)
+
+
 @lru_cache(maxsize=8)
-def _grid_cache(width: int, height: int, lowres: int):
-    """Low-res padded grid directions (flattened, with room for the 3-direction density stencil
-    at the end), full-res directions (H*W, 3) float32 and texel solid angles."""
-    d_low = _padded_equirect_directions(width // lowres, height // lowres, 2)
-    flat = np.ascontiguousarray(np.concatenate([d_low.reshape(-1, 3), np.zeros((3, 3))]).T)  # (3, N)
-    d_full = np.ascontiguousarray(_padded_equirect_directions(width, height, 0).reshape(-1, 3), np.float32)
-    d_full_rows = np.ascontiguousarray(d_full.T, np.float64)
-    omega_low = np.repeat(equirect_solid_angles(width // lowres, height // lowres)[:, :1],
-                          width // lowres, axis=1)
+def _grid_cache(width: int, height: int, lowres: int) -> _EquirectGrid:
+    """The :class:`_EquirectGrid` of a ``width`` x ``height`` equirect computed ``lowres`` times
+    coarser."""
+    wl, hl = width // lowres, height // lowres
+    d_low = _padded_equirect_directions(wl, hl, 2)
+    low_rows = np.ascontiguousarray(d_low.reshape(-1, 3).T)
+    full_rows = np.ascontiguousarray(_padded_equirect_directions(width, height, 0).reshape(-1, 3).T)
+    full_f32 = np.ascontiguousarray(full_rows.T.reshape(height, width, 3), np.float32)
+    omega_low = np.repeat(equirect_solid_angles(wl, hl)[:, :1], wl, axis=1)
     omega_low = np.pad(omega_low, 1, mode="edge").astype(np.float64)
-    return d_low.shape[:2], flat, d_full, d_full_rows, omega_low
+    grid = _EquirectGrid(d_low.shape[:2], low_rows, full_rows, full_f32, omega_low)
+    for a in (grid.low_rows, grid.full_rows, grid.full_f32, grid.omega_low):
+        a.setflags(write=False)
+    return grid
+
+
+def equirect_cos_gamma(grid: _EquirectGrid, v_m: np.ndarray) -> np.ndarray:
+    """(H, W) float32 cosine of the angle between each texel's direction and the unit vector
+    ``v_m`` (3,) in M (one float32 matrix-vector product: faster than outer products here)."""
+    return (grid.full_f32 @ np.asarray(v_m, np.float32)).reshape(grid.full_f32.shape[:2])
 
 
 @dataclass
@@ -293,7 +327,8 @@ class EquirectMaps:
     the direction towards the camera; ``confidence`` (H, W) float32 in [0, 1], frame pixels per
     steradian relative to ``density_ref``, the density (frame pixels per steradian) at the
     ball's camera-facing point, where the ball is seen best; 0 where not valid. Invalid texels
-    map to (-1, -1).
+    map to (-1, -1). ``box_px`` (x0, y0, x1, y1) int: a frame region (end exclusive) that holds
+    the bilinear footprint of every valid texel (the ball's image, clipped to the frame).
     """
 
     map_xy: np.ndarray
@@ -301,6 +336,7 @@ class EquirectMaps:
     cos_gamma: np.ndarray
     confidence: np.ndarray
     density_ref: float
+    box_px: tuple[int, int, int, int] = (0, 0, 0, 0)
 
     @property
     def map_x(self) -> np.ndarray:
@@ -329,65 +365,103 @@ def equirect_maps(view: BallView, width: int = 256, height: int = 128, lowres: i
     resolution. The density is the Jacobian determinant of the map (frame pixels per steradian).
     Texels closer than ``min_gamma_deg`` to the camera direction or farther than
     ``max_gamma_deg`` are invalid (the caller's masks), with map coordinates -1 (remap reads 0).
+
+    One solver call covers the low-res grid, the density stencil and the rim band together.
     """
     k = 1 if (exact or lowres <= 1 or width % lowres or height % lowres) else lowres
-    (hp, wp), flat, d_full, d_rows, omega = _grid_cache(width, height, k)
+    grid = _grid_cache(width, height, k)
+    hp, wp = grid.low_shape
+    n_low = hp * wp
+    v0 = view.view_dir_m
+    cos_gamma = equirect_cos_gamma(grid, v0)
+    c_max = np.float32(np.cos(np.radians(max_gamma_deg)))
+    band = np.zeros(0, np.intp)
+    if k > 1 and not exact and rim_refine_deg < max_gamma_deg:
+        c_rim = np.float32(np.cos(np.radians(rim_refine_deg)))
+        band = np.flatnonzero(((cos_gamma < c_rim) & (cos_gamma > c_max)).ravel())
     # Three stencil directions at the ball's camera-facing point give the reference density.
     eps = 1e-3
-    v0 = view.view_dir_m
     e1, e2 = perpendicular_basis(v0)
-    flat = flat.copy()
-    flat[:, -3:] = np.stack([v0, v0 + eps * e1, v0 + eps * e2], 1)
+    stencil = np.stack([v0, v0 + eps * e1, v0 + eps * e2], 1)  # (3, 3) columns
+    dirs = np.concatenate([grid.low_rows, stencil, grid.full_rows.take(band, axis=1)], axis=1)
     if exact:
-        px, _, ok = direction_to_pixel_exact(view, flat.T)
+        px, _, ok = direction_to_pixel_exact(view, dirs.T)
+        u, v = px[:, 0], px[:, 1]
     else:
-        u, v, ok = direction_to_pixel_rows(view, flat)
-        px = np.stack([u, v], -1)
-    sp = px[-3:]
-    j1, j2 = sp[1] - sp[0], sp[2] - sp[0]
-    density_ref = float(abs(j1[0] * j2[1] - j1[1] * j2[0]) / (eps * eps))
-    cam = view.camera
-    ok = ok[:-3] & (px[:-3, 0] >= 0) & (px[:-3, 0] <= cam.width - 1) & (px[:-3, 1] >= 0) & (px[:-3, 1] <= cam.height - 1)
-    px = px[:-3].reshape(hp, wp, 2)
-    ok = ok.reshape(hp, wp)
-    # Frame pixels per low-res texel: central differences; the padded grid keeps edges exact.
-    dx = px[1:-1, 2:] - px[1:-1, :-2]
-    dy = px[2:, 1:-1] - px[:-2, 1:-1]
-    det = np.abs(dx[..., 0] * dy[..., 1] - dx[..., 1] * dy[..., 0]) * (0.25 / max(density_ref, 1e-12))
-    conf = np.minimum(det / omega, 1.0)
-    okc = ok[1:-1, 1:-1] & ok[1:-1, 2:] & ok[1:-1, :-2] & ok[2:, 1:-1] & ok[:-2, 1:-1]
-    # Invalid samples are NaN, so any texel that interpolates one becomes invalid.
-    lo_xy = np.where(okc[..., None], px[1:-1, 1:-1], np.nan).astype(np.float32)
-    lo_cf = np.repeat(np.where(okc, conf, np.nan).astype(np.float32)[..., None], 2, axis=2)  # 2-ch resizes faster
+        u, v, ok = direction_to_pixel_rows(view, dirs)
+    su, sv = u[n_low:n_low + 3], v[n_low:n_low + 3]
+    density_ref = float(abs((su[1] - su[0]) * (sv[2] - sv[0]) - (sv[1] - sv[0]) * (su[2] - su[0])) / (eps * eps))
+    xy_low, cf_low, lo, hi = _low_res_maps(view.camera, u[:n_low].reshape(hp, wp), v[:n_low].reshape(hp, wp),
+                                           ok[:n_low].reshape(hp, wp), grid.omega_low, density_ref)
     if k > 1:
         # Upsample the (w+2, h+2) grid; full-res texel x sits at padded-upsampled x + k.
+        # (Two 2-channel resizes: OpenCV resizes 2 channels faster than 1, 3 or 4.)
         size = ((wp - 2) * k, (hp - 2) * k)
-        xy = np.ascontiguousarray(cv2.resize(lo_xy, size, interpolation=cv2.INTER_LINEAR)[k:k + height, k:k + width])
-        cf = np.ascontiguousarray(cv2.resize(lo_cf, size, interpolation=cv2.INTER_LINEAR)[k:k + height, k:k + width, 0])
+        xy = np.ascontiguousarray(cv2.resize(xy_low, size, interpolation=cv2.INTER_LINEAR)[k:k + height, k:k + width])
+        cf = np.ascontiguousarray(cv2.resize(cf_low, size, interpolation=cv2.INTER_LINEAR)[k:k + height, k:k + width, 0])
     else:
-        xy = np.ascontiguousarray(lo_xy[1:-1, 1:-1])
-        cf = np.ascontiguousarray(lo_cf[1:-1, 1:-1, 0])
-    cos_gamma = (d_full @ v0.astype(np.float32)).reshape(height, width)
-    mx = xy[..., 0]
-    if k > 1 and rim_refine_deg < max_gamma_deg:
-        band = ((cos_gamma < np.float32(np.cos(np.radians(rim_refine_deg))))
-                & (cos_gamma > np.float32(np.cos(np.radians(max_gamma_deg)))) & (mx == mx)).ravel()
-        idx = np.flatnonzero(band)
-        if len(idx):
-            bu, bv, bok = direction_to_pixel_rows(view, d_rows[:, idx])
-            flat = xy.reshape(-1, 2)
-            flat[idx, 0] = np.where(bok, bu, np.nan)
-            flat[idx, 1] = np.where(bok, bv, np.nan)
-    valid = mx == mx  # not NaN
+        xy = np.ascontiguousarray(xy_low[1:-1, 1:-1])
+        cf = np.ascontiguousarray(cf_low[1:-1, 1:-1, 0])
+    # Upsampled texels are convex combinations of valid low-res ones: their box (lo, hi) bounds them.
+    if len(band):
+        flat = xy.reshape(-1, 2)
+        good = ok[n_low + 3:] & ~np.isnan(flat[band, 0])  # upsampled invalid stays invalid
+        bu, bv = u[n_low + 3:], v[n_low + 3:]
+        flat[band, 0] = np.where(good, bu, np.nan)
+        flat[band, 1] = np.where(good, bv, np.nan)
+        if lo is not None and good.any():
+            bu, bv = bu[good], bv[good]
+            lo = np.minimum(lo, [bu.min(), bv.min()])
+            hi = np.maximum(hi, [bu.max(), bv.max()])
+    valid = ~np.isnan(xy[..., 0])
     if max_gamma_deg < 180.0:
-        valid &= cos_gamma > np.float32(np.cos(np.radians(max_gamma_deg)))
+        valid &= cos_gamma > c_max
     if min_gamma_deg > 0.0:
         valid &= cos_gamma < np.float32(np.cos(np.radians(min_gamma_deg)))
     if not valid.all():
         bad = (~valid).view(np.uint8)
         cv2.copyTo(_constant(height, width, 2, -1.0), bad, xy)  # masked fill; NumPy's is slower
         cv2.copyTo(_constant(height, width, 1, 0.0), bad, cf)
-    return EquirectMaps(xy, valid, cos_gamma, np.maximum(cf, np.float32(0.0)), density_ref)
+    # cf >= 0 already: the low-res confidence is, and bilinear weights are non-negative.
+    return EquirectMaps(xy, valid, cos_gamma, cf, density_ref, _footprint_box(view.camera, lo, hi))
+
+
+def _footprint_box(cam: Camera, lo: np.ndarray | None, hi: np.ndarray | None) -> tuple[int, int, int, int]:
+    """Frame region (x0, y0, x1, y1), end exclusive, holding the bilinear footprints of pixel
+    coordinates between ``lo`` (2,) and ``hi`` (2,); empty for None."""
+    if lo is None or not np.all(np.isfinite(lo)) or not np.all(np.isfinite(hi)):
+        return (0, 0, 0, 0)
+    x0 = min(max(int(np.floor(lo[0])), 0), cam.width)
+    y0 = min(max(int(np.floor(lo[1])), 0), cam.height)
+    x1 = min(max(int(np.floor(hi[0])) + 2, x0), cam.width)
+    y1 = min(max(int(np.floor(hi[1])) + 2, y0), cam.height)
+    return (x0, y0, x1, y1)
+
+
+def _low_res_maps(cam: Camera, u: np.ndarray, v: np.ndarray, ok: np.ndarray, omega: np.ndarray,
+                  density_ref: float) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """Map (hp - 2, wp - 2, 2) float32 and confidence (hp - 2, wp - 2, 2) float32 (twice) of the
+    low-res grid from frame pixels ``u``, ``v`` (hp, wp) of the 2-texel-padded grid and their
+    solver validity ``ok`` (hp, wp); ``omega`` (hp - 2, wp - 2) texel solid angles. The
+    confidence is the central-difference Jacobian determinant over ``density_ref`` (frame pixels
+    per steradian). NaN where the texel or one of its four neighbours is not valid or lands
+    outside the frame, so any texel that interpolates one becomes invalid. Also the (2,) min
+    and max pixel (x, y) of the valid texels (None if none)."""
+    ok = ok & (u >= 0) & (u <= cam.width - 1) & (v >= 0) & (v <= cam.height - 1)
+    # Frame pixels per low-res texel: central differences; the padded grid keeps edges exact.
+    dux, dvx = u[1:-1, 2:] - u[1:-1, :-2], v[1:-1, 2:] - v[1:-1, :-2]
+    duy, dvy = u[2:, 1:-1] - u[:-2, 1:-1], v[2:, 1:-1] - v[:-2, 1:-1]
+    det = np.abs(dux * dvy - dvx * duy) * (0.25 / max(density_ref, 1e-12))
+    conf = np.minimum(det / omega, 1.0)
+    okc = ok[1:-1, 1:-1] & ok[1:-1, 2:] & ok[1:-1, :-2] & ok[2:, 1:-1] & ok[:-2, 1:-1]
+    bad = ~okc
+    uc, vc = u[1:-1, 1:-1][okc], v[1:-1, 1:-1][okc]
+    lo, hi = (np.array([uc.min(), vc.min()]), np.array([uc.max(), vc.max()])) if len(uc) else (None, None)
+    xy = np.stack([u[1:-1, 1:-1], v[1:-1, 1:-1]], -1).astype(np.float32)
+    xy[bad] = np.nan
+    conf = conf.astype(np.float32)
+    conf[bad] = np.nan
+    return xy, np.repeat(conf[..., None], 2, axis=2), lo, hi  # 2 channels: see the resize
 
 
 @lru_cache(maxsize=8)
