@@ -83,6 +83,20 @@ def paper_irradiance(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pos
 
 
 @lru_cache(maxsize=8)
+def _map_grid(width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """Read-only flat (H*W, 3) directions and (H*W,) solid angles of an equirect map."""
+    d = equirect_directions(width, height).reshape(-1, 3)
+    sa = equirect_solid_angles(width, height).reshape(-1).astype(np.float64)
+    d.setflags(write=False)
+    sa.setflags(write=False)
+    return d, sa
+
+
+_DISC_UV = np.stack(np.meshgrid(np.linspace(-0.45, 0.45, 5), np.linspace(-0.45, 0.45, 5)), -1).reshape(-1, 2)
+_DISC_UV = _DISC_UV[np.sum(_DISC_UV**2, 1) <= 0.45**2]  # sample offsets inside the shadow, in radii
+
+
+@lru_cache(maxsize=8)
 def upward_weights(width: int, height: int) -> np.ndarray:
     """(H, W) float32 max(d.z, 0) d_omega: the irradiance on +Z is sum(weights * L)."""
     d = equirect_directions(width, height)
@@ -143,9 +157,7 @@ def ball_shadow_share(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, po
     horiz = d[:2] / max(np.linalg.norm(d[:2]), 1e-9)
     a = np.array([horiz[0], horiz[1], 0.0])
     b = np.array([-horiz[1], horiz[0], 0.0])
-    u, v = np.meshgrid(np.linspace(-0.45, 0.45, 5), np.linspace(-0.45, 0.45, 5))
-    inside = u**2 + v**2 <= 0.45**2
-    pts = centre + r * (u[inside, None] * a / d[2] + v[inside, None] * b)
+    pts = centre + r * (_DISC_UV[:, :1] * a / d[2] + _DISC_UV[:, 1:] * b)
     half = rig.marker.size_m / 2 + 0.004
     keep = ~((np.abs(pts[:, 0]) < half) & (np.abs(pts[:, 1]) < half))
     keep &= np.linalg.norm(pts[:, :2] - c[:2], axis=1) < reach_m
@@ -208,7 +220,8 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     n, labels = clipped_components(upper)
     idx = np.flatnonzero(upper)
     lab = labels.reshape(-1)[idx] - 1
-    sa = equirect_solid_angles(w, h).reshape(-1)[idx].astype(np.float64)
+    grid_dirs, grid_sa = _map_grid(w, h)
+    sa = grid_sa[idx]
     wflat = wts.reshape(-1)[idx].astype(np.float64)
     part = (env.reshape(-1, 3)[idx] * clipped_rgb.reshape(-1, 3)[idx]).astype(np.float64)  # clipped channels
     part_irr = np.bincount(lab, wflat * luminance(part.astype(np.float32)), minlength=n)
@@ -220,7 +233,7 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     E_lum = float(luminance(np.asarray(paper_E, np.float32)))
     extra = np.full(n, np.nan)
     if shadow_share is not None:
-        dirs = equirect_directions(w, h).reshape(-1, 3)[idx]
+        dirs = grid_dirs[idx]
         for c in np.argsort(-omega)[:8]:  # the largest regions, at most 8 looks
             m = lab == c
             dvec = (dirs[m] * sa[m, None]).sum(0)
