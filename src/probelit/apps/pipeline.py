@@ -145,7 +145,8 @@ class ARPipeline:
         from probelit.lighting.estimate import estimate_lighting
 
         try:
-            return estimate_lighting(frame_bgr, self.camera, self.rig, pose, pose_stable=stable,
+            # the filter weighs the frame down while the camera moves (pose_stable there), once
+            return estimate_lighting(frame_bgr, self.camera, self.rig, pose,
                                      **self.lighting_kw), None
         except ProbelitError as err:  # the ball is cut, too small, blurred...: keep the last
             return None, str(err)

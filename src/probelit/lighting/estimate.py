@@ -19,21 +19,23 @@ LIGHT_METHODS = ("median_cut", "seed")
 
 
 def observation_confidence(env: Environment | None, *, pose_stable: bool = True,
-                           radius_ref_px: float = 30.0) -> float:
-    """Confidence in [0, 1] of one frame's probe view.
+                           radius_ref_px: float = 30.0, sharpness_ref: float = 0.3) -> float:
+    """Confidence in [0, 1] of one frame's probe view; about 1 for a good, still view.
 
-    The product of: ball size (radius_px / ``radius_ref_px``, capped at 1: a small ball sees
-    the room coarsely), edge sharpness (motion blur), the visible fraction of the outline, the
-    mean confidence of the unwrapped map (blind spot and gaps), and 0.3 when the pose is not
-    stable (the camera moves fast, so the pose and the ball crop may disagree).
+    The product of: the fraction of directions the ball shows (not the blind spot or gaps),
+    ball size (radius_px / ``radius_ref_px``, capped at 1: a small ball sees the room
+    coarsely), edge sharpness over ``sharpness_ref`` (capped at 1; motion blur lowers it), the
+    visible fraction of the outline, and 0.3 when the pose is not stable (the camera moves
+    fast, so the pose and the ball crop may disagree). Frames still count while moving, only
+    less.
     """
     if env is None:
         return 1.0
-    c = 1.0 if env.confidence is None else min(1.0, max(0.0, float(np.mean(env.confidence))))
+    c = 1.0 if env.confidence is None else float(np.mean(np.asarray(env.confidence) > 0))
     obs = env.observation
     if obs is not None:
         c *= min(1.0, max(0.0, float(obs.radius_px / radius_ref_px)))
-        c *= min(1.0, max(0.0, float(obs.sharpness)))
+        c *= min(1.0, max(0.0, float(obs.sharpness) / sharpness_ref))
         c *= min(1.0, max(0.0, float(obs.visible_fraction)))
     if not pose_stable:
         c *= 0.3
