@@ -111,13 +111,14 @@ def run(args: argparse.Namespace) -> int:
     summary = {}
     for shading in ("pbr", "seed"):
         pipe = ARPipeline(camera, rig, model, shading=shading)
-        times, rot_err, trans_err = [], [], []
+        times, relit, rot_err, trans_err = [], [], [], []
         mid_out = mid_info = None
         with VideoWriter(out / f"composite_{shading}.mp4", fps=30) as vw:
             for i, f in enumerate(frames):
                 t0 = time.perf_counter()
                 composite, info = pipe.process(f.image_bgr, timestamp_s=i / 30.0)
                 times.append(time.perf_counter() - t0)
+                relit.append(info.shadow_rebuilt or info.renderer_relit)
                 vw.write(composite)
                 if info.pose is not None:
                     rot_err.append(_rotation_error_deg(info.pose.R, f.truth.pose.R))
@@ -131,7 +132,9 @@ def run(args: argparse.Namespace) -> int:
         write_image(out / f"still_{shading}.png", mid_out)
         side = np.hstack([_label(frames[mid].image_bgr, "input"), _label(mid_out, f"composite ({shading})")])
         write_image(out / f"side_by_side_{shading}.png", side)
-        summary[shading] = (np.median(times[1:] or times), mid_info, rot_err, trans_err)
+        t_frames = np.array(times[1:] or times)
+        r_frames = np.array(relit[1:] or relit, bool)
+        summary[shading] = ((t_frames, r_frames), mid_info, rot_err, trans_err)
 
     # lighting of the middle frame: report, JSON, environment map; compared with the truth
     _, info, rot_err, trans_err = summary["pbr"]
@@ -158,7 +161,11 @@ def run(args: argparse.Namespace) -> int:
           f"translation median {np.median(trans_err):.1f} mm over {len(rot_err)} frames")
     print(f"  floor irradiance (+Z) recovered / true: {float(e_est.mean() / e_true.mean()):.3f} "
           f"(clipped energy recovered: x{np.mean(lighting.env.meta.get('energy_scale', 1.0)):.2f})")
-    for shading, (t, *_rest) in summary.items():
-        print(f"  {shading}: {1e3 * t:.0f} ms per frame for the whole spine (median, incl. lighting)")
+    for shading, ((t, r), *_rest) in summary.items():
+        steady = f"{1e3 * np.median(t[~r]):.0f} ms" if (~r).any() else "-"
+        again = f"{1e3 * np.median(t[r]):.0f} ms" if r.any() else "-"
+        print(f"  {shading}: whole spine per frame (tracking, lighting, render, shadow, composite), median: "
+              f"{steady} when the lighting holds, {again} on the {int(r.sum())} of {len(r)} frames that "
+              f"re-light and recast the floor shadow")
     print(f"  total {time.perf_counter() - t_start:.0f} s")
     return 0
