@@ -64,8 +64,9 @@ def sample_equirect(env: np.ndarray, d: np.ndarray, interpolation: int = cv2.INT
 
 
 def resize_equirect(env: np.ndarray, width: int, height: int) -> np.ndarray:
-    """Area-average resize (keeps total energy per solid angle)."""
-    return cv2.resize(env.astype(np.float32), (width, height), interpolation=cv2.INTER_AREA)
+    """Area-average resize (keeps total energy per solid angle). (No copy of a float32 input:
+    cv2.resize only reads it.)"""
+    return cv2.resize(np.ascontiguousarray(env, np.float32), (width, height), interpolation=cv2.INTER_AREA)
 
 
 def read_env(path: str | os.PathLike) -> np.ndarray:

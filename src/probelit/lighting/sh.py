@@ -62,7 +62,10 @@ def sh_ambient_from_lights(sh: np.ndarray, lights) -> np.ndarray:
     counts each light once.
     """
     out = np.asarray(sh, np.float64).copy()
-    for L in lights:
-        out -= light_sh(L.direction, L.color)
+    if len(lights):
+        # All lights at once (as light_sh each): (9, K) basis values times (K, 3) colours.
+        dirs = np.array([np.asarray(L.direction, np.float32).reshape(3) for L in lights])
+        colors = np.array([np.asarray(L.color, np.float64).reshape(3) for L in lights])
+        out -= sh_basis(dirs).astype(np.float64).T @ colors
     return out.astype(np.float32)
 

@@ -15,7 +15,7 @@ from probelit.probe.cube import equirect_to_cube
 from probelit.probe.environment import Environment, ProbeObservation
 from probelit.probe.extract import locate_probe
 from probelit.probe.fill import fill_holes
-from probelit.probe.paper import ball_shadow_share, paper_irradiance, recover_clipped_energy
+from probelit.probe.paper import ball_shadow_shares, paper_irradiance, recover_clipped_energy
 from probelit.probe.unwrap import BallView, EquirectMaps, equirect_maps, max_gamma, rim_gamma
 
 
@@ -170,9 +170,11 @@ def light_directions(clipped: np.ndarray, max_lights: int = 8, lowres: int = 4) 
     if not low.any():
         return np.zeros((0, 3))
     n, lab = cv2.connectedComponents(low.view(np.uint8), connectivity=8)
-    flat = lab.ravel()
-    area = np.bincount(flat, minlength=n)[1:]
-    sums = np.stack([np.bincount(flat, weights=dirs[..., i].ravel(), minlength=n)[1:] for i in range(3)], -1)
+    cells = np.flatnonzero(lab)  # the labelled cells only: few, so the bincounts below are cheap
+    flat = lab.ravel()[cells] - 1  # (M,) region 0..n-2
+    d = dirs.reshape(-1, 3)[cells]  # (M, 3)
+    area = np.bincount(flat, minlength=n - 1)
+    sums = np.stack([np.bincount(flat, weights=d[:, i], minlength=n - 1) for i in range(3)], -1)
     sums = sums[np.argsort(-area)[:max_lights]]
     return sums / np.maximum(np.linalg.norm(sums, axis=1, keepdims=True), 1e-12)
 
@@ -240,12 +242,12 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
         if E_obs is not None:
             open_L = E_obs * float(rig.paper_albedo) / np.pi  # the unshadowed paper's radiance
 
-            def shadow_share(d_m):  # the light's share of the floor's irradiance, from the ball's shadow
-                return ball_shadow_share(frame_linear_rgb, camera, rig, pose, d_m, open_L,
-                                         ball_center_px=obs.center_px, ball_radius_px=obs.radius_px)
+            def shadow_shares(d_m):  # the lights' shares of the floor's irradiance, from the ball's shadow
+                return ball_shadow_shares(frame_linear_rgb, camera, rig, pose, d_m, open_L,
+                                          ball_center_px=obs.center_px, ball_radius_px=obs.radius_px)
 
             env, scale, E_pred = recover_clipped_energy(env, clipped_rgb, E_obs, clipped_any=clipped,
-                                                        shadow_share=shadow_share)
+                                                        shadow_shares=shadow_shares)
             meta.update(energy_scale=scale, paper_irradiance=E_obs, predicted_irradiance=E_pred)
     clock("recover")
     meta["cube_faces"] = equirect_to_cube(env, cube_size)

@@ -17,6 +17,7 @@ from probelit.core.color import luminance
 from probelit.core.errors import ProbelitError
 from probelit.core.types import Camera, Pose, Rig
 from probelit.probe.environment import ProbeObservation
+from probelit.probe.robust import median0
 from probelit.probe.unwrap import perpendicular_basis, project_c
 
 
@@ -60,10 +61,13 @@ def _outline_normals(outline: np.ndarray) -> np.ndarray:
 
 
 def _roi(camera: Camera, outline: np.ndarray, margin: float) -> tuple[int, int, int, int]:
-    x0 = int(np.clip(np.floor(outline[:, 0].min() - margin), 0, camera.width - 1))
-    x1 = int(np.clip(np.ceil(outline[:, 0].max() + margin) + 1, x0 + 1, camera.width))
-    y0 = int(np.clip(np.floor(outline[:, 1].min() - margin), 0, camera.height - 1))
-    y1 = int(np.clip(np.ceil(outline[:, 1].max() + margin) + 1, y0 + 1, camera.height))
+    """Frame region (x0, x1, y0, y1), end exclusive, around ``outline`` (n, 2) px plus
+    ``margin`` px, inside the frame (Python min/max on scalars: np.clip costs more)."""
+    lo, hi = outline.min(axis=0), outline.max(axis=0)
+    x0 = int(min(max(np.floor(lo[0] - margin), 0), camera.width - 1))
+    x1 = int(min(max(np.ceil(hi[0] + margin) + 1, x0 + 1), camera.width))
+    y0 = int(min(max(np.floor(lo[1] - margin), 0), camera.height - 1))
+    y1 = int(min(max(np.ceil(hi[1] + margin) + 1, y0 + 1), camera.height))
     return x0, x1, y0, y1
 
 
@@ -115,10 +119,10 @@ def edge_sharpness(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, r
     contrast = np.abs(prof[:, -band:].mean(axis=1) - prof[:, :band].mean(axis=1))
     slope = np.abs(np.diff(prof, axis=1)).max(axis=1) / 0.5
     scale = float(np.abs(prof).max()) + 1e-12
-    strong = contrast > max(0.05 * scale, np.median(contrast))
+    strong = contrast > max(0.05 * scale, median0(contrast))
     if np.count_nonzero(strong) < 4:
         return 1.0
-    return float(np.clip(np.median(slope[strong] / contrast[strong]), 0.0, 1.0))
+    return float(min(max(median0(slope[strong] / contrast[strong]), 0.0), 1.0))
 
 
 def locate_probe(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: Pose, *,
@@ -135,9 +139,11 @@ def locate_probe(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: P
     outline = sphere_outline_px(camera, c, r, n_outline)
     inside = ((outline[:, 0] >= 0) & (outline[:, 0] <= camera.width - 1)
               & (outline[:, 1] >= 0) & (outline[:, 1] <= camera.height - 1))
-    visible = float(np.mean(inside))
+    visible = np.count_nonzero(inside) / len(inside)
     x, y = outline[:, 0], outline[:, 1]
-    area = 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+    # Shoelace area; the next vertex by concatenation (what np.roll(., -1) gives, for less).
+    x_next, y_next = np.concatenate([x[1:], x[:1]]), np.concatenate([y[1:], y[:1]])
+    area = 0.5 * abs(np.dot(x, y_next) - np.dot(y, x_next))
     radius_px = float(np.sqrt(area / np.pi))
     if radius_px < min_radius_px:
         raise ProbeRejected(f"mirror ball: too small in the frame ({radius_px:.1f} px < {min_radius_px:g} px)")

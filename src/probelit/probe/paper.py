@@ -17,8 +17,10 @@ from functools import lru_cache
 
 import numpy as np
 
+from probelit.core.color import luminance
 from probelit.core.envmap import equirect_directions, equirect_solid_angles
 from probelit.core.types import Camera, Pose, Rig
+from probelit.probe.robust import median0
 from probelit.probe.unwrap import project_c
 
 
@@ -42,10 +44,9 @@ def _shadowed(points_m: np.ndarray, center_m: np.ndarray, radius_m: float, light
     """(N,) bool: the ball (grown by ``margin``) blocks one of the light directions (K, 3)."""
     if light_dirs_m is None or len(light_dirs_m) == 0:
         return np.zeros(len(points_m), bool)
-    rel = center_m[None, None, :] - points_m[:, None, :]  # (N, 1, 3)
-    L = np.asarray(light_dirs_m, np.float64)[None]  # (1, K, 3)
-    t = np.sum(rel * L, axis=-1)  # along the ray to the light
-    dist2 = np.sum(rel * rel, axis=-1) - t * t
+    rel = np.asarray(center_m, np.float64)[None] - points_m  # (N, 3) point -> ball centre
+    t = rel @ np.asarray(light_dirs_m, np.float64).T  # (N, K) along the ray to each light
+    dist2 = (rel * rel).sum(1)[:, None] - t * t  # (N, K) squared distance of the centre from the ray
     return np.any((t > 0) & (dist2 < (margin * radius_m) ** 2), axis=1)
 
 
@@ -78,7 +79,7 @@ def paper_irradiance(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pos
     vals = vals[np.all(vals < clip_level, axis=1)]
     if len(vals) < min_samples:
         return None, len(vals)
-    L = np.median(vals, axis=0)
+    L = median0(vals)
     return np.pi * L / float(rig.paper_albedo), len(vals)
 
 
@@ -105,6 +106,12 @@ def upward_weights(width: int, height: int) -> np.ndarray:
     return wts
 
 
+@lru_cache(maxsize=8)
+def _upper_row_count(width: int, height: int) -> int:
+    """Number of leading rows of :func:`upward_weights` that are > 0 (those above the horizon)."""
+    return int(np.count_nonzero(upward_weights(width, height)[:, 0] > 0))
+
+
 def clipped_components(clipped_any: np.ndarray) -> tuple[int, np.ndarray]:
     """Connected regions of a clipped mask on an equirect map, joined across the azimuth seam.
 
@@ -125,13 +132,17 @@ def clipped_components(clipped_any: np.ndarray) -> tuple[int, np.ndarray]:
         return a
 
     left, right = labels[:, 0], labels[:, -1]
-    for a, b in set(zip(left[(left > 0) & (right > 0)].tolist(), right[(left > 0) & (right > 0)].tolist())):
+    both = (left > 0) & (right > 0)
+    if not both.any():  # nothing meets across the seam (most frames): the labels stand
+        return n - 1, labels
+    for a, b in set(zip(left[both].tolist(), right[both].tolist())):
         ra, rb = find(a), find(b)
         if ra != rb:
             parent[max(ra, rb)] = min(ra, rb)
     roots = np.array([find(i) for i in range(n)])
-    _, compact = np.unique(roots, return_inverse=True)
-    return int(compact.max()), compact[labels].astype(np.int32)
+    # Renumber the roots 0, 1, 2, ... in order (as np.unique's inverse; each root is its own root).
+    compact = np.cumsum(roots == np.arange(n)) - 1
+    return int(compact[-1]), compact[roots][labels].astype(np.int32)
 
 
 def ball_shadow_share(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: Pose,
@@ -146,40 +157,72 @@ def ball_shadow_share(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, po
     exactly that light's share: share = 1 - L_shadow / L_open, with ``open_radiance`` (3,) the
     unshadowed paper. Samples must lie on the paper near the ball (within ``reach_m`` of its
     foot), off the marker's black square, in the frame and not behind the ball's image.
+    (One direction of :func:`ball_shadow_shares`.)
     """
-    from probelit.core.color import luminance
+    return ball_shadow_shares(frame_linear_rgb, camera, rig, pose, np.asarray(direction_m, np.float64)[None],
+                              open_radiance, ball_center_px=ball_center_px, ball_radius_px=ball_radius_px,
+                              min_elevation_deg=min_elevation_deg, reach_m=reach_m, min_samples=min_samples)[0]
 
-    d = np.asarray(direction_m, np.float64)
-    if d[2] < np.sin(np.radians(min_elevation_deg)):
-        return None
-    c, r = rig.probe.center_m, float(rig.probe.radius_m)
-    centre = c - d * (c[2] / d[2])
-    horiz = d[:2] / max(np.linalg.norm(d[:2]), 1e-9)
-    a = np.array([horiz[0], horiz[1], 0.0])
-    b = np.array([-horiz[1], horiz[0], 0.0])
-    pts = centre + r * (_DISC_UV[:, :1] * a / d[2] + _DISC_UV[:, 1:] * b)
-    half = rig.marker.size_m / 2 + 0.004
-    keep = ~((np.abs(pts[:, 0]) < half) & (np.abs(pts[:, 1]) < half))
-    keep &= np.linalg.norm(pts[:, :2] - c[:2], axis=1) < reach_m
-    pc = pose.to_camera(pts)
-    keep &= pc[:, 2] > 1e-6
-    px = project_c(camera, np.where(keep[:, None], pc, 1.0))
-    keep &= (px[:, 0] >= 0) & (px[:, 0] <= camera.width - 1) & (px[:, 1] >= 0) & (px[:, 1] <= camera.height - 1)
-    if ball_center_px is not None and ball_radius_px is not None:
-        keep &= np.linalg.norm(px - np.asarray(ball_center_px)[None], axis=1) > 1.15 * ball_radius_px + 1.0
-    if np.count_nonzero(keep) < min_samples:
-        return None
-    ij = np.rint(px[keep]).astype(np.int64)
-    vals = np.asarray(frame_linear_rgb)[ij[:, 1], ij[:, 0]].astype(np.float32)
+
+def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: Pose,
+                       directions_m: np.ndarray, open_radiance: np.ndarray, *,
+                       ball_center_px: np.ndarray | None = None, ball_radius_px: float | None = None,
+                       min_elevation_deg: float = 12.0, reach_m: float = 0.08,
+                       min_samples: int = 4) -> list[float | None]:
+    """:func:`ball_shadow_share` of K directions (K, 3) at once: a list of K shares or None.
+
+    All K shadow discs' samples (K, S) are transformed and projected in one call each (a
+    frame's clipped regions are looked up together: per-call overhead dominates the work).
+    """
+    K = len(directions_m)
+    out: list[float | None] = [None] * K
     L_open = float(luminance(np.asarray(open_radiance, np.float32)))
-    if L_open <= 0:
-        return None
-    return float(np.clip(1.0 - np.median(luminance(vals)) / L_open, 0.0, 1.0))
+    d = np.asarray(directions_m, np.float64).reshape(K, 3)
+    look = np.flatnonzero(d[:, 2] >= np.sin(np.radians(min_elevation_deg)))
+    if len(look) == 0 or L_open <= 0:
+        return out
+    d = d[look]  # (J, 3) directions high enough to cast a shadow near the ball
+    c, r = rig.probe.center_m, float(rig.probe.radius_m)
+    centre = c[None] - d * (c[2] / d[:, 2:3])  # (J, 3) shadow centres on z = 0
+    horiz = d[:, :2] / np.maximum(np.linalg.norm(d[:, :2], axis=1, keepdims=True), 1e-9)
+    a = np.stack([horiz[:, 0], horiz[:, 1], np.zeros(len(d))], 1)  # (J, 3) along the shadow's long axis
+    b = np.stack([-horiz[:, 1], horiz[:, 0], np.zeros(len(d))], 1)  # (J, 3) across it
+    # (J, S, 3) samples inside each shadow ellipse (stretched by 1 / d.z along a)
+    u, v = _DISC_UV[None, :, :1], _DISC_UV[None, :, 1:]  # (1, S, 1) offsets in radii
+    pts = centre[:, None] + r * (u * a[:, None] / d[:, None, 2:3] + v * b[:, None])
+    half = rig.marker.size_m / 2 + 0.004
+    keep = ~((np.abs(pts[..., 0]) < half) & (np.abs(pts[..., 1]) < half))  # off the black square
+    keep &= np.linalg.norm(pts[..., :2] - c[:2], axis=-1) < reach_m
+    pc = pose.to_camera(pts)
+    keep &= pc[..., 2] > 1e-6
+    px = project_c(camera, np.where(keep[..., None], pc, 1.0))  # (J, S, 2)
+    keep &= (px[..., 0] >= 0) & (px[..., 0] <= camera.width - 1) & (px[..., 1] >= 0) & (px[..., 1] <= camera.height - 1)
+    if ball_center_px is not None and ball_radius_px is not None:
+        keep &= np.linalg.norm(px - np.asarray(ball_center_px), axis=-1) > 1.15 * ball_radius_px + 1.0
+    counts = keep.sum(1)
+    if not (counts >= min_samples).any():
+        return out
+    ij = np.rint(px[keep]).astype(np.int64)  # (N, 2) kept samples, direction by direction
+    lum = luminance(np.asarray(frame_linear_rgb)[ij[:, 1], ij[:, 0]].astype(np.float32))  # (N,) float32
+    bounds = np.concatenate([[0], np.cumsum(counts)])
+    for j, k in enumerate(look.tolist()):
+        if counts[j] >= min_samples:
+            med = median0(lum[bounds[j]:bounds[j + 1]])
+            out[k] = float(np.clip(1.0 - med / L_open, 0.0, 1.0))
+    return out
+
+
+def _region_directions(dirs: np.ndarray, sa: np.ndarray, lab: np.ndarray, n: int) -> np.ndarray:
+    """(n, 3) unit solid-angle-weighted mean directions of n regions, from texel directions
+    ``dirs`` (N, 3), solid angles ``sa`` (N,) and region labels ``lab`` (N,) in 0..n-1 (one
+    bincount per axis rather than a mask per region)."""
+    sums = np.stack([np.bincount(lab, dirs[:, i] * sa, minlength=n) for i in range(3)], 1)
+    return sums / np.maximum(np.linalg.norm(sums, axis=1, keepdims=True), 1e-12)
 
 
 def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np.ndarray, *,
                            clipped_any: np.ndarray | None = None, size_prior: float = 2.0,
-                           min_region_sr: float = 0.01, shadow_share=None,
+                           min_region_sr: float = 0.01, shadow_share=None, shadow_shares=None,
                            max_scale: float = 1e5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Put the energy that clipping took back into the clipped texels of ``env`` (H, W, 3), so
     that its +Z irradiance equals ``paper_E`` (3,).
@@ -194,6 +237,8 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
       the paper, :func:`ball_shadow_share`) says what share of the floor's irradiance the
       light in that direction gives (ignored when the measured shares explain less than a
       fifth of what is missing: then no shadow was seen where the light must be);
+      ``shadow_shares(directions (K, 3)) -> K shares or None`` does the same for the K looked-up
+      regions in one call (e.g. :func:`ball_shadow_shares`) and is used instead when given;
     - otherwise by a size prior: small regions are lamps or the sun, far over the clip level,
       large ones windows or sky, a little over it. Region c is raised in proportion to
       (omega_ref / omega_c) ** ``size_prior`` (regions under ``min_region_sr`` count as that
@@ -204,26 +249,28 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     nothing is missing or nothing is clipped in the upper hemisphere), and the irradiance the
     map predicted before.
     """
-    from probelit.core.color import luminance
-
     h, w = env.shape[:2]
     env = np.ascontiguousarray(env, np.float32)
     wts = upward_weights(w, h)
-    E_pred = (wts.reshape(1, -1) @ env.reshape(-1, 3)).astype(np.float64)[0]
+    # Only the rows above the horizon (a prefix: d.z falls with the row) carry weight; working
+    # on them alone halves the work and leaves the flat texel indices unchanged.
+    hu = _upper_row_count(w, h)
+    E_pred = (wts[:hu].reshape(1, -1) @ env[:hu].reshape(-1, 3)).astype(np.float64)[0]
     if clipped_any is None:
-        clipped_any = clipped_rgb.reshape(-1, 3).any(axis=1).reshape(h, w)
-    upper = clipped_any & (wts > 0)
+        clipped_any = clipped_rgb[:hu].reshape(-1, 3).any(axis=1).reshape(hu, w)
+    upper = np.ascontiguousarray(clipped_any[:hu])  # (hu, W) bool clipped above the horizon
     scale = np.ones(3)
     missing = np.asarray(paper_E, np.float64) - E_pred
     if not upper.any() or np.all(missing <= 0):
         return env, scale, E_pred
     n, labels = clipped_components(upper)
-    idx = np.flatnonzero(upper)
-    lab = labels.reshape(-1)[idx] - 1
+    idx = np.flatnonzero(upper)  # (N,) flat texel indices (np.take below: cheaper than [idx])
+    lab = labels.reshape(-1).take(idx) - 1
     grid_dirs, grid_sa = _map_grid(w, h)
-    sa = grid_sa[idx]
-    wflat = wts.reshape(-1)[idx].astype(np.float64)
-    part = (env.reshape(-1, 3)[idx] * clipped_rgb.reshape(-1, 3)[idx]).astype(np.float64)  # clipped channels
+    sa = grid_sa.take(idx)
+    wflat = wts.reshape(-1).take(idx).astype(np.float64)
+    # (N, 3) the clipped channels of the clipped texels (0 in the channels that did not clip)
+    part = (env.reshape(-1, 3).take(idx, axis=0) * clipped_rgb.reshape(-1, 3).take(idx, axis=0)).astype(np.float64)
     part_irr = np.bincount(lab, wflat * luminance(part.astype(np.float32)), minlength=n)
     omega = np.bincount(lab, sa, minlength=n)
     # extra: the +Z irradiance (luminance) each region is to add
@@ -232,13 +279,11 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     missing_lum = float(luminance(np.maximum(missing, 0).astype(np.float32)))
     E_lum = float(luminance(np.asarray(paper_E, np.float32)))
     extra = np.full(n, np.nan)
-    if shadow_share is not None:
-        dirs = grid_dirs[idx]
-        for c in np.argsort(-omega)[:8]:  # the largest regions, at most 8 looks
-            m = lab == c
-            dvec = (dirs[m] * sa[m, None]).sum(0)
-            dvec /= max(np.linalg.norm(dvec), 1e-12)
-            share = shadow_share(dvec)
+    if shadow_share is not None or shadow_shares is not None:
+        looks = np.argsort(-omega)[:8]  # the largest regions, at most 8 looks
+        dvecs = _region_directions(grid_dirs.take(idx, axis=0), sa, lab, n)[looks]  # (<= 8, 3)
+        shares = shadow_shares(dvecs) if shadow_shares is not None else [shadow_share(dv) for dv in dvecs]
+        for c, share in zip(looks.tolist(), shares):
             if share is not None:
                 extra[c] = max(share * E_lum - part_irr[c], 0.0)
     if np.nansum(extra) < 0.2 * missing_lum:  # no shadow where the light must be: not seen, use the prior
