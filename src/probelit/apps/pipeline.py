@@ -51,26 +51,37 @@ class FrameInfo:
 def lighting_changed(a: Lighting | None, b: Lighting | None, *, sh_tol: float = 0.03,
                      direction_tol_deg: float = 3.0, color_tol: float = 0.15) -> bool:
     """Whether ``a`` differs from ``b`` enough to re-light the renderer and recast the shadow:
-    relative SH irradiance change above ``sh_tol``, a different number of lights, a light of
-    ``a`` with no light of ``b`` within ``direction_tol_deg``, or its colour changed by more
-    than ``color_tol`` (relative). Lights are matched by direction, not by rank: two lights of
+    relative SH irradiance change above ``sh_tol``, a different number of significant lights
+    (at least a tenth of the strongest), a significant light of ``a`` with none of ``b`` within
+    ``direction_tol_deg``, or its colour changed by more than ``color_tol`` (relative). Lights are matched by direction, not by rank: two lights of
     about equal strength swap ranks from frame to frame without anything changing."""
     if a is None or b is None:
         return a is not b
     from probelit.lighting.temporal import irradiance_change
 
-    if irradiance_change(a.sh, b.sh) > sh_tol or len(a.lights) != len(b.lights):
+    if irradiance_change(a.sh, b.sh) > sh_tol:
+        return True
+    la_s, lb_s = _significant(a.lights), _significant(b.lights)
+    if len(la_s) != len(lb_s):
         return True
     cos_tol = np.cos(np.radians(direction_tol_deg))
-    for la in a.lights:
-        cos = [float(la.direction @ lb.direction) for lb in b.lights]
+    for la in la_s:
+        cos = [float(la.direction @ lb.direction) for lb in lb_s]
         j = int(np.argmax(cos))
         if cos[j] < cos_tol:
             return True
-        lb = b.lights[j]
+        lb = lb_s[j]
         if np.linalg.norm(la.color - lb.color) > color_tol * max(np.linalg.norm(lb.color), 1e-9):
             return True
     return False
+
+
+def _significant(lights: list, share: float = 0.1) -> list:
+    """The lights with at least ``share`` of the strongest one's luminance: the faint ones come
+    and go with noise and change neither the shading nor the shadow visibly."""
+    lum = [float(np.dot(L.color, (0.2126, 0.7152, 0.0722))) for L in lights]
+    top = max(lum, default=0.0)
+    return [L for L, v in zip(lights, lum) if v >= share * top]
 
 
 class ARPipeline:

@@ -260,6 +260,7 @@ def median_cut_lights(env_equirect: np.ndarray, *, levels: int = 6, coarse_width
         free_energy -= e
         # Contrast is judged on the seed (the light's core): merged neighbours dilute it.
         clusters.append((e, float(density[seed]), members))
+    clusters = _merge_close_clusters(clusters, sums, np.cos(np.radians(merge_deg)))
     clusters.sort(key=lambda c: -c[0])
     min_extent = 0.5 * np.pi / H  # half a pixel of the map
     window = np.radians(min(2 * merge_deg, 30.0))  # an area light may be wider than the merge
@@ -275,6 +276,29 @@ def median_cut_lights(env_equirect: np.ndarray, *, levels: int = 6, coarse_width
         # The strongest is only sky; when lamps were found besides it, drop it.
         lights = lights[1:]
     return _sorted(lights)
+
+
+def _merge_close_clusters(clusters: list, sums: np.ndarray, cos_merge: float) -> list:
+    """Join clusters whose centres ended up within the merge angle of each other.
+
+    Seeds take the boxes near them, not near the centre they grow to, so two seeds a little
+    over the merge angle apart can yield lights a few degrees apart: one lamp split in two,
+    whose split wanders from frame to frame. ``clusters``: (energy, seed density, members);
+    ``sums`` (K, 6) per box: RGB energy, then the energy-weighted direction moment.
+    """
+    clusters = list(clusters)
+    while len(clusters) > 1:
+        mom = np.array([m.astype(np.float64) @ sums[:, 3:] for _, _, m in clusters])
+        d = mom / np.maximum(np.linalg.norm(mom, axis=1, keepdims=True), 1e-12)
+        c = d @ d.T
+        np.fill_diagonal(c, -1.0)
+        i, j = np.unravel_index(np.argmax(c), c.shape)
+        if c[i, j] < cos_merge:
+            break
+        (ei, di, mi), (ej, dj, mj) = clusters[i], clusters[j]
+        clusters[min(i, j)] = (ei + ej, max(di, dj), mi | mj)
+        del clusters[max(i, j)]
+    return clusters
 
 
 def _sorted(lights: list[Light]) -> list[Light]:
