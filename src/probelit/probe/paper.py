@@ -93,8 +93,8 @@ def _map_grid(width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
     return d, sa
 
 
-_DISC_UV = np.stack(np.meshgrid(np.linspace(-0.45, 0.45, 5), np.linspace(-0.45, 0.45, 5)), -1).reshape(-1, 2)
-_DISC_UV = _DISC_UV[np.sum(_DISC_UV**2, 1) <= 0.45**2]  # sample offsets inside the shadow, in radii
+_DISC_UV = np.stack(np.meshgrid(np.linspace(-0.7, 0.7, 7), np.linspace(-0.7, 0.7, 7)), -1).reshape(-1, 2)
+_DISC_UV = _DISC_UV[np.sum(_DISC_UV**2, 1) <= 0.7**2]  # sample offsets inside the shadow, in radii
 
 
 @lru_cache(maxsize=8)
@@ -172,7 +172,8 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     """:func:`ball_shadow_share` of K directions (K, 3) at once: a list of K shares or None.
 
     All K shadow discs' samples (K, S) are transformed and projected in one call each (a
-    frame's clipped regions are looked up together: per-call overhead dominates the work).
+    frame's clipped regions are looked up together: per-call overhead dominates the work), and
+    the shares are fitted jointly, so that overlapping shadows are not counted twice.
     """
     K = len(directions_m)
     out: list[float | None] = [None] * K
@@ -204,11 +205,21 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
         return out
     ij = np.rint(px[keep]).astype(np.int64)  # (N, 2) kept samples, direction by direction
     lum = luminance(np.asarray(frame_linear_rgb)[ij[:, 1], ij[:, 0]].astype(np.float32))  # (N,) float32
-    bounds = np.concatenate([[0], np.cumsum(counts)])
+    darkness = np.clip(1.0 - lum.astype(np.float64) / L_open, 0.0, 1.0)
+    # Shadows of lights a few tens of degrees apart overlap: a sample may sit in several. Its
+    # darkness is the sum of the shares of the lights the ball hides from it, so the shares
+    # come from one non-negative least-squares fit over all samples (A[s, j]: sample s lies in
+    # the shadow of direction j).
+    from scipy.optimize import nnls
+
+    rel = c[None] - pts[keep]  # (N, 3) from each sample to the ball's centre
+    t = rel @ d.T  # (N, J) along each direction
+    dist2 = np.sum(rel * rel, axis=1, keepdims=True) - t * t
+    A = ((t > 0) & (dist2 < r * r)).astype(np.float64)
+    shares, _ = nnls(A, darkness)
     for j, k in enumerate(look.tolist()):
         if counts[j] >= min_samples:
-            med = median0(lum[bounds[j]:bounds[j + 1]])
-            out[k] = float(np.clip(1.0 - med / L_open, 0.0, 1.0))
+            out[k] = float(np.clip(shares[j], 0.0, 1.0))
     return out
 
 
@@ -235,8 +246,9 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     several clipped regions (a lamp, a window, the sky) is decided per connected region c:
     - measured, where ``shadow_share(direction) -> share | None`` (e.g. the ball's shadow on
       the paper, :func:`ball_shadow_share`) says what share of the floor's irradiance the
-      light in that direction gives (ignored when the measured shares explain less than a
-      fifth of what is missing: then no shadow was seen where the light must be);
+      light in that direction gives (ignored when together they explain less than a tenth of
+      what is missing: then the shadows were not seen); what the measured regions leave goes
+      to the others;
       ``shadow_shares(directions (K, 3)) -> K shares or None`` does the same for the K looked-up
       regions in one call (e.g. :func:`ball_shadow_shares`) and is used instead when given;
     - otherwise by a size prior: small regions are lamps or the sun, far over the clip level,
@@ -275,6 +287,10 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     omega = np.bincount(lab, sa, minlength=n)
     # extra: the +Z irradiance (luminance) each region is to add
     prior = (max(omega.min(), min_region_sr) / np.maximum(omega, min_region_sr)) ** float(size_prior)
+    # ...and high regions over low ones: light near the horizon gives the floor little, so a
+    # horizon region made to carry the missing floor light would need an absurd radiance.
+    mean_cos = np.bincount(lab, wflat, minlength=n) / np.maximum(omega, 1e-12)
+    prior = prior * mean_cos ** 2
     prior_irr = prior * part_irr
     missing_lum = float(luminance(np.maximum(missing, 0).astype(np.float32)))
     E_lum = float(luminance(np.asarray(paper_E, np.float32)))
@@ -286,7 +302,8 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
         for c, share in zip(looks.tolist(), shares):
             if share is not None:
                 extra[c] = max(share * E_lum - part_irr[c], 0.0)
-    if np.nansum(extra) < 0.2 * missing_lum:  # no shadow where the light must be: not seen, use the prior
+    if np.nansum(extra) < 0.1 * missing_lum:
+        # the measured shadows explain next to nothing: they were not seen, use the prior
         extra[:] = np.nan
     measured = np.isfinite(extra)
     rest = max(missing_lum - float(np.nansum(extra)), 0.0)
