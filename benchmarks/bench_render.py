@@ -9,6 +9,11 @@ cached while the lights stay put (their redraw time is printed separately). Prin
 median frame time / FPS over N frames (default 200) at 640x480 and 1280x720, and the median
 time of each part, so it is clear where the time goes. Targets (2-core machine, llvmpipe):
 >= 30 FPS at 640x480, >= 20 FPS at 1280x720 for the render stage (pbr, rectangle read-back).
+Also prints the complete per-frame path as the issue defines it (``--stage full``): the render
+stage (set_lighting + render) plus the cached floor shadow (FloorShadowCaster) and the
+composite with the read-back of the BGR frame (Compositor.composite), chained as in
+probelit.apps.pipeline; the >= 30 / >= 20 FPS targets apply to this line. ``--png DIR`` writes
+its last composite for a look.
 """
 
 from __future__ import annotations
@@ -119,18 +124,83 @@ def run(width: int, height: int, shading: str, frames: int, model: Model, lighti
     return out
 
 
+def run_full(width: int, height: int, shading: str, frames: int, model: Model, lighting: Lighting,
+             aa: str = "auto", png: str | None = None) -> dict:
+    """The complete per-frame render path as the issue defines it (see apps/pipeline.py):
+    Renderer.set_lighting + render, the cached floor shadow (FloorShadowCaster.update) and
+    Compositor.composite including the read-back of the BGR frame. Medians over ``frames``."""
+    from probelit.composite.differential import Compositor
+    from probelit.render.floor_shadow import FloorShadowCaster
+
+    cam = Camera.from_fov(width, height, 60.0)
+    r = Renderer(cam, shading=shading, msaa=4, aa=aa)
+    ctx = r.ctx
+    r.set_model(model)
+    caster = FloorShadowCaster(ctx)
+    caster.set_model(model)
+    caster.update(lighting)  # built once; cached while the lighting stays put
+    comp = Compositor(cam, ctx)
+    rng = np.random.default_rng(0)
+    x, y = np.meshgrid(np.linspace(0, 1, width), np.linspace(0, 1, height))
+    base = (120 + 60 * np.sin(40 * x) * np.sin(30 * y))[..., None] * np.array([0.8, 1.0, 1.1])
+    frame = np.clip(base + rng.normal(0, 4, (height, width, 3)), 0, 255).astype(np.uint8)
+    lo, hi = model.bounds_m
+    c = (lo + hi) / 2
+    size = float(np.linalg.norm(hi - lo))
+    parts = {k: [] for k in ("render", "shadow+composite", "frame", "frame cpu")}
+    out = None
+    for i in range(frames + 5):
+        a = 2 * np.pi * i / 120
+        pose = Pose.look_at(c + size * np.array([1.6 * np.cos(a), 1.6 * np.sin(a), 0.9]), c)
+        c0 = time.process_time()
+        t0 = time.perf_counter()
+        r.set_lighting(lighting)
+        layer = r.render(pose)
+        t1 = time.perf_counter()
+        shadow = caster.update(lighting)
+        out = comp.composite(frame, pose, layer, shadow)  # reads the frame back: implies a sync
+        t2 = time.perf_counter()
+        c2 = time.process_time()
+        if i >= 5:
+            parts["render"].append(t1 - t0)
+            parts["shadow+composite"].append(t2 - t1)
+            parts["frame"].append(t2 - t0)
+            parts["frame cpu"].append(c2 - c0)
+    if png:
+        cv2.imwrite(png, out)
+    comp.release()
+    caster.release()
+    r.release()
+    return {k: 1000 * float(np.median(v)) for k, v in parts.items()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--aa", default="auto", choices=["auto", "msaa", "fxaa"],
                     help="edge anti-aliasing for msaa=4 (auto: fxaa on llvmpipe, msaa on a GPU)")
     ap.add_argument("--shading", nargs="+", default=["pbr", "seed"], choices=["pbr", "seed"])
+    ap.add_argument("--stage", nargs="+", default=["render", "full"], choices=["render", "full"],
+                    help="render: the render stage alone; full: the complete per-frame path "
+                         "(render + cached floor shadow + composite + BGR read-back)")
+    ap.add_argument("--png", default="", help="folder to write the last complete-path composite to")
     args = ap.parse_args()
     model, lighting = bench_model(), bench_lighting()
     print(f"model: {model.n_triangles} triangles; LP_NUM_THREADS={os.environ.get('LP_NUM_THREADS')}; "
           f"{args.frames} frames, medians")
     for shading in args.shading:
         for w, h, target in ((640, 480, 30), (1280, 720, 20)):
+            if "full" in args.stage:
+                png = os.path.join(args.png, f"full_{shading}_{w}x{h}.png") if args.png else None
+                if png:
+                    os.makedirs(args.png, exist_ok=True)
+                f = run_full(w, h, shading, args.frames, model, lighting, args.aa, png)
+                fps = 1000 / f["frame"]
+                print(f"{shading:4s} {w}x{h}: {fps:6.1f} FPS complete path (target {target}: "
+                      f"{'met' if fps >= target else 'MISSED'}): render {f['render']:.2f} ms, cached floor "
+                      f"shadow + composite + read-back {f['shadow+composite']:.2f} ms, CPU {f['frame cpu']:.2f} ms")
+            if "render" not in args.stage:
+                continue
             res = run(w, h, shading, args.frames, model, lighting, args.aa)
             fps = 1000 / res["frame"]
             print(f"{shading:4s} {w}x{h} (aa {res['aa']}): {fps:6.1f} FPS render stage (target {target}: "

@@ -38,6 +38,11 @@ def pixel_rays(camera: Camera) -> np.ndarray:
     return (p[..., :2] / p[..., 2:3]).astype(np.float32)
 
 
+def _union(boxes) -> tuple[int, int, int, int]:
+    b = np.array(boxes)
+    return (int(b[:, 0].min()), int(b[:, 1].min()), int(b[:, 2].max()), int(b[:, 3].max()))
+
+
 class Compositor:
     """Composites into frames of one camera on a GL context.
 
@@ -103,11 +108,19 @@ class Compositor:
             raise ValueError(f"frame must be ({H}, {W}, 3) BGR uint8 like the camera, not {frame.shape}")
         if pose is None:
             return frame.copy()
-        region = self.region(pose, object_layer, floor_shadow)
+        boxes = self._boxes(pose, object_layer, floor_shadow)
         out = frame.copy()
-        if region is None:
+        if not boxes:
             return out
-        self._frame.write(frame.tobytes())
+        union = _union(boxes)
+        # The object's and the shadow's rectangles separately when their bounding box is much
+        # larger than both (the pixels in neither would only be copied through).
+        area = lambda b: (b[2] - b[0]) * (b[3] - b[1])  # noqa: E731
+        if len(boxes) == 1 or sum(area(b) for b in boxes) > 0.8 * area(union):
+            boxes = [union]
+        for x0, y0, x1, y1 in boxes:  # only the shaded part of the frame is uploaded
+            self._frame.write(np.ascontiguousarray(frame[y0:y1, x0:x1]).tobytes(),
+                              viewport=(x0, y0, x1 - x0, y1 - y0), alignment=1)
         layer = self._layer_texture(object_layer)
         p = self._prog
         self._frame.use(0)
@@ -125,19 +138,25 @@ class Compositor:
         p["u_eye"].value = tuple(float(v) for v in pose.camera_center_m)
         rect = floor_shadow.rect_m if floor_shadow is not None else (0.0, 0.0, 1.0, 1.0)
         p["u_rect"].value = tuple(float(v) for v in rect)
-        x0, y0, x1, y1 = region
         self.ctx.enable_only(moderngl.NOTHING)
         self._fbo.use()
-        self._fbo.scissor = (x0, y0, x1 - x0, y1 - y0)
-        self._quad.render(moderngl.TRIANGLES, vertices=3)
+        for x0, y0, x1, y1 in boxes:
+            self._fbo.scissor = (x0, y0, x1 - x0, y1 - y0)
+            self._quad.render(moderngl.TRIANGLES, vertices=3)
         self._fbo.scissor = None
-        data = self._fbo.read(viewport=(x0, y0, x1 - x0, y1 - y0), components=3, alignment=1)
-        out[y0:y1, x0:x1] = np.frombuffer(data, np.uint8).reshape(y1 - y0, x1 - x0, 3)
+        for x0, y0, x1, y1 in boxes:
+            data = self._fbo.read(viewport=(x0, y0, x1 - x0, y1 - y0), components=3, alignment=1)
+            out[y0:y1, x0:x1] = np.frombuffer(data, np.uint8).reshape(y1 - y0, x1 - x0, 3)
         return out
 
     def region(self, pose: Pose, object_layer=None, floor_shadow=None) -> tuple[int, int, int, int] | None:
         """Pixel rectangle (x0, y0, x1, y1), exclusive end, that can change: the object layer's
         rectangle and the floor-shadow square's image; None when nothing can."""
+        boxes = self._boxes(pose, object_layer, floor_shadow)
+        return _union(boxes) if boxes else None
+
+    def _boxes(self, pose: Pose, object_layer=None, floor_shadow=None) -> list[tuple[int, int, int, int]]:
+        """The object layer's and the floor shadow's pixel rectangles (clipped, non-empty)."""
         W, H = self.camera.width, self.camera.height
         boxes = []
         if object_layer is not None:
@@ -147,14 +166,18 @@ class Compositor:
             elif rect is not None:
                 boxes.append(tuple(int(v) for v in rect))
         if floor_shadow is not None:
-            boxes.append(self._floor_rect_box(pose, floor_shadow.rect_m))
-        boxes = [b for b in boxes if b is not None]
-        if not boxes:
-            return None
-        b = np.array(boxes)
-        x0, y0 = max(int(b[:, 0].min()), 0), max(int(b[:, 1].min()), 0)
-        x1, y1 = min(int(b[:, 2].max()), W), min(int(b[:, 3].max()), H)
-        return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
+            # Only where the ratio can differ from 1: elsewhere the pixel passes through.
+            active = getattr(floor_shadow, "active_rect_m", floor_shadow.rect_m)
+            if active is not None:
+                boxes.append(self._floor_rect_box(pose, active))
+        out = []
+        for b in boxes:
+            if b is None:
+                continue
+            x0, y0, x1, y1 = max(int(b[0]), 0), max(int(b[1]), 0), min(int(b[2]), W), min(int(b[3]), H)
+            if x1 > x0 and y1 > y0:
+                out.append((x0, y0, x1, y1))
+        return out
 
     def _floor_rect_box(self, pose: Pose, rect_m) -> tuple[int, int, int, int] | None:
         """Pixel bounds of the floor square (z = 0) through the camera, with distortion."""

@@ -46,9 +46,10 @@ def load_shader_source(name: str) -> str:
     return (_SHADER_DIR / name).read_text()
 
 
-def program(ctx: moderngl.Context, vertex: str, fragment: str, **defines) -> moderngl.Program:
-    """A program from two ``.glsl`` files next to this module, with ``#define`` lines inserted
-    after the ``#version`` line (``defines`` name -> value)."""
+def program(ctx: moderngl.Context, vertex: str, fragment: str, geometry: str | None = None,
+            **defines) -> moderngl.Program:
+    """A program from two (three with ``geometry``) ``.glsl`` files next to this module, with
+    ``#define`` lines inserted after the ``#version`` line (``defines`` name -> value)."""
 
     def prep(src: str) -> str:
         src = _resolve_includes(src)
@@ -59,7 +60,8 @@ def program(ctx: moderngl.Context, vertex: str, fragment: str, **defines) -> mod
         return f"{head}\n{lines}{rest}"
 
     return ctx.program(vertex_shader=prep(load_shader_source(vertex)),
-                       fragment_shader=prep(load_shader_source(fragment)))
+                       fragment_shader=prep(load_shader_source(fragment)),
+                       geometry_shader=prep(load_shader_source(geometry)) if geometry else None)
 
 
 def _resolve_includes(src: str, depth: int = 0) -> str:
@@ -93,6 +95,9 @@ class _RawGL:
         self.fb_tex2d = lib.glFramebufferTexture2D
         self.fb_tex2d.argtypes = [ctypes.c_uint, ctypes.c_uint, ctypes.c_uint, ctypes.c_uint, ctypes.c_int]
         self.fb_tex2d.restype = None
+        self.fb_tex = lib.glFramebufferTexture
+        self.fb_tex.argtypes = [ctypes.c_uint, ctypes.c_uint, ctypes.c_uint, ctypes.c_int]
+        self.fb_tex.restype = None
 
 
 _RAW: _RawGL | None = None
@@ -112,3 +117,16 @@ def attach_cube_face(fbo: moderngl.Framebuffer, cube: moderngl.TextureCube, face
     fbo.use()
     _RAW.fb_tex2d(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0 + attachment, GL_TEXTURE_CUBE_MAP_POSITIVE_X + face,
                   cube.glo, level)
+
+
+def attach_cube_layers(fbo: moderngl.Framebuffer, cube: moderngl.TextureCube, level: int,
+                       attachment: int = 0) -> None:
+    """Bind ``fbo`` and make mip ``level`` of ``cube``, all six faces (layers 0..5 = +X -X +Y
+    -Y +Z -Z), its layered colour ``attachment``: one draw through a geometry shader that sets
+    ``gl_Layer`` (cube_layers.geom.glsl) fills every face. ``fbo`` as for
+    :func:`attach_cube_face`."""
+    global _RAW
+    if _RAW is None:
+        _RAW = _RawGL()
+    fbo.use()
+    _RAW.fb_tex(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0 + attachment, cube.glo, level)

@@ -23,7 +23,7 @@ import moderngl
 import numpy as np
 
 from probelit.core.sh import SH_BAND_FACTORS
-from probelit.render.context import attach_cube_face, program
+from probelit.render.context import attach_cube_layers, program
 
 MAX_LIGHTS = 4
 
@@ -90,8 +90,12 @@ class EnvironmentGPU:
     def __init__(self, ctx: moderngl.Context, *, size: int = 64, levels: int = 5, samples: int = 24) -> None:
         self.ctx, self.size, self.levels, self.samples = ctx, int(size), int(levels), int(samples)
         self._tri = ctx.buffer(np.array([-1, -1, 3, -1, -1, 3], np.float32).tobytes())
-        self._to_cube = program(ctx, "fullscreen.vert.glsl", "env_to_cube.frag.glsl")
-        self._prefilter = program(ctx, "fullscreen.vert.glsl", "prefilter.frag.glsl")
+        # All six faces of a level in one draw (layered rendering): per-draw and per-FBO-change
+        # costs dominate on llvmpipe at these sizes.
+        self._to_cube = program(ctx, "fullscreen.vert.glsl", "env_to_cube.frag.glsl", "cube_layers.geom.glsl")
+        self._prefilter = program(ctx, "fullscreen.vert.glsl", "prefilter.frag.glsl", "cube_layers.geom.glsl")
+        self._mip = program(ctx, "fullscreen.vert.glsl", "env_mip.frag.glsl", "cube_layers.geom.glsl")
+        self._vao_mip = ctx.vertex_array(self._mip, [(self._tri, "2f", "in_pos")])
         self._vao_cube = ctx.vertex_array(self._to_cube, [(self._tri, "2f", "in_pos")])
         self._vao_pref = ctx.vertex_array(self._prefilter, [(self._tri, "2f", "in_pos")])
         S = self.size
@@ -107,6 +111,9 @@ class EnvironmentGPU:
         for k in range(self.levels):
             s = max(1, S >> k)
             self._fbos.append(ctx.framebuffer([ctx.texture((s, s), 4, dtype="f2")]))
+        self._n_source_levels = S.bit_length()  # S, S/2, ..., 1
+        self._mip_fbos = [None] + [ctx.framebuffer([ctx.texture((max(1, S >> k),) * 2, 4, dtype="f2")])
+                                   for k in range(1, self._n_source_levels)]
         # Two attachments: the source cube and mip 0 (mirror) of the specular cube at once.
         self._fbo_pair = ctx.framebuffer([ctx.texture((S, S), 4, dtype="f2") for _ in range(2)])
         self._equirect: moderngl.Texture | None = None
@@ -148,13 +155,26 @@ class EnvironmentGPU:
         p["u_sh_ambient"].write(sh_amb.tobytes())
         self._equirect.use(0)
         self.ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND | moderngl.CULL_FACE)
-        for face in range(6):
-            attach_cube_face(self._fbo_pair, self.source, face, 0, attachment=0)
-            attach_cube_face(self._fbo_pair, self.specular, face, 0, attachment=1)
-            p["u_face"] = face
-            self._vao_cube.render(moderngl.TRIANGLES)
-        self.source.build_mipmaps()
+        attach_cube_layers(self._fbo_pair, self.source, 0, attachment=0)
+        attach_cube_layers(self._fbo_pair, self.specular, 0, attachment=1)
+        self._vao_cube.render(moderngl.TRIANGLES)
+        self._source_mips()
         self._prefilter_all()
+
+    def _source_mips(self) -> None:
+        """The source cube's mip chain (as build_mipmaps: 2 x 2 box averages), one layered
+        draw per level instead of Mesa's one blit per face and level."""
+        p = self._mip
+        p["u_source"] = 0
+        self.source.use(0)
+        # Nearest mip selection while a level is written: only level k - 1 is read.
+        self.source.filter = (moderngl.LINEAR_MIPMAP_NEAREST, moderngl.LINEAR)
+        for k in range(1, self._n_source_levels):
+            attach_cube_layers(self._mip_fbos[k], self.source, k)
+            p["u_size"] = float(max(1, self.size >> k))
+            p["u_lod"] = float(k)
+            self._vao_mip.render(moderngl.TRIANGLES)
+        self.source.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
 
     def _prefilter_all(self) -> None:
         p = self._prefilter
@@ -169,14 +189,13 @@ class EnvironmentGPU:
                 buf = np.zeros((64, 4), np.float32)
                 buf[:len(samples)] = samples
                 p["u_sample"].write(buf[:p["u_sample"].array_length].tobytes())
-            for face in range(6):
-                attach_cube_face(self._fbos[k], self.specular, face, k)
-                p["u_face"] = face
-                self._vao_pref.render(moderngl.TRIANGLES)
+            attach_cube_layers(self._fbos[k], self.specular, k)
+            self._vao_pref.render(moderngl.TRIANGLES)
 
     def release(self) -> None:
         for obj in [self.source, self.specular, self._equirect, self._tri, self._vao_cube, self._vao_pref,
-                    self._to_cube, self._prefilter, self._fbo_pair, *self._fbos]:
+                    self._to_cube, self._prefilter, self._fbo_pair, *self._fbos,
+                    self._vao_mip, self._mip, *self._mip_fbos[1:]]:
             if obj is not None:
                 obj.release()
 

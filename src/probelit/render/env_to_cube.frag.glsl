@@ -3,7 +3,7 @@
 // are replaced by the ambient SH radiance so their highlight is not counted twice.
 #include "env_common.glsl"
 uniform sampler2D u_equirect;
-uniform int u_face;
+flat in int g_face;            // the cube face (layer) drawn, from cube_layers.geom.glsl
 uniform float u_size;
 uniform int u_n_lights;
 uniform vec4 u_light_cone[4];   // xyz = direction in M, w = cos(extent)
@@ -21,7 +21,7 @@ vec3 sh_radiance(vec3 d) {
 
 void main() {
     vec2 st = gl_FragCoord.xy / u_size * 2.0 - 1.0;
-    vec3 d = cube_face_dir(u_face, st);
+    vec3 d = cube_face_dir(g_face, st);
     vec3 c = textureLod(u_equirect, equirect_uv(d), 0.0).rgb;
     for (int i = 0; i < 4; ++i) {
         if (i >= u_n_lights) break;

@@ -298,6 +298,7 @@ class FloorShadow:
     n_samples: int = 0
     sigma_px: tuple[float, float] = (0.0, 0.0)  # blur of the light and ambient parts, texels
     _ratio: np.ndarray | None = field(default=None, repr=False)
+    _active: tuple | None = field(default=None, repr=False)
 
     @property
     def resolution(self) -> int:
@@ -314,6 +315,29 @@ class FloorShadow:
             a = np.frombuffer(self.texture.read(), np.float32).reshape(n, n, 4)
             self._ratio = np.ascontiguousarray(a[..., :3])
         return self._ratio
+
+    @property
+    def active_rect_m(self) -> np.ndarray | None:
+        """(4,) x0, y0, x1, y1 in M of the part of :attr:`rect_m` where the bilinear ratio can
+        differ from 1 (the texels != 1, padded by the filter footprint and one texel more);
+        None when the whole ratio is 1. Outside it every look-up gives exactly 1, so the
+        compositor need not shade there. From one read-back of the texture, cached."""
+        if self._active is None:
+            a = self.read()
+            n, t = self.resolution, self.texel_m
+            m = np.any(a != 1.0, axis=2)
+            rows, cols = np.any(m, axis=1), np.any(m, axis=0)
+            if not rows.any():
+                self._active = (None,)
+            else:
+                r0, r1 = np.argmax(rows), n - 1 - np.argmax(rows[::-1])
+                c0, c1 = np.argmax(cols), n - 1 - np.argmax(cols[::-1])
+                # texel c is read by bilinear look-ups at u in (c - 1.5, c + 1.5) texels
+                u0, u1 = max(c0 - 2.5, 0.0), min(c1 + 3.5, float(n))
+                v0, v1 = max(r0 - 2.5, 0.0), min(r1 + 3.5, float(n))
+                x0, y0 = float(self.rect_m[0]), float(self.rect_m[1])
+                self._active = (np.array([x0 + u0 * t, y0 + v0 * t, x0 + u1 * t, y0 + v1 * t]),)
+        return self._active[0]
 
     def texel_centers_m(self) -> tuple[np.ndarray, np.ndarray]:
         """(res,) x and (res,) y of the texel centres in M, metres."""

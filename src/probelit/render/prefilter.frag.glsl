@@ -6,7 +6,7 @@
 #include "env_common.glsl"
 #define MAX_SAMPLES 64
 uniform samplerCube u_source;
-uniform int u_face;
+flat in int g_face;            // the cube face (layer) drawn, from cube_layers.geom.glsl
 uniform float u_size;                   // this level's face size, px
 uniform int u_samples;                  // 0: copy the source's mip 0 (roughness 0)
 uniform vec4 u_sample[MAX_SAMPLES];     // xyz = L in the tangent frame (z = N), w = source lod
@@ -14,7 +14,7 @@ out vec4 frag;
 
 void main() {
     vec2 st = gl_FragCoord.xy / u_size * 2.0 - 1.0;
-    vec3 N = cube_face_dir(u_face, st);
+    vec3 N = cube_face_dir(g_face, st);
     if (u_samples == 0) {
         frag = vec4(textureLod(u_source, N, 0.0).rgb, 1.0);
         return;

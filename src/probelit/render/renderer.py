@@ -225,6 +225,7 @@ class Renderer:
         self._lights: list = []
         self._sh_irr = np.zeros((9, 3), np.float32)
         self._env_ready = False
+        self._drawn_rect = "all"  # what of resolve_fbo may not be clear: None, "all" or a rect
 
     # ------------------------------------------------------------------ set-up
     def _make_distortion(self):
@@ -335,7 +336,16 @@ class Renderer:
         rect_und, rect = self._rects(pose)
         fbo = self.ms_fbo
         fbo.use()
-        fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        if fbo is self.resolve_fbo:
+            # Only what the last frame drew (its object rectangle) and what this one draws need
+            # clearing: the rest of the target is still clear (a full-frame clear is a
+            # full-frame pass on a software rasteriser).
+            for r in {self._drawn_rect, rect_und} - {None}:
+                fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0, viewport=None if r == "all" else
+                          (r[0], r[1], r[2] - r[0], r[3] - r[1]))
+            self._drawn_rect = rect_und
+        else:
+            fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
         if rect_und is not None:
             ctx.enable(moderngl.DEPTH_TEST)
             ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
@@ -364,6 +374,7 @@ class Renderer:
             if rect is None:
                 self._distort["fbo"].scissor = None
                 self._distort["fbo"].clear(0.0, 0.0, 0.0, 0.0)
+                self._distort["drawn"] = None
                 layer_tex, layer_fbo = self._distort["out"], self._distort["fbo"]
             else:
                 layer_tex, layer_fbo = self._post(self._distort, layer_tex, rect)
@@ -376,8 +387,13 @@ class Renderer:
         fbo.scissor = None
         fbo.use()
         ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND)
-        if rect is not None:  # clear all, then shade only the object's rectangle
-            fbo.clear(0.0, 0.0, 0.0, 0.0)
+        if rect is not None:  # clear what the last pass wrote, then shade only the object's rectangle
+            last = stage.get("drawn", "all")
+            if last == "all":
+                fbo.clear(0.0, 0.0, 0.0, 0.0)
+            elif last is not None and last != rect:
+                fbo.clear(0.0, 0.0, 0.0, 0.0, viewport=(last[0], last[1], last[2] - last[0], last[3] - last[1]))
+            stage["drawn"] = rect
             x0, y0, x1, y1 = rect
             fbo.scissor = (x0, y0, x1 - x0, y1 - y0)
             fbo.use()
