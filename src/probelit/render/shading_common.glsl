@@ -90,12 +90,17 @@ float shadow_factor(int i, vec3 P, vec3 N) {
     float rot = fract(52.9829189 * fract(dot(gl_FragCoord.xy, vec2(0.06711056, 0.00583715)))) * 6.2831853;
     vec2 cs = vec2(cos(rot), sin(rot));
     mat2 rm = mat2(cs.x, cs.y, -cs.y, cs.x);
+    // Receiver slope bias: a tap r metres off the look-up point sees the receiver's own surface
+    // r tan(theta) nearer the light (theta between N and L); without it wide kernels shadow a
+    // curved lit surface by itself, in a per-pixel speckle.
+    float ndl = clamp(dot(N, L), 0.05, 1.0);
+    float slope = min(sqrt(1.0 - ndl * ndl) / ndl, 8.0) * texel / u_light_depth_range[i];  // depth per texel
     float blocker = 0.0;
     float nb = 0.0;
     for (int k = 0; k < BLOCKER_TAPS; ++k) {
         vec2 o = rm * disc_tap(k, BLOCKER_TAPS, 0.0) * (u_light_search[i] * texel_uv);
         float d = texture(u_shadow_depth, uv0 + o).r;
-        float hit = step(d, s.z - 1e-4);
+        float hit = step(d, s.z - 1e-4 - slope * u_light_search[i] * length(disc_tap(k, BLOCKER_TAPS, 0.0)));
         blocker += d * hit;
         nb += hit;
     }
@@ -104,8 +109,9 @@ float shadow_factor(int i, vec3 P, vec3 N) {
     float penumbra_texels = clamp((s.z - blocker) * u_light_depth_range[i] * u_light_tan_ext[i] / texel, 1.0, 40.0);
     float lit = 0.0;
     for (int k = 0; k < PCF_TAPS; ++k) {
-        vec2 o = rm * disc_tap(k, PCF_TAPS, 0.0) * (penumbra_texels * texel_uv);
-        lit += texture(u_shadow, vec3(uv0 + o, s.z));
+        vec2 t = disc_tap(k, PCF_TAPS, 0.0);
+        vec2 o = rm * t * (penumbra_texels * texel_uv);
+        lit += texture(u_shadow, vec3(uv0 + o, s.z - slope * penumbra_texels * length(t)));
     }
     return lit * (1.0 / float(PCF_TAPS));
 #else
