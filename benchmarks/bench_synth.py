@@ -23,6 +23,7 @@ from probelit.core.color import decode_8bit  # noqa: E402
 from probelit.core.types import Camera  # noqa: E402
 from probelit.synth import (auto_exposure, default_camera, default_rig, lamp_share, orbit_pose,  # noqa: E402
                             procedural_room_env, random_pose, render_frame)
+from probelit.synth.measure import edge_refined_corners  # noqa: E402
 from probelit.synth.scene import INK_ALBEDO, SURFACE_PAPER  # noqa: E402
 
 
@@ -34,28 +35,6 @@ def _median_time(fn, repeats: int = 5) -> float:
         fn()
         times.append(time.perf_counter() - t0)
     return float(np.median(times))
-
-
-def _edge_corners(gray: np.ndarray, corners: np.ndarray, ink: float, paper: float) -> np.ndarray:
-    """Corners as intersections of lines fitted to 50 % crossings across the four edges."""
-    level, s = 0.5 * (ink + paper), np.linspace(-3, 3, 61)
-    lines = []
-    for k in range(4):
-        a, b = corners[k], corners[(k + 1) % 4]
-        e = (b - a) / np.linalg.norm(b - a)
-        n = np.array([-e[1], e[0]])
-        base = a + np.linspace(0.2, 0.8, 40)[:, None] * (b - a)
-        P = base[:, None, :] + s[None, :, None] * n
-        prof = cv2.remap(gray, P[..., 0].astype(np.float32), P[..., 1].astype(np.float32), cv2.INTER_LINEAR)
-        pts = []
-        for i, p in enumerate(prof):
-            idx = np.flatnonzero(np.diff(np.sign(p - level)) != 0)
-            j = idx[np.argmin(np.abs(idx - 30))]
-            pts.append(base[i] + (s[j] + (level - p[j]) / (p[j + 1] - p[j]) * (s[1] - s[0])) * n)
-        vx, vy, x0, y0 = cv2.fitLine(np.array(pts, np.float32), cv2.DIST_L2, 0, 0.01, 0.01).ravel()
-        lines.append(np.cross([x0, y0, 1.0], [x0 + vx, y0 + vy, 1.0]))
-    out = [np.cross(lines[(k - 1) % 4], lines[k]) for k in range(4)]
-    return np.array([p[:2] / p[2] for p in out])
 
 
 def main() -> None:
@@ -86,7 +65,7 @@ def main() -> None:
         raw.append(np.linalg.norm(c - f.truth.corners_px, axis=1))
         E = f.truth.exposure * f.truth.irradiance_floor[1] / np.pi
         gray = np.ascontiguousarray(decode_8bit(f.image_bgr)[..., 1])
-        r = _edge_corners(gray, c, INK_ALBEDO * E, rig.paper_albedo * E)
+        r = edge_refined_corners(gray, c, INK_ALBEDO * E, rig.paper_albedo * E)
         refined.append(np.linalg.norm(r - f.truth.corners_px, axis=1))
         paper = cv2.erode((f.truth.surface == SURFACE_PAPER).astype(np.uint8), np.ones((5, 5))).astype(bool)
         want = f.truth.exposure * rig.paper_albedo * f.truth.irradiance_floor / np.pi
