@@ -70,6 +70,16 @@ def bench_lighting() -> Lighting:
     return Lighting(sh=sh, lights=lights, env=e)
 
 
+def orbit_pose(model: Model, i: int) -> Pose:
+    """Frame i of the benchmark's camera orbit: round the model once in 120 frames, at 1.6 x
+    its diagonal and 0.9 x above its centre."""
+    lo, hi = model.bounds_m
+    c = (lo + hi) / 2
+    size = float(np.linalg.norm(hi - lo))
+    a = 2 * np.pi * i / 120
+    return Pose.look_at(c + size * np.array([1.6 * np.cos(a), 1.6 * np.sin(a), 0.9]), c)
+
+
 def run(width: int, height: int, shading: str, frames: int, model: Model, lighting: Lighting, aa: str = "auto") -> dict:
     cam = Camera.from_fov(width, height, 60.0)
     r = Renderer(cam, shading=shading, msaa=4, aa=aa)
@@ -84,15 +94,11 @@ def run(width: int, height: int, shading: str, frames: int, model: Model, lighti
         r._update_shadows(force=True)
         r.ctx.finish()
         redraw.append(time.perf_counter() - t0)
-    lo, hi = model.bounds_m
-    c = (lo + hi) / 2
-    size = float(np.linalg.norm(hi - lo))
     parts = {k: [] for k in ("lighting (env+prefilter+shadow maps)", "render+resolve", "read rect", "read full", "frame",
                              "frame cpu")}
     ctx = r.ctx
     for i in range(frames + 5):
-        a = 2 * np.pi * i / 120
-        pose = Pose.look_at(c + size * np.array([1.6 * np.cos(a), 1.6 * np.sin(a), 0.9]), c)
+        pose = orbit_pose(model, i)
         c0 = time.process_time()
         t0 = time.perf_counter()
         r.set_lighting(lighting)
@@ -144,14 +150,10 @@ def run_full(width: int, height: int, shading: str, frames: int, model: Model, l
     x, y = np.meshgrid(np.linspace(0, 1, width), np.linspace(0, 1, height))
     base = (120 + 60 * np.sin(40 * x) * np.sin(30 * y))[..., None] * np.array([0.8, 1.0, 1.1])
     frame = np.clip(base + rng.normal(0, 4, (height, width, 3)), 0, 255).astype(np.uint8)
-    lo, hi = model.bounds_m
-    c = (lo + hi) / 2
-    size = float(np.linalg.norm(hi - lo))
     parts = {k: [] for k in ("render", "shadow+composite", "frame", "frame cpu")}
     out = None
     for i in range(frames + 5):
-        a = 2 * np.pi * i / 120
-        pose = Pose.look_at(c + size * np.array([1.6 * np.cos(a), 1.6 * np.sin(a), 0.9]), c)
+        pose = orbit_pose(model, i)
         c0 = time.process_time()
         t0 = time.perf_counter()
         r.set_lighting(lighting)

@@ -150,7 +150,7 @@ class ARPipeline:
             self._setup(camera_for_frame(self.camera, f.shape[1], f.shape[0]))
         return f
 
-    def estimate(self, frame_bgr: np.ndarray, pose: Pose, stable: bool) -> tuple[Lighting | None, str | None]:
+    def estimate(self, frame_bgr: np.ndarray, pose: Pose) -> tuple[Lighting | None, str | None]:
         """This frame's raw lighting from the probe (None and the reason when unusable);
         ``frame_bgr`` may also be linear RGB float32 (e.g. merged brackets)."""
         from probelit.lighting.estimate import estimate_lighting
@@ -186,7 +186,7 @@ class ARPipeline:
             self.lighting = self.fixed_lighting
         elif tracked.found:
             src = frame if probe_linear is None else probe_linear
-            raw, err = self.estimate(src, tracked.raw_pose or pose, bool(tracked.stable))
+            raw, err = self.estimate(src, tracked.raw_pose or pose)
             info.lighting_error = err
             if raw is not None:
                 self.lighting = self.lighting_filter.update(raw, pose_stable=bool(tracked.stable))

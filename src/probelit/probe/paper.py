@@ -145,31 +145,19 @@ def clipped_components(clipped_any: np.ndarray) -> tuple[int, np.ndarray]:
     return int(compact[-1]), compact[roots][labels].astype(np.int32)
 
 
-def ball_shadow_share(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: Pose,
-                      direction_m: np.ndarray, open_radiance: np.ndarray, *,
-                      ball_center_px: np.ndarray | None = None, ball_radius_px: float | None = None,
-                      min_elevation_deg: float = 12.0, reach_m: float = 0.08, min_samples: int = 4) -> float | None:
-    """Share of the floor's irradiance that comes from a light along ``direction_m`` (unit, M),
-    read off the mirror ball's own shadow on the paper; None where it cannot be seen.
+def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: Pose,
+                       directions_m: np.ndarray, open_radiance: np.ndarray, *,
+                       ball_center_px: np.ndarray | None = None, ball_radius_px: float | None = None,
+                       min_elevation_deg: float = 12.0, reach_m: float = 0.08,
+                       min_samples: int = 4) -> list[float | None]:
+    """Shares of the floor's irradiance from lights along K unit directions (K, 3) in M, read
+    off the mirror ball's own shadow on the paper: a list of K shares, None where not seen.
 
     A small light behind the ball puts the paper inside the ball's shadow (an ellipse round the
     point where the line from the ball's centre along -direction meets z = 0) in the dark by
     exactly that light's share: share = 1 - L_shadow / L_open, with ``open_radiance`` (3,) the
     unshadowed paper. Samples must lie on the paper near the ball (within ``reach_m`` of its
     foot), off the marker's black square, in the frame and not behind the ball's image.
-    (One direction of :func:`ball_shadow_shares`.)
-    """
-    return ball_shadow_shares(frame_linear_rgb, camera, rig, pose, np.asarray(direction_m, np.float64)[None],
-                              open_radiance, ball_center_px=ball_center_px, ball_radius_px=ball_radius_px,
-                              min_elevation_deg=min_elevation_deg, reach_m=reach_m, min_samples=min_samples)[0]
-
-
-def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: Pose,
-                       directions_m: np.ndarray, open_radiance: np.ndarray, *,
-                       ball_center_px: np.ndarray | None = None, ball_radius_px: float | None = None,
-                       min_elevation_deg: float = 12.0, reach_m: float = 0.08,
-                       min_samples: int = 4) -> list[float | None]:
-    """:func:`ball_shadow_share` of K directions (K, 3) at once: a list of K shares or None.
 
     All K shadow discs' samples (K, S) are transformed and projected in one call each (a
     frame's clipped regions are looked up together: per-call overhead dominates the work), and
@@ -233,7 +221,7 @@ def _region_directions(dirs: np.ndarray, sa: np.ndarray, lab: np.ndarray, n: int
 
 def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np.ndarray, *,
                            clipped_any: np.ndarray | None = None, size_prior: float = 2.0,
-                           min_region_sr: float = 0.01, shadow_share=None, shadow_shares=None,
+                           min_region_sr: float = 0.01, shadow_shares=None,
                            max_scale: float = 1e5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Put the energy that clipping took back into the clipped texels of ``env`` (H, W, 3), so
     that its +Z irradiance equals ``paper_E`` (3,).
@@ -244,13 +232,11 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
 
     The paper gives the total that is missing, one number per channel; how it splits between
     several clipped regions (a lamp, a window, the sky) is decided per connected region c:
-    - measured, where ``shadow_share(direction) -> share | None`` (e.g. the ball's shadow on
-      the paper, :func:`ball_shadow_share`) says what share of the floor's irradiance the
-      light in that direction gives (ignored when together they explain less than a tenth of
-      what is missing: then the shadows were not seen); what the measured regions leave goes
-      to the others;
-      ``shadow_shares(directions (K, 3)) -> K shares or None`` does the same for the K looked-up
-      regions in one call (e.g. :func:`ball_shadow_shares`) and is used instead when given;
+    - measured, where ``shadow_shares(directions (K, 3)) -> K shares or None`` (e.g. the
+      ball's shadow on the paper, :func:`ball_shadow_shares`) says what share of the floor's
+      irradiance the light in each looked-up region's direction gives (ignored when together
+      they explain less than a tenth of what is missing: then the shadows were not seen);
+      what the measured regions leave goes to the others;
     - otherwise by a size prior: small regions are lamps or the sun, far over the clip level,
       large ones windows or sky, a little over it. Region c is raised in proportion to
       (omega_ref / omega_c) ** ``size_prior`` (regions under ``min_region_sr`` count as that
@@ -295,10 +281,10 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     missing_lum = float(luminance(np.maximum(missing, 0).astype(np.float32)))
     E_lum = float(luminance(np.asarray(paper_E, np.float32)))
     extra = np.full(n, np.nan)
-    if shadow_share is not None or shadow_shares is not None:
+    if shadow_shares is not None:
         looks = np.argsort(-omega)[:8]  # the largest regions, at most 8 looks
         dvecs = _region_directions(grid_dirs.take(idx, axis=0), sa, lab, n)[looks]  # (<= 8, 3)
-        shares = shadow_shares(dvecs) if shadow_shares is not None else [shadow_share(dv) for dv in dvecs]
+        shares = shadow_shares(dvecs)
         for c, share in zip(looks.tolist(), shares):
             if share is not None:
                 extra[c] = max(share * E_lum - part_irr[c], 0.0)
