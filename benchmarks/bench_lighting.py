@@ -20,7 +20,9 @@ Figures, per resolution and input:
   the frame can see; "filled": as the probe filled them.
 - time of one lighting update at 640 x 480 (pose given; OMP_NUM_THREADS=1, cv2 1 thread),
   median over frames: probe unwrap (capture_environment: extraction, 64^3 cube, 256 x 128 map)
-  and this stage (SH, lights, ambient, temporal filter).
+  and this stage (SH, lights, ambient, temporal filter). Timed as CPU time of the working
+  thread (time.thread_time; all the work runs on it), so that other processes on a shared
+  machine do not inflate it.
 Targets: light error < 3 deg at 640 x 480, < 2 deg at 1280 x 720; SH RMSE < 5 %; update < 3 ms
 (this stage's share well under 1.5 ms).
 """
@@ -135,20 +137,21 @@ def timing(frames640, n_iter: int) -> None:
     filt = LightingFilter()
     t_probe, t_stage, t_filter, t_sh, t_find = [], [], [], [], []
     inputs = [(decode_8bit(fr.image_bgr), fr.truth) for fr in frames640]
+    clock = time.thread_time  # CPU time of this (the only working) thread: see the module notes
     for i in range(n_iter):
         img, truth = inputs[i % len(inputs)]
-        t0 = time.perf_counter()
+        t0 = clock()
         env = capture_environment(img, truth.camera, truth.rig, truth.pose)
-        t1 = time.perf_counter()
+        t1 = clock()
         L = lighting_from_env(env, work_width=128)  # as estimate_lighting does
-        t2 = time.perf_counter()
+        t2 = clock()
         filt.update(L)
-        t3 = time.perf_counter()
+        t3 = clock()
         small = resize_equirect(env.equirect, 128, 64)
         irradiance_sh(small)
-        t4 = time.perf_counter()
+        t4 = clock()
         find_lights(small)
-        t5 = time.perf_counter()
+        t5 = clock()
         t_probe.append(t1 - t0)
         t_stage.append(t2 - t1)
         t_filter.append(t3 - t2)
@@ -156,7 +159,7 @@ def timing(frames640, n_iter: int) -> None:
         t_find.append(t5 - t4)
     ms = lambda v: 1e3 * float(np.median(v))  # noqa: E731
     total = ms(t_probe) + ms(t_stage) + ms(t_filter)
-    print(f"\none lighting update at 640x480, pose given, 1 thread, median over {n_iter} frames:")
+    print(f"\none lighting update at 640x480, pose given, 1 thread, CPU time, median over {n_iter} frames:")
     print(f"  probe unwrap (capture_environment)         {ms(t_probe):6.2f} ms")
     print(f"  lighting_from_env (SH, lights, ambient)    {ms(t_stage):6.2f} ms"
           f"   (SH projection {ms(t_sh):.2f} ms, median cut + merge {ms(t_find):.2f} ms)")

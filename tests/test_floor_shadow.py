@@ -15,6 +15,10 @@ pytestmark = pytest.mark.gl
 SIDE = 0.08  # cube side, metres
 
 
+# A point light: extent 0 with a solid angle too small to spread (a light's extent falls back
+# to its solid angle's cone, as for the self-shadows).
+POINT_SR = 1e-10
+
 def box_triangles(side=SIDE, lift=0.0, center_xy=(0.0, 0.0)) -> np.ndarray:
     m = trimesh.creation.box((side, side, side))
     m.apply_translation((center_xy[0], center_xy[1], side / 2 + lift))
@@ -67,7 +71,7 @@ def assert_border_unshadowed(shadow):
 
 def test_overhead_point_light_shadow_is_the_footprint(caster):
     caster.set_model(box_triangles(lift=0.004))
-    s = caster.build(lighting([Light([0, 0, 1], [1.0, 1.0, 1.0], 1e-4, 0.0)]))
+    s = caster.build(lighting([Light([0, 0, 1], [1.0, 1.0, 1.0], POINT_SR, 0.0)]))
     t = s.texel_m
     for axis in (0, 1):
         lo, hi = extent_along(s, axis, 0.5)
@@ -83,7 +87,7 @@ def test_overhead_point_light_shadow_is_the_footprint(caster):
 def test_light_at_45_degrees_offsets_the_shadow(caster):
     lift = 0.01
     caster.set_model(box_triangles(lift=lift))
-    s = caster.build(lighting([Light(unit([1, 0, 1]), [1.0, 1.0, 1.0], 1e-4, 0.0)]))
+    s = caster.build(lighting([Light(unit([1, 0, 1]), [1.0, 1.0, 1.0], POINT_SR, 0.0)]))
     t = s.texel_m
     lo, hi = extent_along(s, 0, 0.5)
     # Top far corner lands at x = -s/2 - z_top / tan 45, bottom near one at s/2 - z_bottom.
@@ -101,7 +105,7 @@ def test_two_lights_each_shadow_is_as_dark_as_its_share_and_offset_by_h_over_tan
     d2 = np.array([0.0, np.cos(el), np.sin(el)])  # from +Y, 35 deg up
     c1, c2 = 0.7, 0.9  # colours; irradiance on the floor = colour * d_z
     e1, e2 = c1 * 1.0, c2 * np.sin(el)
-    s = caster.build(lighting([Light([0, 0, 1], [c1] * 3, 1e-4, 0.0), Light(d2, [c2] * 3, 1e-4, 0.0)]))
+    s = caster.build(lighting([Light([0, 0, 1], [c1] * 3, POINT_SR, 0.0), Light(d2, [c2] * 3, POINT_SR, 0.0)]))
     # Light 1's shadow under the cube, light 2's thrown towards -Y.
     assert s.sample(np.array([[0.0, 0.0]]))[0, 0] == pytest.approx(e2 / (e1 + e2), abs=1e-4)
     h_center = lift + SIDE / 2
@@ -143,7 +147,7 @@ def test_ambient_occlusion_under_a_lifted_cube_matches_ray_casting(cut_deg):
     c = FloorShadowCaster(resolution=256, ambient_grid=24, ambient_min_elevation_deg=cut_deg)
     c.set_model(box_triangles(lift=lift))
     e_a, e_l = 0.4, 1.0
-    s = c.build(lighting([Light([0, 0, 1], [e_l] * 3, 1e-4, 0.0)], ambient_irradiance=e_a))
+    s = c.build(lighting([Light([0, 0, 1], [e_l] * 3, POINT_SR, 0.0)], ambient_irradiance=e_a))
     lo, hi = np.array([-SIDE / 2, -SIDE / 2, lift]), np.array([SIDE / 2, SIDE / 2, lift + SIDE])
     # In the light's umbra, only the ambient it still sees lights the floor.
     vis = box_visible_fraction((0.0, 0.0), lo, hi, cut_deg)

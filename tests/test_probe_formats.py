@@ -155,3 +155,21 @@ def test_fast_ball_to_equirect_path_matches_generic_mapping():
     back = d @ -(B_TO_M @ [0, 0, 1]) < np.cos(np.radians(10))
     assert np.array_equal(ok, back & gok)
     assert np.abs(x - gx)[ok].max() < 1e-2 and np.abs(y - gy)[ok].max() < 1e-2
+
+
+def test_ball_to_equirect_fill_touches_only_the_blind_spot():
+    """The fast path's remap reads 0 in the blind spot (maps outside the photo) and the fill
+    replaces exactly those texels: observed texels are the plain bilinear samples, filled ones
+    finite and within the range of the observed ones."""
+    from probelit.probe.formats import _plan, ball_blind_deg
+
+    ball = np.random.default_rng(3).uniform(0.2, 0.8, (128, 128, 3)).astype(np.float32)
+    out = convert(ball, "ball", "equirect", 256)
+    blind = ball_blind_deg(128)
+    plan = _plan("ball", "equirect", 128, 128, 256, 128, 360.0, 360.0, np.eye(3).tobytes(), blind)
+    assert plan.hole_is_zero and plan.hole is not None and plan.hole.any()
+    raw = cv2.remap(ball, plan.map1, plan.map2, cv2.INTER_LINEAR, borderMode=plan.border)
+    assert np.all(raw[plan.hole] == 0)
+    assert np.array_equal(out[~plan.hole], raw[~plan.hole])
+    filled = out[plan.hole]
+    assert np.all(np.isfinite(filled)) and filled.min() >= 0.2 - 1e-3 and filled.max() <= 0.8 + 1e-3

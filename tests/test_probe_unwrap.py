@@ -157,3 +157,32 @@ def test_fill_does_not_invent_bright_lights():
     assert np.abs(out[~valid] - 0.325).max() < 0.05
     # Seam: the filled columns on both sides agree.
     assert np.abs(out[:, 0] - out[:, -1]).max() < 0.05
+
+
+def test_float32_rows_solve_agrees_with_float64():
+    """The maps' float32 solve gives the float64 pixels to well under the maps' own error."""
+    from probelit.probe.unwrap import direction_to_pixel_rows
+
+    view = make_view()
+    d = random_dirs(20000, seed=4).T
+    u64, v64, ok64 = direction_to_pixel_rows(view, d)
+    u32, v32, ok32 = direction_to_pixel_rows(view, d.astype(np.float32))
+    assert u32.dtype == np.float32 and u64.dtype == np.float64
+    both = ok64 & ok32
+    assert np.mean(ok64 != ok32) < 1e-3  # only directions on the hidden cone's edge may differ
+    assert np.max(np.hypot(u32 - u64, v32 - v64)[both]) < 2e-3
+
+
+def test_reference_density_is_the_jacobian_at_the_ball_centre():
+    """density_ref (frame pixels per steradian where the ball faces the camera) matches a
+    float64 finite difference of the exact solver."""
+    view = make_view()
+    maps = equirect_maps(view, 256, 128)
+    v0 = view.view_dir_m
+    a = np.cross(v0, [0.0, 0.0, 1.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(v0, a)
+    eps = 1e-4
+    px, _, _ = direction_to_pixel_exact(view, np.stack([v0 + eps * a, v0 - eps * a, v0 + eps * b, v0 - eps * b]))
+    du, dv = (px[0] - px[1]) / (2 * eps), (px[2] - px[3]) / (2 * eps)
+    assert abs(abs(du[0] * dv[1] - du[1] * dv[0]) / maps.density_ref - 1.0) < 1e-3

@@ -130,3 +130,32 @@ def test_render_real_model_stands_on_the_marker(name, kw, tmp_path):
         ao = model.parts[0].ao
         assert ao is not None and 0.0 <= ao.min() < 0.5 < ao.max() <= 1.0
     r.release()
+
+
+def test_back_face_culling_of_closed_parts_changes_no_pixel():
+    """Closed, outward-wound parts are drawn with back faces culled (the projection mirrors y,
+    so front faces are clockwise in window space): the image must equal the two-sided one; a
+    wrong front face would show the inside instead."""
+    import trimesh
+
+    from probelit.render.model import Model
+    from probelit.render.renderer import Renderer
+
+    knot = trimesh.creation.torus(0.04, 0.015)  # closed, and it hides parts of itself
+    knot.apply_translation((0, 0, 0.015))
+    open_box = trimesh.creation.box((0.05, 0.05, 0.05))
+    open_box.update_faces(np.arange(len(open_box.faces)) != 0)  # one triangle missing: not closed
+    assert Model.from_trimesh(knot).parts[0].closed and not Model.from_trimesh(open_box).parts[0].closed
+    cam = Camera.from_fov(200, 150, 50.0)
+    pose = Pose.look_at([0.09, -0.12, 0.1], [0.0, 0.0, 0.015])
+    images = []
+    for closed in (True, False):
+        model = Model.from_trimesh(knot)
+        model.parts[0]._closed = closed
+        r = Renderer(cam, shadow_size=256, ao=False)
+        r.set_model(model)
+        r.set_lighting(_lighting())
+        images.append(r.render(pose).read())
+        r.release()
+    assert (images[0][..., 3] > 0.5).sum() > 2000
+    assert np.abs(images[0] - images[1]).max() < 2e-3

@@ -21,8 +21,10 @@ import numpy as np
 
 from probelit.core.color import _SRGB_LUT
 from probelit.core.types import Camera, Pose
+from probelit.render.camera import gl_bytes, gl_projection, gl_view
 
 _HERE = Path(__file__).resolve().parent
+_GL_FRAMEBUFFER_SRGB = 0x8DB9
 
 
 def pixel_rays(camera: Camera) -> np.ndarray:
@@ -59,23 +61,71 @@ class Compositor:
             ctx = gl_context()
         self.ctx, self.camera = ctx, camera
         W, H = camera.width, camera.height
-        fs = (_HERE / "differential_fs.glsl").read_text()
-        if response is not None:  # the response's inverse by search: only compiled when needed
-            head, _, rest = fs.partition("\n")
-            fs = f"{head}\n#define ENCODE_LUT 1\n{rest}"
-        self._prog = ctx.program(vertex_shader=(_HERE / "differential_vs.glsl").read_text(), fragment_shader=fs)
-        self._quad = ctx.vertex_array(self._prog, [])
-        self._frame = ctx.texture((W, H), 3, dtype="f1", alignment=1)
-        self._rays = ctx.texture((W, H), 2, pixel_rays(camera).tobytes(), dtype="f4")
+        self._progs: dict[tuple, moderngl.Program] = {}
+        self._quad_vaos: dict[tuple, moderngl.VertexArray] = {}
+        # sRGB frames: sRGB textures, so that GL decodes on fetch and encodes on write (far
+        # cheaper on llvmpipe than the curve in the shader). BGRA, as 4-byte rows upload and
+        # read back faster than 3-byte ones.
+        self._srgb = response is None
+        fmt = {"internal_format": 0x8C43} if self._srgb else {}  # GL_SRGB8_ALPHA8
+        self._frame = ctx.texture((W, H), 4, dtype="f1", **fmt)
+        # Without distortion the floor point of a pixel comes from a homography in the shader,
+        # and the shadow is drawn as its active cells on z = 0 through the camera.
+        self._rays = (ctx.texture((W, H), 2, pixel_rays(camera).tobytes(), dtype="f4")
+                      if camera.has_distortion else None)
         lut = _SRGB_LUT if response is None else np.asarray(response, np.float32)
         lut = np.repeat(lut[:, None], 3, 1) if lut.ndim == 1 else lut
         self._lut = ctx.texture((256, 1), 3, np.ascontiguousarray(lut, np.float32).tobytes(), dtype="f4")
         self._layer_np = None  # texture for layers handed over as arrays
         self._dummy = ctx.texture((1, 1), 4, np.zeros(4, np.float32).tobytes(), dtype="f4")
         for t in (self._frame, self._rays, self._lut, self._dummy):
-            t.filter = (moderngl.NEAREST, moderngl.NEAREST)
-        self._out = ctx.texture((W, H), 4, dtype="f1")
+            if t is not None:
+                t.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        # The output holds the frame where nothing is drawn: frames are uploaded to it as well.
+        self._out = ctx.texture((W, H), 4, dtype="f1", **fmt)
         self._fbo = ctx.framebuffer([self._out])
+        self._cells_key = None  # (floor shadow, its cells' vertex buffer and arrays)
+
+    def _program(self, has_layer: bool, has_shadow: bool, mesh: bool) -> moderngl.Program:
+        """The differential program for one pass (see differential_fs.glsl's variants)."""
+        key = (has_layer, has_shadow, mesh)
+        if key not in self._progs:
+            defines = {"HAS_LAYER": int(has_layer), "HAS_SHADOW": int(has_shadow),
+                       "RAYS": int(self._rays is not None), "ENCODE_LUT": int(not self._srgb),
+                       "FLOOR_UV": int(mesh)}
+            head = "".join(f"#define {k} {v}\n" for k, v in defines.items())
+            fs = (_HERE / "differential_fs.glsl").read_text()
+            first, _, rest = fs.partition("\n")
+            vs = (_HERE / ("differential_floor_vs.glsl" if mesh else "differential_vs.glsl")).read_text()
+            self._progs[key] = self.ctx.program(vertex_shader=vs, fragment_shader=f"{first}\n{head}{rest}")
+        return self._progs[key]
+
+    def _full_quad(self, prog: moderngl.Program) -> moderngl.VertexArray:
+        key = id(prog)
+        if key not in self._quad_vaos:
+            self._quad_vaos[key] = self.ctx.vertex_array(prog, [])
+        return self._quad_vaos[key]
+
+    def _cells_vao(self, prog: moderngl.Program, floor_shadow) -> moderngl.VertexArray | None:
+        """Two triangles per active cell run of ``floor_shadow`` on z = 0 (cached per shadow)."""
+        if self._cells_key is not None and self._cells_key[0] is floor_shadow:
+            return self._cells_key[2]
+        if self._cells_key is not None:
+            for obj in self._cells_key[1:]:
+                if obj is not None:
+                    obj.release()
+            self._cells_key = None
+        r = floor_shadow.active_cells_m()
+        if len(r) == 0:
+            self._cells_key = (floor_shadow, None, None)
+            return None
+        x0, y0, x1, y1 = r.T
+        tri = np.stack([np.c_[x0, y0], np.c_[x1, y0], np.c_[x1, y1],
+                        np.c_[x0, y0], np.c_[x1, y1], np.c_[x0, y1]], 1).astype(np.float32)
+        buf = self.ctx.buffer(tri.tobytes())
+        vao = self.ctx.vertex_array(prog, [(buf, "2f", "in_xy_m")])
+        self._cells_key = (floor_shadow, buf, vao)
+        return vao
 
     def _layer_texture(self, object_layer) -> moderngl.Texture | None:
         """The texture of an ObjectLayer, a moderngl texture or an (H, W, 4) array (row 0 = top)."""
@@ -119,35 +169,63 @@ class Compositor:
         if len(boxes) == 1 or sum(area(b) for b in boxes) > 0.8 * area(union):
             boxes = [union]
         for x0, y0, x1, y1 in boxes:  # only the shaded part of the frame is uploaded
-            self._frame.write(np.ascontiguousarray(frame[y0:y1, x0:x1]).tobytes(),
-                              viewport=(x0, y0, x1 - x0, y1 - y0), alignment=1)
+            data = cv2.cvtColor(frame[y0:y1, x0:x1], cv2.COLOR_BGR2BGRA)
+            for tex in (self._frame, self._out):
+                tex.write(data, viewport=(x0, y0, x1 - x0, y1 - y0))
         layer = self._layer_texture(object_layer)
-        p = self._prog
         self._frame.use(0)
-        self._rays.use(1)
+        if self._rays is not None:
+            self._rays.use(1)
         (layer or self._dummy).use(2)
         (floor_shadow.texture if floor_shadow is not None else self._dummy).use(3)
         self._lut.use(4)
         self.ctx.clear_samplers(0, 5)  # a sampler object left on a unit would override our textures' filters
-        for name, unit in (("u_frame", 0), ("u_rays", 1), ("u_layer", 2), ("u_ratio", 3), ("u_lut", 4)):
-            p[name].value = unit
-        p["u_has_layer"].value = layer is not None
-        p["u_has_shadow"].value = floor_shadow is not None
-        Rcm = pose.R.T
-        p["u_cam_to_m"].write(np.ascontiguousarray(Rcm.T, np.float32).tobytes())  # column-major
-        p["u_eye"].value = tuple(float(v) for v in pose.camera_center_m)
-        rect = floor_shadow.rect_m if floor_shadow is not None else (0.0, 0.0, 1.0, 1.0)
-        p["u_rect"].value = tuple(float(v) for v in rect)
         self.ctx.enable_only(moderngl.NOTHING)
+        if self._srgb:
+            self.ctx.enable_direct(_GL_FRAMEBUFFER_SRGB)
         self._fbo.use()
+        if self._rays is None:
+            # Shadow: only its active cells, drawn on the floor through the camera; then the
+            # object's rectangle with the layer (and the shadow under it) over them.
+            if floor_shadow is not None:
+                prog = self._program(False, True, mesh=True)
+                self._bind(prog, pose, floor_shadow)
+                vao = self._cells_vao(prog, floor_shadow)
+                if vao is not None:
+                    prog["u_mvp"].write(gl_bytes(gl_projection(self.camera) @ gl_view(pose)))
+                    vao.render(moderngl.TRIANGLES)
+            passes = self._boxes(pose, object_layer, None) if layer is not None else []
+        else:
+            passes = boxes
+        if passes:
+            prog = self._program(layer is not None, floor_shadow is not None, mesh=False)
+            self._bind(prog, pose, floor_shadow)
+            for x0, y0, x1, y1 in passes:
+                self._fbo.scissor = (x0, y0, x1 - x0, y1 - y0)
+                self._full_quad(prog).render(moderngl.TRIANGLES, vertices=3)
+            self._fbo.scissor = None
+        if self._srgb:
+            self.ctx.disable_direct(_GL_FRAMEBUFFER_SRGB)
         for x0, y0, x1, y1 in boxes:
-            self._fbo.scissor = (x0, y0, x1 - x0, y1 - y0)
-            self._quad.render(moderngl.TRIANGLES, vertices=3)
-        self._fbo.scissor = None
-        for x0, y0, x1, y1 in boxes:
-            data = self._fbo.read(viewport=(x0, y0, x1 - x0, y1 - y0), components=3, alignment=1)
-            out[y0:y1, x0:x1] = np.frombuffer(data, np.uint8).reshape(y1 - y0, x1 - x0, 3)
+            data = self._fbo.read(viewport=(x0, y0, x1 - x0, y1 - y0), components=4)
+            rgba = np.frombuffer(data, np.uint8).reshape(y1 - y0, x1 - x0, 4)
+            cv2.cvtColor(rgba, cv2.COLOR_BGRA2BGR, dst=out[y0:y1, x0:x1])  # into the view: 15x NumPy's speed
         return out
+
+    def _bind(self, prog: moderngl.Program, pose: Pose, floor_shadow) -> None:
+        for name, unit in (("u_frame", 0), ("u_rays", 1), ("u_layer", 2), ("u_ratio", 3), ("u_lut", 4)):
+            if name in prog:
+                prog[name].value = unit
+        Rcm = pose.R.T
+        uniforms = {"u_cam_to_m": Rcm, "u_pix_to_m": Rcm @ np.linalg.inv(self.camera.K)}
+        for name, M in uniforms.items():
+            if name in prog:
+                prog[name].write(np.ascontiguousarray(np.asarray(M, np.float32).T).tobytes())  # column-major
+        if "u_eye" in prog:
+            prog["u_eye"].value = tuple(float(v) for v in pose.camera_center_m)
+        if "u_rect" in prog:
+            rect = floor_shadow.rect_m if floor_shadow is not None else (0.0, 0.0, 1.0, 1.0)
+            prog["u_rect"].value = tuple(float(v) for v in rect)
 
     def region(self, pose: Pose, object_layer=None, floor_shadow=None) -> tuple[int, int, int, int] | None:
         """Pixel rectangle (x0, y0, x1, y1), exclusive end, that can change: the object layer's
@@ -201,6 +279,8 @@ class Compositor:
         return (int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
 
     def release(self) -> None:
-        for obj in (self._fbo, self._out, self._frame, self._rays, self._lut, self._dummy, self._layer_np):
+        cells = list(self._cells_key[1:]) if self._cells_key is not None else []
+        for obj in [*cells, *self._quad_vaos.values(), *self._progs.values(), self._fbo, self._out, self._frame,
+                    self._rays, self._lut, self._dummy, self._layer_np]:
             if obj is not None:
                 obj.release()

@@ -2,25 +2,36 @@
 // Differential rendering (Debevec 1998) of one frame, per pixel:
 //   linear = decode(frame) * shadow_ratio(floor point seen here)
 //   out    = encode(object.rgb + (1 - object.a) * linear)      (object premultiplied)
-// Pixels with neither object nor shadow are copied through unchanged (bit-exact).
-// Encoding: the sRGB curve, or with ENCODE_LUT defined the nearest code of the camera
-// response u_lut (a camera response given by the user).
+// Variants (#define, 0 or 1), so that llvmpipe, which runs both sides of a branch, does no
+// work that a pass cannot need:
+//   HAS_LAYER   read the object layer;  HAS_SHADOW  look up the floor shadow ratio;
+//   RAYS        floor rays from the undistorted-ray texture (a camera with distortion),
+//               else from the pixel through u_pix_to_m (no distortion: a homography);
+//   FLOOR_UV    the floor-shadow look-up position comes interpolated from the vertex shader
+//               (the shadow's cells drawn on z = 0: exact, perspective-correct);
+//   ENCODE_LUT  decode and encode with the camera response u_lut (nearest code by search),
+//               else the sRGB curve: the frame is an sRGB texture and the target an sRGB
+//               framebuffer, so GL decodes on fetch and encodes on write.
+// Either way a pixel with ratio 1 and no object round-trips to its own code exactly.
 // Texture rows: row 0 = the top image row (as frames are uploaded), so window pixel
 // (x, y) = image (col, row); OpenCV pixel centres are integers: gl_FragCoord - 0.5.
 
-uniform sampler2D u_frame;   // RGB8 holding the frame's B, G, R bytes
+uniform sampler2D u_frame;   // the frame's B, G, R(, 255) bytes (SRGB8_ALPHA8: decoded on fetch; RGBA8)
 uniform sampler2D u_rays;    // RG32F undistorted normalised camera coordinates per pixel
 uniform sampler2D u_layer;   // RGBA float premultiplied linear object layer at frame size
 uniform sampler2D u_ratio;   // RGBA32F floor shadow ratio (RGB), rows along +Y of M
 uniform sampler2D u_lut;     // 256 x 1 RGB32F: linear value of each 8-bit code
-uniform bool u_has_layer;
-uniform bool u_has_shadow;
 uniform mat3 u_cam_to_m;     // rotation C -> M (R^T)
+uniform mat3 u_pix_to_m;     // R^T K^-1: pixel (u, v, 1) -> ray direction in M
 uniform vec3 u_eye;          // camera centre in M, metres
 uniform vec4 u_rect;         // floor shadow square x0, y0, x1, y1 in M
 
+#if FLOOR_UV
+in vec2 v_floor_uv;          // position in the floor shadow square, [0, 1]^2
+#endif
 out vec4 f_color;
 
+#if ENCODE_LUT
 vec3 decode(vec3 code01) {
     ivec3 c = ivec3(code01 * 255.0 + 0.5);
     return vec3(texelFetch(u_lut, ivec2(c.r, 0), 0).r,
@@ -28,12 +39,6 @@ vec3 decode(vec3 code01) {
                 texelFetch(u_lut, ivec2(c.b, 0), 0).b);
 }
 
-float srgb_encode(float v) {
-    v = clamp(v, 0.0, 1.0);
-    return v <= 0.0031308 ? v * 12.92 : 1.055 * pow(v, 1.0 / 2.4) - 0.055;
-}
-
-#ifdef ENCODE_LUT
 // Nearest code of channel ch whose linear value is closest to v (LUT increasing).
 float lut_encode(float v, int ch) {
     int lo = 0, hi = 255;
@@ -49,10 +54,9 @@ float lut_encode(float v, int ch) {
 vec3 encode(vec3 lin) {
     return vec3(lut_encode(lin.r, 0), lut_encode(lin.g, 1), lut_encode(lin.b, 2));
 }
-#else
-vec3 encode(vec3 lin) {
-    return floor(vec3(srgb_encode(lin.r), srgb_encode(lin.g), srgb_encode(lin.b)) * 255.0 + 0.5) / 255.0;
-}
+#else  // SRGB_TEXTURES: GL decodes on fetch and encodes on write
+vec3 decode(vec3 lin) { return lin; }
+vec3 encode(vec3 lin) { return lin; }
 #endif
 
 void main() {
@@ -60,25 +64,34 @@ void main() {
     vec3 bgr = texelFetch(u_frame, px, 0).rgb;
 
     vec3 ratio = vec3(1.0);
-    if (u_has_shadow) {
-        vec2 xy = texelFetch(u_rays, px, 0).rg;
-        vec3 d = u_cam_to_m * vec3(xy, 1.0);
-        // The floor is seen from above, in front of the camera.
-        if (u_eye.z > 0.0 && d.z < 0.0) {
-            vec2 hit = u_eye.xy + d.xy * (-u_eye.z / d.z);
-            vec2 uv = (hit - u_rect.xy) / (u_rect.zw - u_rect.xy);
-            if (all(greaterThanEqual(uv, vec2(0.0))) && all(lessThanEqual(uv, vec2(1.0))))
-                ratio = texture(u_ratio, uv).rgb;
-        }
+#if HAS_SHADOW && FLOOR_UV
+    ratio = texture(u_ratio, v_floor_uv).rgb;
+#elif HAS_SHADOW
+#if RAYS
+    vec3 d = u_cam_to_m * vec3(texelFetch(u_rays, px, 0).rg, 1.0);
+#else
+    vec3 d = u_pix_to_m * vec3(gl_FragCoord.xy - 0.5, 1.0);
+#endif
+    // The floor is seen from above, in front of the camera.
+    if (u_eye.z > 0.0 && d.z < 0.0) {
+        vec2 hit = u_eye.xy + d.xy * (-u_eye.z / d.z);
+        vec2 uv = (hit - u_rect.xy) / (u_rect.zw - u_rect.xy);
+        if (all(greaterThanEqual(uv, vec2(0.0))) && all(lessThanEqual(uv, vec2(1.0))))
+            ratio = texture(u_ratio, uv).rgb;
     }
+#endif
+#if HAS_LAYER
+    vec4 obj = texelFetch(u_layer, px, 0);
+#else
     vec4 obj = vec4(0.0);
-    if (u_has_layer)
-        obj = texelFetch(u_layer, px, 0);
+#endif
 
-    if (all(equal(ratio, vec3(1.0))) && all(equal(obj, vec4(0.0)))) {
+#if ENCODE_LUT
+    if (all(equal(ratio, vec3(1.0))) && all(equal(obj, vec4(0.0)))) {  // spare the search
         f_color = vec4(bgr, 1.0);
         return;
     }
+#endif
     vec3 lin = decode(bgr.bgr) * ratio;
     vec3 rgb = encode(obj.rgb + (1.0 - obj.a) * lin);
     f_color = vec4(rgb.bgr, 1.0);

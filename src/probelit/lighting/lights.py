@@ -89,6 +89,27 @@ def _cell_rows_solid_angle(width: int, height: int, block: int) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(rows, dtype=np.float64)])
 
 
+def _cut_tables(e_sat: np.ndarray) -> np.ndarray:
+    """(2, L, L) float64, L = max(h, w) + 1, from an energy summed-area table (h+1, w+1):
+    [0] the table itself (rows: band bounds, columns: cut positions) and [1] its transpose,
+    each padded (by repeating its last column; unused rows by zeros) so that one gather
+    serves boxes cut either way. The padding never counts as below a box's half energy."""
+    h1, w1 = e_sat.shape
+    L = max(h1, w1)
+    out = np.zeros((2, L, L))
+    out[0, :h1, :w1] = e_sat
+    out[0, :h1, w1:] = e_sat[:, -1:]
+    out[1, :w1, :h1] = e_sat.T
+    out[1, :w1, h1:] = e_sat.T[:, -1:]
+    return out
+
+
+@lru_cache(maxsize=8)
+def _cell_row_sines(h: int) -> np.ndarray:
+    """(h+1,) sin(polar angle) at the coarse cell rows of the upper hemisphere."""
+    return np.sin(np.pi / 2 * (np.arange(h + 1) + 0.5) / h)
+
+
 def _box_sums(sat: np.ndarray, r0, r1, c0, c1) -> np.ndarray:
     """Sums (K, C) over half-open boxes [r0, r1) x [c0, c1) from a summed-area table (h+1, w+1, C)."""
     return sat[r1, c1] - sat[r0, c1] - sat[r1, c0] + sat[r0, c0]
@@ -139,39 +160,39 @@ def median_cut(env_equirect: np.ndarray, levels: int = 6, *, coarse_width: int =
     h, w = cells.shape[:2]
     # Summed-area table of the cell sums (cv2.integral: ten times numpy's two cumsums here).
     sat = cv2.integral(cells, sdepth=cv2.CV_64F).reshape(h + 1, w + 1, 7) * float(block * block)
-    e_sat = np.ascontiguousarray(sat[..., 6])
-    sin_c = np.sin(np.pi / 2 * (np.arange(h + 1) + 0.5) / h)  # cell-row sin(polar angle)
+    cums = _cut_tables(np.ascontiguousarray(sat[..., 6]))
+    sin_c = _cell_row_sines(h)
     dth, dph = (np.pi / 2) / h, 2 * np.pi / w
 
-    r0, r1 = np.array([0]), np.array([h])
-    c0, c1 = np.array([0]), np.array([w])
-    k = np.arange(1)
+    # Boxes as rows r0, r1, c0, c1 of one (4, K) array: a level is a few calls on it.
+    B = np.array([[0], [h], [0], [w]])
     for _ in range(levels):
-        # Column-cumulative energy of each box's row band, and row-cumulative of its column band;
-        # both are non-decreasing, so "first index reaching half" is a count of smaller entries.
-        col_cum = e_sat[r1] - e_sat[r0]  # (K, w+1)
-        row_cum = (e_sat[:, c1] - e_sat[:, c0]).T  # (K, h+1)
-        total = col_cum[k, c1] - col_cum[k, c0]
-        # (np.minimum/maximum rather than np.clip: its Python wrapper costs more than the work)
-        cut_c = np.minimum(np.maximum((col_cum < (col_cum[k, c0] + 0.5 * total)[:, None]).sum(1),
-                                      c0 + 1), c1 - 1)
-        cut_r = np.minimum(np.maximum((row_cum < (row_cum[k, r0] + 0.5 * total)[:, None]).sum(1),
-                                      r0 + 1), r1 - 1)
+        r0, r1, c0, c1 = B
         ang_w = (c1 - c0) * dph * sin_c[(r0 + r1) // 2]  # azimuthal side, as an angle
-        ang_h = (r1 - r0) * dth
         can_c, can_r = (c1 - c0) >= 2, (r1 - r0) >= 2
-        split_c = can_c & ((ang_w >= ang_h) | ~can_r)
-        split_r = can_r & ~split_c
-        s = split_c | split_r
+        split_c = can_c & ((ang_w >= (r1 - r0) * dth) | ~can_r)
+        s = split_c | can_r
         if not s.any():
             break
-        # Children: first halves in place, second halves appended; unsplittable boxes stay.
-        b_r0 = np.where(split_r, cut_r, r0)[s]
-        b_c0 = np.where(split_c, cut_c, c0)[s]
-        r0, c0 = np.concatenate([r0, b_r0]), np.concatenate([c0, b_c0])
-        r1 = np.concatenate([np.where(split_r, cut_r, r1), r1[s]])
-        c1 = np.concatenate([np.where(split_c, cut_c, c1), c1[s]])
-        k = np.arange(len(r0))
+        # Across the columns: the cumulative energy over the box's columns within its rows;
+        # across the rows: over its rows within its columns (the transposed table, cums[1]).
+        # Both are non-decreasing, so "first index reaching half" is a count of smaller entries.
+        axis = (~split_c).view(np.int8).astype(np.intp)
+        b0, b1 = np.where(split_c, r0, c0), np.where(split_c, r1, c1)  # the band summed over
+        s0, s1 = np.where(split_c, c0, r0), np.where(split_c, c1, r1)  # the side that is cut
+        cum = cums[axis, b1] - cums[axis, b0]  # (K, L)
+        k = np.arange(len(s0))
+        lo, hi = cum[k, s0], cum[k, s1]
+        cut = np.minimum(np.maximum((cum < (0.5 * (lo + hi))[:, None]).sum(1), s0 + 1), s1 - 1)
+        # Children: first halves in place (their upper bound cut), second halves appended
+        # (their lower bound cut); unsplittable boxes stay.
+        upper = np.where(split_c, 3, 1)
+        first = B.copy()
+        first[upper[s], k[s]] = cut[s]
+        second = B[:, s]
+        second[upper[s] - 1, np.arange(len(second[0]))] = cut[s]
+        B = np.concatenate([first, second], axis=1)
+    r0, r1, c0, c1 = B
     sums = _box_sums(sat, r0, r1, c0, c1)
     rows_sa = _cell_rows_solid_angle(W, H, block)
     solid = (rows_sa[r1] - rows_sa[r0]) * (c1 - c0)
@@ -179,45 +200,57 @@ def median_cut(env_equirect: np.ndarray, levels: int = 6, *, coarse_width: int =
                             solid, block)
 
 
-def _core_extent(env: np.ndarray, direction: np.ndarray, window_rad: float) -> float:
-    """Angular radius (rad) of the lamp at ``direction``: the disc of equal solid angle to the
-    pixels above half its peak luminance, within ``window_rad`` of it (full-resolution map).
+@lru_cache(maxsize=8)
+def _upper_rows(width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """(3, H/2 * W) float32 directions (rows x, y, z) and (H/2 * W,) float32 solid angles of the
+    upper-hemisphere pixels, flat (read-only)."""
+    d, w = _pixel_geometry(width, height)
+    rows = np.ascontiguousarray(d.reshape(-1, 3).T)
+    flat_w = np.ascontiguousarray(w.reshape(-1), np.float32)
+    rows.setflags(write=False)
+    flat_w.setflags(write=False)
+    return rows, flat_w
+
+
+def _core_extents(env: np.ndarray, directions: np.ndarray, window_rad: float) -> np.ndarray:
+    """(K,) angular radii (rad) of the lamps at unit ``directions`` (K, 3): per lamp, the disc
+    of equal solid angle to the upper-hemisphere pixels above half its peak luminance within
+    ``window_rad`` of it (full-resolution map ``env`` (H, W, 3)).
 
     Half-maximum area is robust to the dim sky that a merged region also holds, and gives the
-    true size of a disc blurred by the probe's optics.
+    true size of a disc blurred by the probe's optics. All lamps in one pass over the
+    hemisphere, as (K, N) rows (reductions along contiguous rows are the fast ones).
     """
     H, W = env.shape[:2]
-    d, w = _pixel_geometry(W, H)
-    theta = float(np.arccos(min(1.0, max(-1.0, float(direction[2])))))
-    phi = float(np.arctan2(direction[1], direction[0]))
-    r0 = max(0, int(np.floor((theta - window_rad) / np.pi * H)))
-    r1 = min(H // 2, int(np.ceil((theta + window_rad) / np.pi * H)) + 1)
-    half_cols = window_rad / max(np.sin(min(theta + window_rad, np.pi / 2)), 1e-3) / (2 * np.pi) * W
-    c = (phi + np.pi) / (2 * np.pi) * W - 0.5
-    if half_cols >= W / 2 or r0 == 0:
-        cols = np.arange(W)
-    else:
-        cols = np.arange(int(np.floor(c - half_cols)), int(np.ceil(c + half_cols)) + 1) % W
-    if r1 <= r0:
-        return 0.0
-    win = env[r0:r1][:, cols] @ _LUM
-    near = d[r0:r1][:, cols] @ direction.astype(np.float32) >= np.cos(window_rad)
-    win = np.where(near, win, 0.0)
-    peak = float(win.max())
-    if peak <= 0:
-        return 0.0
-    omega = float(w[r0:r1][:, cols][win >= 0.5 * peak].sum())
-    return float(np.arccos(min(1.0, max(-1.0, 1.0 - omega / (2 * np.pi)))))
+    d_rows, w = _upper_rows(W, H)
+    lum = np.ascontiguousarray(env[: H // 2]).reshape(-1, 3) @ _LUM  # (N,)
+    near = np.asarray(directions, np.float32) @ d_rows >= np.cos(window_rad)  # (K, N)
+    win = np.where(near, lum, np.float32(0.0))
+    peak = win.max(axis=1)  # (K,)
+    # (K,) solid angle above half the peak (float32 operands: a BLAS product; a bool one is not)
+    above = (win >= 0.5 * peak[:, None]).view(np.uint8).astype(np.float32)
+    omega = np.where(peak > 0, (above @ w).astype(np.float64), 0.0)
+    return np.arccos(np.clip(1.0 - omega / (2 * np.pi), -1.0, 1.0))
+
+
+def _lights_from_sums(env: np.ndarray, sums: np.ndarray, window_rad: float, min_extent_rad: float) -> list[Light]:
+    """Lights from per-light sums (K, 6): radiance x dω (3) and the luminance-weighted
+    direction moment (3)."""
+    if len(sums) == 0:
+        return []
+    mom = sums[:, 3:]
+    directions = mom / np.maximum(np.linalg.norm(mom, axis=1, keepdims=True), 1e-30)
+    extents = np.maximum(_core_extents(env, directions, window_rad), min_extent_rad)
+    solid = 2 * np.pi * (1 - np.cos(extents))
+    return [Light(directions[i], np.maximum(sums[i, :3], 0.0), float(solid[i]), float(extents[i]))
+            for i in range(len(sums))]
 
 
 def _light_from_sums(env: np.ndarray, energy_rgb: np.ndarray, moment: np.ndarray,
                      window_rad: float, min_extent_rad: float) -> Light:
     """A Light from summed radiance x dω (3,) and luminance-weighted direction moment (3,)."""
-    m = float(np.linalg.norm(moment))
-    direction = moment / max(m, 1e-30)
-    extent = max(_core_extent(env, direction, window_rad), min_extent_rad)
-    solid_angle = 2 * np.pi * (1 - np.cos(extent))
-    return Light(direction, np.maximum(energy_rgb, 0.0), float(solid_angle), float(extent))
+    sums = np.concatenate([np.asarray(energy_rgb, np.float64), np.asarray(moment, np.float64)])[None]
+    return _lights_from_sums(env, sums, window_rad, min_extent_rad)[0]
 
 
 def median_cut_lights(env_equirect: np.ndarray, *, levels: int = 6, coarse_width: int = 64,
@@ -264,14 +297,14 @@ def median_cut_lights(env_equirect: np.ndarray, *, levels: int = 6, coarse_width
     clusters.sort(key=lambda c: -c[0])
     min_extent = 0.5 * np.pi / H  # half a pixel of the map
     window = np.radians(min(2 * merge_deg, 30.0))  # an area light may be wider than the merge
-    lights = []
+    kept = []
     for e, dens, members in clusters:
-        if lights and (e < min_share * total or dens < min_contrast * mean_radiance):
+        if kept and (e < min_share * total or dens < min_contrast * mean_radiance):
             continue
-        rgb_mom = members.astype(np.float64) @ sums
-        lights.append(_light_from_sums(env, rgb_mom[:3], rgb_mom[3:], window, min_extent))
-        if len(lights) >= max_lights:
+        kept.append(members)
+        if len(kept) >= max_lights:
             break
+    lights = _lights_from_sums(env, np.array(kept, np.float64) @ sums, window, min_extent) if kept else []
     if len(lights) > 1 and (clusters[0][1] < min_contrast * mean_radiance):
         # The strongest is only sky; when lamps were found besides it, drop it.
         lights = lights[1:]

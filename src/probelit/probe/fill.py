@@ -15,14 +15,16 @@ import cv2
 import numpy as np
 
 
-def push_pull_fill(img: np.ndarray, valid: np.ndarray, wrap: bool = True, max_levels: int = 6) -> np.ndarray:
+def push_pull_fill(img: np.ndarray, valid: np.ndarray, wrap: bool = True, max_levels: int = 6,
+                   invalid_is_zero: bool = False) -> np.ndarray:
     """(H, W, C) float32: ``img`` where ``valid`` (H, W) is True, elsewhere a smooth extension
     of the valid texels (up to ``max_levels`` pyramid levels); with ``wrap`` the columns are
-    periodic (equirect)."""
+    periodic (equirect). ``invalid_is_zero``: ``img`` is already 0 where not valid."""
     img = np.asarray(img, np.float32)
     h, w = valid.shape
     m = valid.astype(np.float32)
-    col = cv2.copyTo(img, valid.view(np.uint8), np.zeros_like(img))  # premultiplied (weights 0/1)
+    # premultiplied (weights 0/1)
+    col = img if invalid_is_zero else cv2.copyTo(img, valid.view(np.uint8), np.zeros_like(img))
     pad = w // 4 if wrap else 0
     if pad:
         col = np.concatenate([col[:, -pad:], col, col[:, :pad]], axis=1)
@@ -85,7 +87,7 @@ def fill_holes(img: np.ndarray, valid: np.ndarray, *, lowres: int = 4, cap_quant
         seen = mw > 0.5
     else:
         own, seen = img, valid
-    low = push_pull_fill(own, seen, wrap)
+    low = push_pull_fill(own, seen, wrap, invalid_is_zero=invalid_is_zero and k == 1)
     # Cap at the ring of observed texels around the holes: no lamp gets smeared into a hole.
     hole = ~seen
     ring = dilate3(hole) & seen

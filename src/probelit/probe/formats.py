@@ -243,6 +243,10 @@ class _Plan:
     hole_dirs: np.ndarray | None  # (N, 3) source directions of the hole pixels (for a non-equirect output)
     window: tuple[int, int, int, int, int] | None = None  # equirect output: fill_window(hole)
     valid_in_window: np.ndarray | None = None  # (r1 - r0, c1 - c0) bool: ~hole in the window
+    hole_is_zero: bool = False  # the remap already gives 0 in the hole (maps point outside the source)
+
+
+_OUTSIDE = -16.0  # a map coordinate outside any source image: BORDER_CONSTANT reads 0 there
 
 
 def _ortho_ball_to_equirect_maps(sw: int, sh: int, w: int, h: int, Rot: np.ndarray,
@@ -272,9 +276,14 @@ def _plan(src: str, dst: str, sw: int, sh: int, w: int, h: int, src_fov: float, 
     Rot = np.frombuffer(rot, np.float64).reshape(3, 3)
     if src == "ball" and dst == "equirect" and src_fov >= 360.0:  # the common case, on 2-D planes
         x, y, ok = _ortho_ball_to_equirect_maps(sw, sh, w, h, Rot, blind)
-        m1, m2 = cv2.convertMaps(x, y, cv2.CV_16SC2)
         hole = None if ok.all() else ~ok
-        return _Plan(m1, m2, cv2.BORDER_REPLICATE, None, hole, None, *_window_of(hole))
+        if hole is not None:
+            # Hole texels read a constant 0 from outside the photo: the fill then needs no
+            # masked copy to zero them. (Texels outside the blind cone stay more than a pixel
+            # inside the ball's outline, so the border mode changes none of them.)
+            x[hole], y[hole] = _OUTSIDE, _OUTSIDE
+        m1, m2 = cv2.convertMaps(x, y, cv2.CV_16SC2)
+        return _Plan(m1, m2, cv2.BORDER_CONSTANT, None, hole, None, *_window_of(hole), hole_is_zero=True)
     d, inside = format_directions(dst, w, h, dst_fov)
     d = d @ Rot.T  # source directions
     x, y, ok = format_pixels(src, d, sw, sh, src_fov)
@@ -325,20 +334,22 @@ def fill_window(hole: np.ndarray) -> tuple[int, int, int, int, int] | None:
 
 
 def _fill_local(out: np.ndarray, hole: np.ndarray, window: tuple[int, int, int, int, int] | None = None,
-                valid_in_window: np.ndarray | None = None) -> np.ndarray:
+                valid_in_window: np.ndarray | None = None, hole_is_zero: bool = False) -> np.ndarray:
     """Fill ``hole`` (H, W) of an equirect ``out`` working only on a window around it, sized to
     multiples of 4 so the coarse push-pull applies (the blind spot is small in a big map).
     ``window`` (from :func:`fill_window`) and ``valid_in_window`` (the window's ~hole,
-    contiguous) may be given precomputed (a cached plan)."""
+    contiguous) may be given precomputed (a cached plan); ``hole_is_zero``: ``out`` is already
+    0 in the hole (saves a masked copy)."""
     h, w = hole.shape
     if window is None:
         window = fill_window(hole)
     if window is None:
-        return fill_holes(out, ~hole, lowres=4 if (h % 4 == 0 and w % 4 == 0) else 1)
+        return fill_holes(out, ~hole, lowres=4 if (h % 4 == 0 and w % 4 == 0) else 1, invalid_is_zero=hole_is_zero)
     r0, r1, c0, c1, k = window
     if valid_in_window is None:
         valid_in_window = ~hole[r0:r1, c0:c1]
-    out[r0:r1, c0:c1] = fill_holes(out[r0:r1, c0:c1], valid_in_window, lowres=k, wrap=False)
+    win = np.ascontiguousarray(out[r0:r1, c0:c1])  # cv2 would copy a strided view anyway
+    out[r0:r1, c0:c1] = fill_holes(win, valid_in_window, lowres=k, wrap=False, invalid_is_zero=hole_is_zero)
     return out
 
 
@@ -376,7 +387,7 @@ def convert(img: np.ndarray, src: str, dst: str, size: int, *, src_fov_deg: floa
         out = out[..., None]
     if plan.hole is not None:
         if dst == "equirect":
-            out = _fill_local(out, plan.hole, plan.window, plan.valid_in_window)
+            out = _fill_local(out, plan.hole, plan.window, plan.valid_in_window, plan.hole_is_zero)
         else:
             ew = 256
             env = convert(img, src, "equirect", ew, src_fov_deg=src_fov_deg, blind_deg=blind)  # filled

@@ -226,15 +226,21 @@ def direction_to_pixel(view: BallView, d_m: np.ndarray) -> tuple[np.ndarray, np.
 def direction_to_pixel_rows(view: BallView, d_m_rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`direction_to_pixel` on directions given as rows (3, N) (x, y and z rows): pixel
     x (N,), y (N,) and a (N,) bool. Works on contiguous rows, a few NumPy calls on (3, N) or
-    (2, N) blocks rather than many on (N,) ones."""
-    D = view.R @ np.asarray(d_m_rows, np.float64)  # (3, N) in C
+    (2, N) blocks rather than many on (N,) ones.
+
+    Float32 rows are solved in float32 (about a third faster; pixels agree with the float64
+    solution to about 1e-3 px, far below the maps' own interpolation error); anything else in
+    float64."""
+    d_m_rows = np.asarray(d_m_rows)
+    ft = np.float32 if d_m_rows.dtype == np.float32 else np.float64
+    D = view.R.astype(ft) @ np.asarray(d_m_rows, ft)  # (3, N) in C
     c, r = view.center_c, view.radius_m
     v0 = -c / np.sqrt(c @ c)
-    x = np.arccos(np.clip(v0 @ D, -1.0, 1.0))
-    x *= (_N_GAMMA - 1) / np.pi  # continuous table index of gamma
+    x = np.arccos(np.clip(v0.astype(ft) @ D, -1.0, 1.0))
+    x *= ft((_N_GAMMA - 1) / np.pi)  # continuous table index of gamma
     i0 = np.minimum(x.astype(np.intp), _N_GAMMA - 2)
     f = x - i0
-    ab = _table_row_ab(view.distance_ratio)  # (2, _N_GAMMA): rows a, b
+    ab = _table_row_ab(view.distance_ratio).astype(ft, copy=False)  # (2, _N_GAMMA): rows a, b
     lo = ab.take(i0, axis=1)
     hi = ab.take(i0 + 1, axis=1)
     hi -= lo
@@ -242,12 +248,12 @@ def direction_to_pixel_rows(view: BallView, d_m_rows: np.ndarray) -> tuple[np.nd
     lo += hi  # (2, N) interpolated (a, b)
     a, b = lo
     ok = np.isfinite(a)
-    p = D * (r * a)  # ball point in C: c + r (a d + b v0)
-    p += np.multiply.outer(r * v0, b)
-    p += c[:, None]
+    p = D * (ft(r) * a)  # ball point in C: c + r (a d + b v0)
+    p += np.multiply.outer((r * v0).astype(ft), b)
+    p += c.astype(ft)[:, None]
     cam = view.camera
     if not cam.has_distortion:
-        K = cam.K
+        K = cam.K.astype(ft)
         iz = 1.0 / p[2]
         u = (K[0, 0] * p[0] + K[0, 1] * p[1]) * iz + K[0, 2]
         v = (K[1, 1] * iz) * p[1] + K[1, 2]
@@ -288,8 +294,8 @@ class _EquirectGrid:
     view (built once per size by :func:`_grid_cache`)."""
 
     low_shape: tuple[int, int]  # (hp, wp): the low-res grid padded by 2 texels on every side
-    low_rows: np.ndarray  # (3, hp * wp) float64 directions of that grid, rows x, y, z
-    full_rows: np.ndarray  # (3, H * W) float64 full-res texel directions, rows x, y, z
+    low_rows: np.ndarray  # (3, hp * wp) float32 directions of that grid, rows x, y, z
+    full_rows: np.ndarray  # (3, H * W) float32 full-res texel directions, rows x, y, z
     full_f32: np.ndarray  # (H, W, 3) float32 the same directions
     omega_low: np.ndarray  # (hl + 2, wl + 2) float64 low-res texel solid angles (edge-padded by 1)
 
@@ -300,9 +306,11 @@ def _grid_cache(width: int, height: int, lowres: int) -> _EquirectGrid:
     coarser."""
     wl, hl = width // lowres, height // lowres
     d_low = _padded_equirect_directions(wl, hl, 2)
-    low_rows = np.ascontiguousarray(d_low.reshape(-1, 3).T)
-    full_rows = np.ascontiguousarray(_padded_equirect_directions(width, height, 0).reshape(-1, 3).T)
-    full_f32 = np.ascontiguousarray(full_rows.T.reshape(height, width, 3), np.float32)
+    # float32: the per-frame solve runs in float32 on them (direction_to_pixel_rows)
+    low_rows = np.ascontiguousarray(d_low.reshape(-1, 3).T, np.float32)
+    full64 = _padded_equirect_directions(width, height, 0).reshape(-1, 3)
+    full_rows = np.ascontiguousarray(full64.T, np.float32)
+    full_f32 = np.ascontiguousarray(full64.reshape(height, width, 3), np.float32)
     omega_low = np.repeat(equirect_solid_angles(wl, hl)[:, :1], wl, axis=1)
     omega_low = np.pad(omega_low, 1, mode="edge").astype(np.float64)
     grid = _EquirectGrid(d_low.shape[:2], low_rows, full_rows, full_f32, omega_low)
@@ -379,18 +387,21 @@ def equirect_maps(view: BallView, width: int = 256, height: int = 128, lowres: i
     if k > 1 and not exact and rim_refine_deg < max_gamma_deg:
         c_rim = np.float32(np.cos(np.radians(rim_refine_deg)))
         band = np.flatnonzero(((cos_gamma < c_rim) & (cos_gamma > c_max)).ravel())
-    # Three stencil directions at the ball's camera-facing point give the reference density.
-    eps = 1e-3
+    # A central-difference stencil at the ball's camera-facing point gives the reference
+    # density; eps large enough for the float32 solve (pixel steps of ~0.3 px, resolved to
+    # 1e-4 relative), small enough for the O(eps^2) truncation (also ~1e-4).
+    eps = 1e-2
     e1, e2 = perpendicular_basis(v0)
-    stencil = np.stack([v0, v0 + eps * e1, v0 + eps * e2], 1)  # (3, 3) columns
+    stencil = np.stack([v0 + eps * e1, v0 - eps * e1, v0 + eps * e2, v0 - eps * e2], 1).astype(np.float32)
+    n_st = stencil.shape[1]
     dirs = np.concatenate([grid.low_rows, stencil, grid.full_rows.take(band, axis=1)], axis=1)
     if exact:
         px, _, ok = direction_to_pixel_exact(view, dirs.T)
         u, v = px[:, 0], px[:, 1]
     else:
         u, v, ok = direction_to_pixel_rows(view, dirs)
-    su, sv = u[n_low:n_low + 3], v[n_low:n_low + 3]
-    density_ref = float(abs((su[1] - su[0]) * (sv[2] - sv[0]) - (sv[1] - sv[0]) * (su[2] - su[0])) / (eps * eps))
+    su, sv = u[n_low:n_low + n_st].astype(np.float64), v[n_low:n_low + n_st].astype(np.float64)
+    density_ref = float(abs((su[0] - su[1]) * (sv[2] - sv[3]) - (sv[0] - sv[1]) * (su[2] - su[3])) / (4 * eps * eps))
     xy_low, cf_low, lo, hi = _low_res_maps(view.camera, u[:n_low].reshape(hp, wp), v[:n_low].reshape(hp, wp),
                                            ok[:n_low].reshape(hp, wp), grid.omega_low, density_ref)
     if k > 1:
@@ -405,8 +416,8 @@ def equirect_maps(view: BallView, width: int = 256, height: int = 128, lowres: i
     # Upsampled texels are convex combinations of valid low-res ones: their box (lo, hi) bounds them.
     if len(band):
         flat = xy.reshape(-1, 2)
-        good = ok[n_low + 3:] & ~np.isnan(flat[band, 0])  # upsampled invalid stays invalid
-        bu, bv = u[n_low + 3:], v[n_low + 3:]
+        good = ok[n_low + n_st:] & ~np.isnan(flat[band, 0])  # upsampled invalid stays invalid
+        bu, bv = u[n_low + n_st:], v[n_low + n_st:]
         flat[band, 0] = np.where(good, bu, np.nan)
         flat[band, 1] = np.where(good, bv, np.nan)
         if lo is not None and good.any():

@@ -93,11 +93,9 @@ class EnvironmentGPU:
         # All six faces of a level in one draw (layered rendering): per-draw and per-FBO-change
         # costs dominate on llvmpipe at these sizes.
         self._to_cube = program(ctx, "fullscreen.vert.glsl", "env_to_cube.frag.glsl", "cube_layers.geom.glsl")
-        self._prefilter = program(ctx, "fullscreen.vert.glsl", "prefilter.frag.glsl", "cube_layers.geom.glsl")
         self._mip = program(ctx, "fullscreen.vert.glsl", "env_mip.frag.glsl", "cube_layers.geom.glsl")
         self._vao_mip = ctx.vertex_array(self._mip, [(self._tri, "2f", "in_pos")])
         self._vao_cube = ctx.vertex_array(self._to_cube, [(self._tri, "2f", "in_pos")])
-        self._vao_pref = ctx.vertex_array(self._prefilter, [(self._tri, "2f", "in_pos")])
         S = self.size
         self.source = ctx.texture_cube((S, S), 4, dtype="f2")
         self.source.build_mipmaps()
@@ -117,9 +115,16 @@ class EnvironmentGPU:
         # Two attachments: the source cube and mip 0 (mirror) of the specular cube at once.
         self._fbo_pair = ctx.framebuffer([ctx.texture((S, S), 4, dtype="f2") for _ in range(2)])
         self._equirect: moderngl.Texture | None = None
-        # Per level: roughness k / (levels - 1); level 0 is the mirror copy (no samples).
-        self._samples = [np.zeros((0, 4), np.float32)] + [
-            ggx_samples(k / (self.levels - 1), min(self.samples, 64), self.size) for k in range(1, self.levels)]
+        # Per level k >= 1: roughness k / (levels - 1), its samples compiled into its own
+        # program; level 0 is the mirror copy, written with the source cube.
+        self._prefilter, self._vao_pref = {}, {}
+        for k in range(1, self.levels):
+            smp = ggx_samples(k / (self.levels - 1), min(self.samples, 64), self.size)
+            consts = ", ".join("vec4(" + ", ".join(f"{v:.8g}" for v in row) + ")" for row in smp)
+            prog = program(ctx, "fullscreen.vert.glsl", "prefilter.frag.glsl", "cube_layers.geom.glsl",
+                           N_SAMPLES=len(smp), SAMPLES=f"vec4[{len(smp)}]({consts})")
+            self._prefilter[k] = prog
+            self._vao_pref[k] = ctx.vertex_array(prog, [(self._tri, "2f", "in_pos")])
         self.dfg = dfg_lut(ctx)
 
     @property
@@ -177,24 +182,17 @@ class EnvironmentGPU:
         self.source.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
 
     def _prefilter_all(self) -> None:
-        p = self._prefilter
-        p["u_source"] = 0
         self.source.use(0)
         for k in range(1, self.levels):  # mip 0 was written with the source cube
-            s = max(1, self.size >> k)
-            p["u_size"] = float(s)
-            samples = self._samples[k]
-            p["u_samples"] = len(samples)
-            if len(samples):
-                buf = np.zeros((64, 4), np.float32)
-                buf[:len(samples)] = samples
-                p["u_sample"].write(buf[:p["u_sample"].array_length].tobytes())
+            p = self._prefilter[k]
+            p["u_source"] = 0
+            p["u_size"] = float(max(1, self.size >> k))
             attach_cube_layers(self._fbos[k], self.specular, k)
-            self._vao_pref.render(moderngl.TRIANGLES)
+            self._vao_pref[k].render(moderngl.TRIANGLES)
 
     def release(self) -> None:
-        for obj in [self.source, self.specular, self._equirect, self._tri, self._vao_cube, self._vao_pref,
-                    self._to_cube, self._prefilter, self._fbo_pair, *self._fbos,
+        for obj in [self.source, self.specular, self._equirect, self._tri, self._vao_cube, *self._vao_pref.values(),
+                    self._to_cube, *self._prefilter.values(), self._fbo_pair, *self._fbos,
                     self._vao_mip, self._mip, *self._mip_fbos[1:]]:
             if obj is not None:
                 obj.release()

@@ -35,6 +35,7 @@ import numpy as np
 from probelit.core.sh import sh_irradiance, sh_radiance
 from probelit.lighting.types import Lighting
 from probelit.render.context import gl_context, program
+from probelit.render.env_gpu import light_extent_rad
 
 E_Z = np.array([0.0, 0.0, 1.0])
 
@@ -157,7 +158,7 @@ def shadow_samples(lighting: Lighting, object_height_m: float, *, light_grid: in
     sig_num, sig_den = 0.0, 0.0
     for i, light in enumerate(lighting.lights):
         color = np.clip(np.asarray(light.color, np.float64), 0, None)
-        ext = float(max(light.extent_rad, 0.0))
+        ext = light_extent_rad(light)  # as the self-shadows: from the solid angle when not given
         d = area_light_samples(light.direction, ext, light_grid, rng)
         w = color[None] * np.clip(d[:, 2:3], 0, None) / len(d)
         total += w.sum(0)
@@ -299,6 +300,7 @@ class FloorShadow:
     sigma_px: tuple[float, float] = (0.0, 0.0)  # blur of the light and ambient parts, texels
     _ratio: np.ndarray | None = field(default=None, repr=False)
     _active: tuple | None = field(default=None, repr=False)
+    _cells: dict = field(default_factory=dict, repr=False)
 
     @property
     def resolution(self) -> int:
@@ -338,6 +340,35 @@ class FloorShadow:
                 x0, y0 = float(self.rect_m[0]), float(self.rect_m[1])
                 self._active = (np.array([x0 + u0 * t, y0 + v0 * t, x0 + u1 * t, y0 + v1 * t]),)
         return self._active[0]
+
+    def active_cells_m(self, cell_texels: int = 8) -> np.ndarray:
+        """(K, 4) x0, y0, x1, y1 in M of rectangles of :attr:`rect_m` (runs of square cells of
+        ``cell_texels`` texels along +X) that hold every floor point whose bilinear ratio can
+        differ from 1: the texels != 1 dilated by the filter footprint (2 texels). Empty when
+        the whole ratio is 1. Tighter than :attr:`active_rect_m` where the shadow is not a
+        filled square (ambient light from low directions spreads it thinly); cached."""
+        if cell_texels not in self._cells:
+            n, c, t = self.resolution, int(cell_texels), self.texel_m
+            m = np.any(self.read() != 1.0, axis=2)
+            k = -(-n // c)
+            pad = np.zeros((k * c + 4, k * c + 4), bool)
+            pad[2:n + 2, 2:n + 2] = m
+            # texel (i, j) is read by look-ups within 1.5 texels of its centre: dilate by 2
+            dil = np.zeros((k * c, k * c), bool)
+            for di in range(5):
+                for dj in range(5):
+                    dil |= pad[di:di + k * c, dj:dj + k * c]
+            cells = dil.reshape(k, c, k, c).any(axis=(1, 3))  # [row (y), column (x)]
+            rects = []
+            x0, y0 = float(self.rect_m[0]), float(self.rect_m[1])
+            for r in np.flatnonzero(cells.any(axis=1)):
+                row = np.r_[False, cells[r], False].astype(np.int8)
+                edges = np.flatnonzero(np.diff(row))
+                for a, b in zip(edges[::2], edges[1::2]):  # runs [a, b) of active cells
+                    rects.append((x0 + a * c * t, y0 + r * c * t,
+                                  x0 + min(b * c, n) * t, y0 + min((r + 1) * c, n) * t))
+            self._cells[cell_texels] = np.array(rects, np.float64).reshape(-1, 4)
+        return self._cells[cell_texels]
 
     def texel_centers_m(self) -> tuple[np.ndarray, np.ndarray]:
         """(res,) x and (res,) y of the texel centres in M, metres."""
@@ -535,6 +566,8 @@ class FloorShadowCaster:
                 (self._inst, "3f 3f 1f 1f /i", "in_dir", "in_weight", "in_kind", "in_depth"),
             ])
         self._cast["u_rect"].value = tuple(float(v) for v in job["rect"])
+        self._cast["u_texel_ndc"].value = 2.0 / self.resolution
+        self._cast["u_first"].value = int(first)
         self._fbo_acc.use()
         ctx.enable_only(moderngl.DEPTH_TEST | moderngl.BLEND)
         ctx.depth_func = "<"

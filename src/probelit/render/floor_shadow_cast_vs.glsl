@@ -10,6 +10,8 @@ in float in_kind;    // per instance: 0 = main light, 1 = ambient direction
 in float in_depth;   // per instance: window depth, decreasing with the instance number
 
 uniform vec4 u_rect; // x0, y0, x1, y1 of the floor region in M, metres
+uniform float u_texel_ndc;  // one texel of the floor texture in NDC
+uniform int u_first;        // index of this draw's first sample (progressive builds draw in parts)
 
 out vec3 v_weight;
 flat out int v_kind;
@@ -19,7 +21,12 @@ void main() {
     float z = max(in_pos.z, 0.0);
     vec2 p = in_pos.xy - in_dir.xy * (z / in_dir.z);
     vec2 ndc = 2.0 * (p - u_rect.xy) / (u_rect.zw - u_rect.xy) - 1.0;
-    gl_Position = vec4(ndc, 2.0 * in_depth - 1.0, 1.0);
+    // Each sample is cast shifted by its own sub-texel offset (an R2 sequence over the
+    // instances): summed, the casts are a box-filtered (anti-aliased) edge instead of a texel
+    // staircase, which a small light's nearly hard shadow would show with the camera close.
+    float k = float(gl_InstanceID + u_first);
+    vec2 jitter = fract(vec2(0.5 + 0.7548776662 * k, 0.5 + 0.5698402910 * k)) - 0.5;
+    gl_Position = vec4(ndc + jitter * u_texel_ndc, 2.0 * in_depth - 1.0, 1.0);
     v_weight = in_weight;
     v_kind = int(in_kind + 0.5);
 }

@@ -93,6 +93,20 @@ class MeshPart:
     material: Material
     colors: np.ndarray | None = None  # (N, 4) float32 linear per-vertex colour multiplier
     ao: np.ndarray | None = None  # (N,) float32 baked ambient occlusion (1 = open), see render.ao
+    _closed: bool | None = field(default=None, repr=False)
+
+    @property
+    def closed(self) -> bool:
+        """Whether the part is a closed surface wound outwards (watertight once vertices split
+        at UV or normal seams are merged by position, consistent winding, positive volume):
+        then its back faces are never seen from outside and the renderer may cull them."""
+        if self._closed is None:
+            import trimesh
+
+            m = trimesh.Trimesh(np.asarray(self.positions_m, np.float64), np.asarray(self.indices), process=False)
+            m.merge_vertices(merge_tex=True, merge_norm=True)
+            self._closed = bool(m.is_watertight and m.is_winding_consistent and m.volume > 0)
+        return self._closed
 
 
 @dataclass

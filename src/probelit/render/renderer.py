@@ -98,6 +98,7 @@ class _PartGPU:
         self.vbo = ctx.buffer(data.tobytes())
         self.ibo = ctx.buffer(np.ascontiguousarray(part.indices, np.uint32).tobytes())
         self.material: Material = part.material
+        self.closed = part.closed  # back faces may be culled
         self.base_tex = _texture(ctx, part.material.base_color_texture, 4) if part.uvs is not None else None
         self.mr_tex = _texture(ctx, part.material.metallic_roughness_texture, 3) if part.uvs is not None else None
         self.vaos: dict[int, moderngl.VertexArray] = {}
@@ -170,6 +171,20 @@ def _clip_rect(lo_px, hi_px, cam: Camera) -> tuple[int, int, int, int] | None:
 def sh_equirect(sh: np.ndarray, width: int = 64, height: int = 32) -> np.ndarray:
     """(H, W, 3) float32 equirect of the radiance an SH (9, 3) describes (clamped at 0)."""
     return np.maximum(sh_radiance(sh, equirect_directions(width, height)), 0.0).astype(np.float32)
+
+
+def _cull(ctx: moderngl.Context, on: bool) -> None:
+    (ctx.enable if on else ctx.disable)(moderngl.CULL_FACE)
+
+
+def _glsl_disc(n: int) -> str:
+    """A GLSL ``vec3[n]`` constructor of golden-angle disc taps (x, y, radius), radius
+    sqrt((i + 0.5) / n) <= 1: evenly spread over the unit disc (Vogel's spiral)."""
+    i = np.arange(n)
+    r = np.sqrt((i + 0.5) / n)
+    a = i * 2.39996323
+    taps = ", ".join(f"vec3({x:.8f}, {y:.8f}, {rr:.8f})" for x, y, rr in zip(r * np.cos(a), r * np.sin(a), r))
+    return f"vec3[{n}]({taps})"
 
 
 class Renderer:
@@ -351,17 +366,24 @@ class Renderer:
             ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
             prog = self._program()
             mvp = self._bind_frame(prog, pose)
+            # Closed parts: back faces culled (half the triangles to set up and rasterise). The
+            # projection mirrors y (camera.py), so outward faces are clockwise in window space.
+            ctx.front_face, ctx.cull_face = "cw", "back"
             if self.depth_prepass:
                 # Depth first with an empty fragment shader, so the costly shading runs once
                 # per visible pixel instead of once per overlapping fragment.
                 self._depth_prog["u_mvp"].write(gl_bytes(mvp))
                 for part in self._parts:
+                    _cull(ctx, part.closed)
                     part.vao(ctx, self._depth_prog, depth_only=True).render(moderngl.TRIANGLES)
                 ctx.depth_func = "<="
             for part in self._parts:
+                _cull(ctx, part.closed)
                 self._bind_material(prog, part)
                 part.vao(ctx, prog).render(moderngl.TRIANGLES)
             ctx.depth_func = "<"
+            ctx.disable(moderngl.CULL_FACE)
+            ctx.front_face = "ccw"
             # Unbind the shadow maps' sampler objects: left bound, they override the filtering
             # (and depth compare) of any texture later used on these units by other stages.
             ctx.clear_samplers(_U_SHADOW, _U_SHADOW_RAW + 1)
@@ -414,7 +436,8 @@ class Renderer:
         key = (self.shading, n, shadows, self.pcf_taps)
         if key not in self._progs:
             self._progs[key] = program(self.ctx, "object.vert.glsl", f"shading_{self.shading}.frag.glsl",
-                                       N_LIGHTS=n, SHADOWS=shadows, PCF_TAPS=self.pcf_taps, BLOCKER_TAPS=4)
+                                       N_LIGHTS=n, SHADOWS=shadows, PCF_TAPS=self.pcf_taps, BLOCKER_TAPS=4,
+                                       PCF_DISC=_glsl_disc(self.pcf_taps), BLOCKER_DISC=_glsl_disc(4))
         return self._progs[key]
 
     def _bind_frame(self, prog: moderngl.Program, pose: Pose) -> None:

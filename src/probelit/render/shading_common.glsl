@@ -66,17 +66,25 @@ vec3 sh_irradiance(vec3 n) {
          + u_sh_irr[8] * (0.546274 * (n.x * n.x - n.y * n.y));
 }
 
-// Golden-angle disc, rotated per pixel so that few taps blur instead of banding.
-vec2 disc_tap(int i, int n, float rot) {
-    float r = sqrt((float(i) + 0.5) / float(n));
-    float a = float(i) * 2.39996323 + rot;
-    return r * vec2(cos(a), sin(a));
+// Golden-angle discs (x, y, radius), constants from the renderer (BLOCKER_DISC, PCF_DISC):
+// with the taps' trigonometry folded away, the per-pixel cost is the look-ups themselves.
+#if SHADOWS
+const vec3 BLOCKER_TAP[BLOCKER_TAPS] = BLOCKER_DISC;
+const vec3 PCF_TAP[PCF_TAPS] = PCF_DISC;
+#endif
+
+// The per-pixel rotation of the shadow discs (shared by all lights), so that few taps blur
+// instead of banding: interleaved gradient noise (Jimenez 2014), whose residual noise is fine.
+mat2 shadow_rotation() {
+    float rot = fract(52.9829189 * fract(dot(gl_FragCoord.xy, vec2(0.06711056, 0.00583715)))) * 6.2831853;
+    vec2 cs = vec2(cos(rot), sin(rot));
+    return mat2(cs.x, cs.y, -cs.y, cs.x);
 }
 
 // Soft shadow of light i at P (normal N): 1 = lit. PCSS: a blocker search, then a PCF kernel
 // (hardware-compared bilinear taps) as wide as the penumbra that a light of angular radius
-// ext casts from the blockers' mean distance.
-float shadow_factor(int i, vec3 P, vec3 N) {
+// ext casts from the blockers' mean distance. rm: shadow_rotation().
+float shadow_factor(int i, vec3 P, vec3 N, mat2 rm) {
 #if SHADOWS
     vec3 L = u_light_dir[i];
     float texel = u_light_texel_m[i];
@@ -86,10 +94,6 @@ float shadow_factor(int i, vec3 P, vec3 N) {
     vec4 tile = u_light_tile[i];
     vec2 uv0 = tile.xy + clamp(s.xy, vec2(0.0), vec2(1.0)) * tile.zw;
     vec2 texel_uv = 1.0 / vec2(textureSize(u_shadow_depth, 0));  // one atlas texel
-    // Interleaved gradient noise (Jimenez 2014): a per-pixel rotation whose residual noise is fine.
-    float rot = fract(52.9829189 * fract(dot(gl_FragCoord.xy, vec2(0.06711056, 0.00583715)))) * 6.2831853;
-    vec2 cs = vec2(cos(rot), sin(rot));
-    mat2 rm = mat2(cs.x, cs.y, -cs.y, cs.x);
     // Receiver slope bias: a tap r metres off the look-up point sees the receiver's own surface
     // r tan(theta) nearer the light (theta between N and L); without it wide kernels shadow a
     // curved lit surface by itself, in a per-pixel speckle.
@@ -97,21 +101,22 @@ float shadow_factor(int i, vec3 P, vec3 N) {
     float slope = min(sqrt(1.0 - ndl * ndl) / ndl, 8.0) * texel / u_light_depth_range[i];  // depth per texel
     float blocker = 0.0;
     float nb = 0.0;
+    float search = u_light_search[i];
     for (int k = 0; k < BLOCKER_TAPS; ++k) {
-        vec2 o = rm * disc_tap(k, BLOCKER_TAPS, 0.0) * (u_light_search[i] * texel_uv);
+        vec2 o = rm * BLOCKER_TAP[k].xy * (search * texel_uv);
         float d = texture(u_shadow_depth, uv0 + o).r;
-        float hit = step(d, s.z - 1e-4 - slope * u_light_search[i] * length(disc_tap(k, BLOCKER_TAPS, 0.0)));
+        float hit = step(d, s.z - 1e-4 - slope * search * BLOCKER_TAP[k].z);
         blocker += d * hit;
         nb += hit;
     }
-    if (nb == 0.0) return 1.0;
-    blocker /= nb;
+    // No blocker found: the narrowest kernel, which then finds none either. (No early return:
+    // llvmpipe pays more for a divergent return than for the taps it would skip.)
+    blocker = nb > 0.0 ? blocker / nb : s.z;
     float penumbra_texels = clamp((s.z - blocker) * u_light_depth_range[i] * u_light_tan_ext[i] / texel, 1.0, 40.0);
     float lit = 0.0;
     for (int k = 0; k < PCF_TAPS; ++k) {
-        vec2 t = disc_tap(k, PCF_TAPS, 0.0);
-        vec2 o = rm * t * (penumbra_texels * texel_uv);
-        lit += texture(u_shadow, vec3(uv0 + o, s.z - slope * penumbra_texels * length(t)));
+        vec2 o = rm * PCF_TAP[k].xy * (penumbra_texels * texel_uv);
+        lit += texture(u_shadow, vec3(uv0 + o, s.z - slope * penumbra_texels * PCF_TAP[k].z));
     }
     return lit * (1.0 / float(PCF_TAPS));
 #else

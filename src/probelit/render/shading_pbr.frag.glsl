@@ -29,11 +29,12 @@ void main() {
     color += (diffuse_albedo * (1.0 - spec_albedo) * (1.0 - sf.ao) + spec_albedo * (1.0 - so)) * bounce;
 
     // Main lights, shadowed; their highlight widened by the light's angular size.
+    mat2 rm = shadow_rotation();
     for (int i = 0; i < N_LIGHTS; ++i) {
         vec3 L = u_light_dir[i];
         float n_dot_l = dot(N, L);
         if (n_dot_l <= 0.0) continue;
-        float sh = shadow_factor(i, v_pos, N);
+        float sh = shadow_factor(i, v_pos, N, rm);
         vec3 H = normalize(L + V);
         float n_dot_h = max(dot(N, H), 0.0);
         float v_dot_h = max(dot(V, H), 0.0);

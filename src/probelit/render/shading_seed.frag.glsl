@@ -15,11 +15,12 @@ void main() {
     vec3 E = max(sh_irradiance(N), vec3(0.0));
     vec3 color = kd * E * (sf.ao / PI);
     float n = max(u_ns, 1.0);
+    mat2 rm = shadow_rotation();
     for (int i = 0; i < N_LIGHTS; ++i) {
         vec3 L = u_light_dir[i];
         float n_dot_l = dot(N, L);
         if (n_dot_l <= 0.0) continue;
-        float sh = shadow_factor(i, v_pos, N);
+        float sh = shadow_factor(i, v_pos, N, rm);
         vec3 H = normalize(L + V);
         vec3 Sl = u_light_color[i] * sh;
         color += kd * Sl * (n_dot_l / PI);
