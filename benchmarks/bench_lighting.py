@@ -134,6 +134,11 @@ def timing(frames640, n_iter: int) -> None:
     """Median time of one update at 640 x 480, pose given, on one core."""
     from probelit.lighting.lights import find_lights
 
+    from probelit.lighting import kernels as lighting_kernels
+    from probelit.probe import kernels as probe_kernels
+
+    probe_kernels.warm_up()  # compile (or load from numba's cache) before anything is timed
+    lighting_kernels.warm_up()
     filt = LightingFilter()
     t_probe, t_stage, t_filter, t_sh, t_find = [], [], [], [], []
     inputs = [(decode_8bit(fr.image_bgr), fr.truth) for fr in frames640]

@@ -17,9 +17,12 @@ machine does not inflate them; cv2 runs with one thread and the process is pinne
    to the filled float32 map, maps cached (ours; the first call is shown too); the best of
    several runs. Two ways, both printed: (a) one core, CPU time of the process, cv2 with one
    thread; (b) wall time with every CPU of the machine allowed, cv2 with its worker threads
-   (the remap splits by rows) and skylibs as it runs (NumPy/SciPy, single-threaded here). The
-   issue's target (at least 30x faster at equal accuracy) is judged on (b), wall time side by
-   side; (a) is the single-thread ratio.
+   (the remap splits by rows; our compiled remap kernel itself is single-threaded, the fill
+   uses cv2's threads) and skylibs as it runs (NumPy/SciPy, single-threaded here). Both are
+   timed the same way within (a) and within (b). The issue's target (at least 30x faster at
+   equal accuracy) is printed for both: (a), one core, is the reliable one on a shared
+   machine; (b) depends on how busy the other CPUs are. The compiled kernels are compiled (or
+   loaded from numba's cache) before any timing.
 3. Clipped-energy recovery: upper-hemisphere irradiance error against the unclipped truth with
    and without the paper-based recovery, on synthetic frames with clipped lamps.
 """
@@ -83,6 +86,18 @@ class _all_cores:
         return False
 
 
+def warm_up_kernels() -> float:
+    """Compile (or load from numba's on-disk cache) the compiled kernels before any timing, so
+    that no JIT compile lands in a timed call; returns the seconds it took."""
+    from probelit.lighting import kernels as lk
+    from probelit.probe import kernels as pk
+
+    t = time.perf_counter()
+    pk.warm_up()
+    lk.warm_up()
+    return time.perf_counter() - t
+
+
 def bench_per_frame(n_frames: int) -> None:
     from probelit.synth import Lamp, add_lamps, auto_exposure, default_camera, default_rig, orbit_pose, \
         procedural_room_env, render_frame
@@ -95,6 +110,7 @@ def bench_per_frame(n_frames: int) -> None:
         pose = orbit_pose(0.45, 45 + 5 * i, -60 + 40 * i, (0, 0.05, 0))
         fr = render_frame(cam, rig, pose, env, exposure=exp, seed=i, supersample=1)
         frames.append((decode_8bit(fr.image_bgr), pose))
+    warm_up_kernels()
     for lin, pose in frames:  # warm caches (tables, grids)
         cap.capture_environment(lin, cam, rig, pose)
     for label, static in (("moving camera (new pose every frame)", False), ("static camera (maps reused)", True)):
@@ -149,6 +165,7 @@ def bench_vs_skylibs(repeats: int = 5, png_dir: str | None = None) -> None:
     from probelit.probe import formats
     from probelit.probe.formats import B_TO_M, convert
 
+    warm_up_kernels()
     ball = _render_ortho_ball(512)
     dirs = equirect_directions(1024, 512)
     truth = _analytic_env(dirs)
@@ -201,7 +218,8 @@ def bench_vs_skylibs(repeats: int = 5, png_dir: str | None = None) -> None:
     print(f"  skylibs                          {1e3 * t_sky:8.1f} ms   mean abs error vs analytic {err_sky:.5f}"
           "   (its axes aligned to ours)")
     print(f"  speed ratio {t_sky / t_ours:.1f}x cached, {t_sky / t_cold:.1f}x first call; "
-          f"error ours/skylibs {err_ours / err_sky:.2f}")
+          f"error ours/skylibs {err_ours / err_sky:.2f} (target >= 30x at equal accuracy, one core: "
+          f"{'met' if t_sky / t_ours >= 30 else 'NOT met'})")
     print(f" (b) wall time, {n_cpu} CPUs allowed: ours with cv2's {n_thr} threads, skylibs as it runs "
           "(NumPy/SciPy, single-threaded):")
     print(f"  ours, maps cached                {1e3 * t_ours_wall:8.1f} ms   mean abs error vs analytic {err_mt:.5f}")

@@ -8,7 +8,7 @@ import trimesh
 
 from probelit.lighting.types import Light, Lighting
 from probelit.render.floor_shadow import (FloorShadowCaster, area_light_samples, hemisphere_samples,
-                                          shadow_samples)
+                                          shadow_samples, subtexel_jitter)
 
 pytestmark = pytest.mark.gl
 
@@ -260,3 +260,14 @@ def test_decimated_caster_casts_the_same_shadow():
     d = np.abs(ra - rb)
     assert np.mean(d) < 0.002 and np.percentile(d, 99) < 0.03
     assert abs((ra < 0.5).sum() - (rb < 0.5).sum()) < 0.02 * (ra < 0.5).sum()
+
+
+def test_subtexel_jitter_spreads_each_light_over_a_texel_without_moving_it():
+    j = subtexel_jitter((25, 1, 64))
+    assert j.shape == (90, 2) and np.all(np.abs(j) < 1.0)
+    for a, b in ((0, 25), (25, 26), (26, 90)):
+        assert np.allclose(j[a:b].mean(0), 0.0, atol=1e-12)  # the shadow's centroid stays put
+    assert np.all(j[25] == 0.0)  # one sample: not moved
+    # The 25 offsets cover the texel: every quarter of it in x and y holds some.
+    q = np.floor((j[:25] - j[:25].min(0)) / np.ptp(j[:25], 0) * 3.999).astype(int)
+    assert len(set(map(tuple, q))) >= 10

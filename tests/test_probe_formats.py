@@ -170,6 +170,14 @@ def test_ball_to_equirect_fill_touches_only_the_blind_spot():
     assert plan.hole_is_zero and plan.hole is not None and plan.hole.any()
     raw = cv2.remap(ball, plan.map1, plan.map2, cv2.INTER_LINEAR, borderMode=plan.border)
     assert np.all(raw[plan.hole] == 0)
-    assert np.array_equal(out[~plan.hole], raw[~plan.hole])
+    ref = convert(ball, "ball", "equirect", 256, compiled=False)  # cv2.remap throughout
+    assert np.array_equal(ref[~plan.hole], raw[~plan.hole])
+    # The compiled remap: exact bilinear weights of the same maps (cv2's are 1/32-pixel steps).
+    from probelit.probe.kernels import remap_rgb_kernel
+
+    exact = remap_rgb_kernel(ball, *plan.blocks, np.empty((128, 256, 3), np.float32))
+    assert np.all(exact[plan.hole] == 0)
+    assert np.array_equal(out[~plan.hole], exact[~plan.hole])
+    assert np.abs(exact - raw)[~plan.hole].max() < 0.6 / 32
     filled = out[plan.hole]
     assert np.all(np.isfinite(filled)) and filled.min() >= 0.2 - 1e-3 and filled.max() <= 0.8 + 1e-3

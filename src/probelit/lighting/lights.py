@@ -146,24 +146,10 @@ def _working_map(env: np.ndarray, coarse_width: int) -> np.ndarray:
     return resize_equirect(env, 4 * coarse_width, 2 * coarse_width)
 
 
-def median_cut(env_equirect: np.ndarray, levels: int = 6, *, coarse_width: int = 64) -> MedianCutRegions:
-    """Median cut of the upper hemisphere of ``env_equirect`` (H, W, 3) into up to 2^levels boxes.
-
-    The cuts are made on a ``coarse_width`` x ``coarse_width/4`` grid (area sums of the full map);
-    each box is split across its longer side, measured as an angle (the azimuthal side shrinks
-    with sin(theta)), at the position that halves its energy. Vectorised per level.
-    """
-    env = _working_map(env_equirect, coarse_width)
-    H, W = env.shape[:2]
-    block = W // coarse_width
-    cells = _upper_moments(env, block)
-    h, w = cells.shape[:2]
-    # Summed-area table of the cell sums (cv2.integral: ten times numpy's two cumsums here).
-    sat = cv2.integral(cells, sdepth=cv2.CV_64F).reshape(h + 1, w + 1, 7) * float(block * block)
-    cums = _cut_tables(np.ascontiguousarray(sat[..., 6]))
-    sin_c = _cell_row_sines(h)
-    dth, dph = (np.pi / 2) / h, 2 * np.pi / w
-
+def _median_cut_boxes_reference(cums: np.ndarray, sin_c: np.ndarray, dth: float, dph: float, h: int, w: int,
+                                levels: int) -> np.ndarray:
+    """(4, K) boxes r0, r1, c0, c1 of the median cut, vectorised per level (the NumPy reference of
+    :func:`probelit.lighting.kernels.median_cut_boxes`, which documents the arguments)."""
     # Boxes as rows r0, r1, c0, c1 of one (4, K) array: a level is a few calls on it.
     B = np.array([[0], [h], [0], [w]])
     for _ in range(levels):
@@ -192,6 +178,36 @@ def median_cut(env_equirect: np.ndarray, levels: int = 6, *, coarse_width: int =
         second = B[:, s]
         second[upper[s] - 1, np.arange(len(second[0]))] = cut[s]
         B = np.concatenate([first, second], axis=1)
+    return B
+
+
+def median_cut(env_equirect: np.ndarray, levels: int = 6, *, coarse_width: int = 64,
+               compiled: bool = True) -> MedianCutRegions:
+    """Median cut of the upper hemisphere of ``env_equirect`` (H, W, 3) into up to 2^levels boxes.
+
+    The cuts are made on a ``coarse_width`` x ``coarse_width/4`` grid (area sums of the full map);
+    each box is split across its longer side, measured as an angle (the azimuthal side shrinks
+    with sin(theta)), at the position that halves its energy. ``compiled``: the cuts by the
+    kernel :func:`probelit.lighting.kernels.median_cut_boxes` (the same boxes); False: the NumPy
+    reference, vectorised per level.
+    """
+    env = _working_map(env_equirect, coarse_width)
+    H, W = env.shape[:2]
+    block = W // coarse_width
+    cells = _upper_moments(env, block)
+    h, w = cells.shape[:2]
+    # Summed-area table of the cell sums (cv2.integral: ten times numpy's two cumsums here).
+    sat = cv2.integral(cells, sdepth=cv2.CV_64F).reshape(h + 1, w + 1, 7) * float(block * block)
+    cums = _cut_tables(np.ascontiguousarray(sat[..., 6]))
+    sin_c = _cell_row_sines(h)
+    dth, dph = (np.pi / 2) / h, 2 * np.pi / w
+
+    if compiled:
+        from probelit.lighting.kernels import median_cut_boxes
+
+        B = median_cut_boxes(cums, sin_c, dth, dph, h, w, levels)
+    else:
+        B = _median_cut_boxes_reference(cums, sin_c, dth, dph, h, w, levels)
     r0, r1, c0, c1 = B
     sums = _box_sums(sat, r0, r1, c0, c1)
     rows_sa = _cell_rows_solid_angle(W, H, block)

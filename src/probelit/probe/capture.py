@@ -51,6 +51,8 @@ class BallSampler:
 
     @staticmethod
     def from_maps(maps: EquirectMaps) -> "BallSampler":
+        if maps.fixed_point is not None:  # the compiled maps come with it
+            return BallSampler(maps, *maps.fixed_point)
         m1, m2 = cv2.convertMaps(maps.map_xy, None, cv2.CV_16SC2)
         taps = _taps_of_fraction_index().take(m2)
         return BallSampler(maps, m1, m2, cv2.merge([taps, taps, taps]))
@@ -185,7 +187,7 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
                         refine: bool = True, blind_deg: float = 10.0, camera_deg: float = 8.0,
                         rim_px: float = 1.5, lowres: int = 4, observation: ProbeObservation | None = None,
                         paper_ring: tuple[float, float] = (0.08, 0.30), reuse_maps: bool = True,
-                        timings: dict | None = None, **locate_kwargs) -> Environment:
+                        timings: dict | None = None, compiled: bool = True, **locate_kwargs) -> Environment:
     """The environment around the ball in one frame.
 
     ``frame_linear_rgb`` (H, W, 3) float32 linear camera units (core.color.decode_8bit or the
@@ -206,7 +208,8 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     paper is sampled from ``inner`` to ``outer`` marker sizes beyond the black square's edge
     (keep it on the white paper). ``reuse_maps``: keep the previous call's maps while the ball
     stays put (within 0.01 px and 1e-4 rad; they would not change). A ``timings`` dict receives
-    the CPU seconds of each stage.
+    the CPU seconds of each stage. ``compiled``: the fused kernels of
+    :mod:`probelit.probe.kernels` where they apply (False: the NumPy reference throughout).
     """
     clock = _Stages(timings)
     obs = observation or locate_probe(frame_linear_rgb, camera, rig, pose, refine=refine, **locate_kwargs)
@@ -215,9 +218,11 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     blind = blind_spot_deg(view, obs.radius_px, blind_deg=blind_deg, rim_px=rim_px, height=height, lowres=lowres)
     key = (camera.K.tobytes(), camera.dist.tobytes(), camera.width, camera.height, width, height, lowres,
            round(blind, 6), float(camera_deg), float(rig.probe.radius_m))
+    key = key + (bool(compiled),)
     cached = _MAP_CACHE.get(key, view) if reuse_maps else None
     if cached is None:
-        maps = equirect_maps(view, width, height, lowres, max_gamma_deg=180.0 - blind, min_gamma_deg=camera_deg)
+        maps = equirect_maps(view, width, height, lowres, max_gamma_deg=180.0 - blind, min_gamma_deg=camera_deg,
+                             compiled=compiled)
         cached = BallSampler.from_maps(maps)
         if reuse_maps:
             _MAP_CACHE.put(key, view, cached)
@@ -226,6 +231,7 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     seen = maps.valid  # shown by the ball, in the frame, outside the blind spot and the camera's reflection
     clock("maps")
     frame = np.asarray(frame_linear_rgb, np.float32)
+    # (cv2's SIMD remap on fixed-point maps beats a compiled per-texel loop here: kept.)
     radiance, clipped_rgb, clipped = sample_ball(frame, sampler, 1.0 / view.reflectance, clip_level)
     clock("remap")
     env = fill_holes(radiance, seen, lowres=lowres, invalid_is_zero=True)

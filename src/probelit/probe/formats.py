@@ -244,6 +244,10 @@ class _Plan:
     window: tuple[int, int, int, int, int] | None = None  # equirect output: fill_window(hole)
     valid_in_window: np.ndarray | None = None  # (r1 - r0, c1 - c0) bool: ~hole in the window
     hole_is_zero: bool = False  # the remap already gives 0 in the hole (maps point outside the source)
+    # For the compiled remap (kernels.remap_rgb_kernel): per texel the flat source index of its
+    # 2 x 2 block's top-left pixel (h * w,) int32 (-1 in the hole) and fractions x, y (h * w,)
+    # float32; None where some texel's block would leave the source.
+    blocks: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
 
 _OUTSIDE = -16.0  # a map coordinate outside any source image: BORDER_CONSTANT reads 0 there
@@ -270,6 +274,21 @@ def _ortho_ball_to_equirect_maps(sw: int, sh: int, w: int, h: int, Rot: np.ndarr
     return x, y, ok
 
 
+def _bilinear_blocks(x: np.ndarray, y: np.ndarray, ok: np.ndarray, sw: int,
+                     sh: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The :class:`_Plan` ``blocks`` of float maps ``x``, ``y`` (h, w) into an sw x sh source
+    where ``ok`` (h, w); None when a texel's 2 x 2 block would leave the source (then cv2.remap's
+    border handling is needed). Blocks are clamped to end inside the source, so a coordinate on
+    the last row or column gets fraction 1."""
+    xo, yo = x[ok], y[ok]
+    if len(xo) and not (xo.min() >= 0 and yo.min() >= 0 and xo.max() <= sw - 1 and yo.max() <= sh - 1):
+        return None
+    x0 = np.clip(np.floor(x), 0, sw - 2).astype(np.int32)
+    y0 = np.clip(np.floor(y), 0, sh - 2).astype(np.int32)
+    idx = np.where(ok, y0 * sw + x0, -1).astype(np.int32).ravel()
+    return idx, (x - x0).astype(np.float32).ravel(), (y - y0).astype(np.float32).ravel()
+
+
 @lru_cache(maxsize=16)
 def _plan(src: str, dst: str, sw: int, sh: int, w: int, h: int, src_fov: float, dst_fov: float,
           rot: bytes, blind: float) -> _Plan:
@@ -282,8 +301,10 @@ def _plan(src: str, dst: str, sw: int, sh: int, w: int, h: int, src_fov: float, 
             # masked copy to zero them. (Texels outside the blind cone stay more than a pixel
             # inside the ball's outline, so the border mode changes none of them.)
             x[hole], y[hole] = _OUTSIDE, _OUTSIDE
+        blocks = _bilinear_blocks(x, y, ok, sw, sh)
         m1, m2 = cv2.convertMaps(x, y, cv2.CV_16SC2)
-        return _Plan(m1, m2, cv2.BORDER_CONSTANT, None, hole, None, *_window_of(hole), hole_is_zero=True)
+        return _Plan(m1, m2, cv2.BORDER_CONSTANT, None, hole, None, *_window_of(hole), hole_is_zero=True,
+                     blocks=blocks)
     d, inside = format_directions(dst, w, h, dst_fov)
     d = d @ Rot.T  # source directions
     x, y, ok = format_pixels(src, d, sw, sh, src_fov)
@@ -355,7 +376,7 @@ def _fill_local(out: np.ndarray, hole: np.ndarray, window: tuple[int, int, int, 
 
 def convert(img: np.ndarray, src: str, dst: str, size: int, *, src_fov_deg: float = 360.0,
             dst_fov_deg: float = 360.0, reflectance=1.0, blind_deg: float | None = None,
-            rotation: np.ndarray | None = None) -> np.ndarray:
+            rotation: np.ndarray | None = None, compiled: bool = True) -> np.ndarray:
     """Resample a probe image (H, W, C) float32 from format ``src`` to ``dst`` of width ``size``.
 
     A ``ball`` source is divided by ``reflectance`` (scalar or RGB) and its blind cone (the
@@ -364,6 +385,8 @@ def convert(img: np.ndarray, src: str, dst: str, size: int, *, src_fov_deg: floa
     multiplied by it. Pixels outside a ball/angular disc are 0. ``rotation`` (3, 3) in M (e.g.
     :func:`rotation_ypr`): output direction d shows the source's ``rotation @ d``. The maps of
     a conversion are cached, so converting more images of the same shapes costs one remap each.
+    ``compiled``: an orthographic ball to an RGB equirect is remapped by the compiled kernel
+    (:func:`probelit.probe.kernels.remap_rgb_kernel`); False: cv2.remap (the reference).
     """
     for f in (src, dst):
         if f not in FORMATS:
@@ -382,7 +405,13 @@ def convert(img: np.ndarray, src: str, dst: str, size: int, *, src_fov_deg: floa
                  np.ascontiguousarray(Rot, np.float64).tobytes(), blind)
     if src == "ball" and np.any(refl != 1.0):
         img = _scale_channels(img, 1.0 / refl)
-    out = cv2.remap(np.ascontiguousarray(img), plan.map1, plan.map2, cv2.INTER_LINEAR, borderMode=plan.border)
+    if compiled and plan.blocks is not None and nc == 3:
+        # One fused loop: exact bilinear weights (cv2's are 1/32-pixel steps), hole texels 0.
+        from probelit.probe.kernels import remap_rgb_kernel
+
+        out = remap_rgb_kernel(np.ascontiguousarray(img), *plan.blocks, np.empty((h, w, 3), np.float32))
+    else:
+        out = cv2.remap(np.ascontiguousarray(img), plan.map1, plan.map2, cv2.INTER_LINEAR, borderMode=plan.border)
     if out.ndim == 2:
         out = out[..., None]
     if plan.hole is not None:

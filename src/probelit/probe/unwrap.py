@@ -345,6 +345,8 @@ class EquirectMaps:
     confidence: np.ndarray
     density_ref: float
     box_px: tuple[int, int, int, int] = (0, 0, 0, 0)
+    # (map1, map2, taps) of the sampler when the compiled path computed them with the map, else None
+    fixed_point: tuple | None = None
 
     @property
     def map_x(self) -> np.ndarray:
@@ -362,7 +364,7 @@ class EquirectMaps:
 
 def equirect_maps(view: BallView, width: int = 256, height: int = 128, lowres: int = 4,
                   exact: bool = False, rim_refine_deg: float = 125.0, max_gamma_deg: float = 180.0,
-                  min_gamma_deg: float = 0.0) -> EquirectMaps:
+                  min_gamma_deg: float = 0.0, compiled: bool = True) -> EquirectMaps:
     """Remap maps from the frame to a ``width`` x ``height`` equirect in M.
 
     The maps are computed on a grid ``lowres`` times coarser than the output (``lowres=1`` or
@@ -375,9 +377,14 @@ def equirect_maps(view: BallView, width: int = 256, height: int = 128, lowres: i
     ``max_gamma_deg`` are invalid (the caller's masks), with map coordinates -1 (remap reads 0).
 
     One solver call covers the low-res grid, the density stencil and the rim band together.
+    ``compiled``: use the fused kernel (:func:`probelit.probe.kernels.equirect_maps_kernel`)
+    where it applies (undistorted camera, ``lowres`` > 1, not ``exact``); False runs this NumPy
+    reference.
     """
     k = 1 if (exact or lowres <= 1 or width % lowres or height % lowres) else lowres
     grid = _grid_cache(width, height, k)
+    if compiled and k > 1 and not view.camera.has_distortion:
+        return _equirect_maps_compiled(view, grid, width, height, k, rim_refine_deg, max_gamma_deg, min_gamma_deg)
     hp, wp = grid.low_shape
     n_low = hp * wp
     v0 = view.view_dir_m
@@ -435,6 +442,49 @@ def equirect_maps(view: BallView, width: int = 256, height: int = 128, lowres: i
         cv2.copyTo(_constant(height, width, 1, 0.0), bad, cf)
     # cf >= 0 already: the low-res confidence is, and bilinear weights are non-negative.
     return EquirectMaps(xy, valid, cos_gamma, cf, density_ref, _footprint_box(view.camera, lo, hi))
+
+
+def gamma_index(cos_gamma: np.ndarray) -> np.ndarray:
+    """Continuous reflection-table index (same shape) of gamma for its cosine (any shape;
+    float32 in, float32 out: NumPy's vectorised arccos)."""
+    x = np.arccos(np.clip(cos_gamma, -1.0, 1.0))
+    x *= x.dtype.type((_N_GAMMA - 1) / np.pi)
+    return x
+
+
+def _kernel_view(view: BallView) -> tuple:
+    """The view as the kernels take it: R (3, 3) M -> C, centre c (3,) in C (m), radius (m),
+    v0 (3,) unit centre -> camera in C, table rows a, b (2, _N_GAMMA) float64, K (3, 3)."""
+    c = np.ascontiguousarray(view.center_c, np.float64)
+    v0 = -c / np.sqrt(c @ c)
+    ab = np.ascontiguousarray(table_row(view.distance_ratio)[:, :2].T)
+    return (np.ascontiguousarray(view.R, np.float64), c, float(view.radius_m), v0, ab,
+            np.ascontiguousarray(view.camera.K, np.float64))
+
+
+def _equirect_maps_compiled(view: BallView, grid: _EquirectGrid, width: int, height: int, k: int,
+                            rim_refine_deg: float, max_gamma_deg: float, min_gamma_deg: float) -> EquirectMaps:
+    """:func:`equirect_maps` through the fused kernel (same maps to float32 rounding; the
+    kernel solves in float64)."""
+    from probelit.probe import kernels
+
+    hp, wp = grid.low_shape
+    kview = _kernel_view(view)
+    R, c, r, v0_c, ab, K = kview
+    # Central-difference stencil at the camera-facing point; eps as in the reference below.
+    density_ref = kernels.reference_density(np.ascontiguousarray(view.view_dir_m, np.float64), 1e-2, *kview)
+    c_max = float(np.float32(np.cos(np.radians(max_gamma_deg))))
+    c_min = float(np.float32(np.cos(np.radians(min_gamma_deg))))
+    c_rim = float(np.float32(np.cos(np.radians(rim_refine_deg))))
+    cam = view.camera
+    v0_m = view.view_dir_m.astype(np.float32)
+    cos_gamma = equirect_cos_gamma(grid, v0_m)
+    xy, valid, cf, box, m1, m2, taps = kernels.equirect_maps_kernel(
+        grid.low_rows, gamma_index(v0_m @ grid.low_rows), hp, wp, grid.full_rows, gamma_index(cos_gamma).reshape(-1),
+        cos_gamma, height, width, k, grid.omega_low, R, c, r, v0_c, ab, K, cam.width, cam.height, density_ref,
+        c_max, c_min, c_rim, rim_refine_deg < max_gamma_deg, max_gamma_deg < 180.0, min_gamma_deg > 0.0)
+    lo, hi = (None, None) if np.isnan(box[0]) else (box[:2], box[2:])
+    return EquirectMaps(xy, valid, cos_gamma, cf, density_ref, _footprint_box(cam, lo, hi), (m1, m2, taps))
 
 
 def _footprint_box(cam: Camera, lo: np.ndarray | None, hi: np.ndarray | None) -> tuple[int, int, int, int]:

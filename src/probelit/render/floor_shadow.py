@@ -118,6 +118,19 @@ def hemisphere_samples(grid: int, rng: np.random.Generator) -> np.ndarray:
     return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
+def subtexel_jitter(sizes) -> np.ndarray:
+    """(sum(sizes), 2) offsets in texels, in (-0.5, 0.5), for consecutive groups of samples
+    (one group per light, its jittered point lights): an R2 sequence along each group, less
+    the group's mean, so that summed the group's casts are a box-filtered edge (anti-aliased)
+    while its shadow's centroid stays put (a single sample is not moved at all)."""
+    out = []
+    for n in sizes:
+        k = np.arange(int(n))[:, None]
+        j = np.mod(0.5 + k * np.array([0.7548776662, 0.5698402910]), 1.0) - 0.5
+        out.append(j - j.mean(0) if n else j)
+    return np.concatenate(out) if out else np.zeros((0, 2))
+
+
 @dataclass
 class ShadowSamples:
     """The point lights that cast, and the floor's unshadowed irradiance.
@@ -125,7 +138,8 @@ class ShadowSamples:
     ``directions`` (N, 3) unit in M, ``weights`` (N, 3) the floor irradiance each gives
     (camera units), ``kind`` (N,) 0 = main light, 1 = ambient; ``total`` (3,) the floor's
     irradiance without the object (all lights, cast or not, plus the ambient);
-    ``sigma_lights_m`` / ``sigma_ambient_m`` the blur widths in metres.
+    ``sigma_lights_m`` / ``sigma_ambient_m`` the blur widths in metres; ``group_sizes``
+    how many consecutive samples each light (then the ambient) has.
     """
 
     directions: np.ndarray
@@ -134,6 +148,7 @@ class ShadowSamples:
     total: np.ndarray
     sigma_lights_m: float = 0.0
     sigma_ambient_m: float = 0.0
+    group_sizes: tuple[int, ...] = ()
 
 
 def shadow_samples(lighting: Lighting, object_height_m: float, *, light_grid: int = 5,
@@ -200,7 +215,8 @@ def shadow_samples(lighting: Lighting, object_height_m: float, *, light_grid: in
     if not dirs:
         return ShadowSamples(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), total, sigma_l, sigma_amb)
     return ShadowSamples(np.concatenate(dirs), np.concatenate(weights), np.concatenate(kinds), total,
-                         float(min(sigma_l, 0.25 * object_height_m)), float(sigma_amb))
+                         float(min(sigma_l, 0.25 * object_height_m)), float(sigma_amb),
+                         tuple(len(k) for k in kinds))
 
 
 def _hull_2d(q: np.ndarray) -> np.ndarray:
@@ -545,7 +561,8 @@ class FloorShadowCaster:
         # One window depth per instance, decreasing, so that with depth test LESS each
         # instance writes a texel at most once (overlapping triangles would count twice).
         depth = 1.0 - (np.arange(n) + 1.0) / (n + 2.0)
-        inst = np.concatenate([s.directions, s.weights, s.kind[:, None], depth[:, None]], 1).astype(np.float32)
+        jitter = subtexel_jitter(s.group_sizes or (n,))
+        inst = np.concatenate([s.directions, s.weights, s.kind[:, None], depth[:, None], jitter], 1).astype(np.float32)
         return {"samples": s, "rect": rect, "inst": inst, "done": 0,
                 "key": (_lighting_key(lighting, self.max_lights), self._model_version)}
 
@@ -563,11 +580,10 @@ class FloorShadowCaster:
         if self._vao is None:
             self._vao = ctx.vertex_array(self._cast, [
                 (self._vbo, "3f", "in_pos"),
-                (self._inst, "3f 3f 1f 1f /i", "in_dir", "in_weight", "in_kind", "in_depth"),
+                (self._inst, "3f 3f 1f 1f 2f /i", "in_dir", "in_weight", "in_kind", "in_depth", "in_jitter"),
             ])
         self._cast["u_rect"].value = tuple(float(v) for v in job["rect"])
         self._cast["u_texel_ndc"].value = 2.0 / self.resolution
-        self._cast["u_first"].value = int(first)
         self._fbo_acc.use()
         ctx.enable_only(moderngl.DEPTH_TEST | moderngl.BLEND)
         ctx.depth_func = "<"

@@ -38,7 +38,7 @@ from probelit.render.camera import gl_bytes, gl_projection, gl_view
 from probelit.render.context import gl_context, program
 from probelit.render.env_gpu import MAX_LIGHTS, EnvironmentGPU, ambient_sh, irradiance_sh, light_extent_rad
 from probelit.render.model import Material, Model
-from probelit.render.self_shadow import ShadowMaps
+from probelit.render.self_shadow import ShadowMaps, shadow_map_level
 
 SHADINGS = ("pbr", "seed")
 # Texture units.
@@ -306,15 +306,17 @@ class Renderer:
         if self.shadows is None or self.model is None or not self._lights:
             return
         dirs = np.array([l.direction / np.linalg.norm(l.direction) for l in self._lights])
+        levels = tuple(shadow_map_level(light_extent_rad(l), self.shadows.tile) for l in self._lights)
         last = getattr(self, "_shadow_key", None)
         if (not force and last is not None and last[0] is self.model and last[1].shape == dirs.shape
+                and last[2] == levels
                 and np.all(np.sum(last[1] * dirs, axis=1) > np.cos(np.radians(self.SHADOW_REDRAW_DEG)))):
             return
-        self._shadow_key = (self.model, dirs)
+        self._shadow_key = (self.model, dirs, levels)
         lo, hi = self.model.bounds_m
         center, radius = (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2) * 1.02 + 1e-6
         vaos = [p.vao(self.ctx, self._depth_prog, depth_only=True) for p in self._parts]
-        self.shadows.update(vaos, [l.direction for l in self._lights], center, radius)
+        self.shadows.update(vaos, [l.direction for l in self._lights], center, radius, levels)
 
     # ------------------------------------------------------------------ per frame
     def object_rect(self, pose: Pose) -> tuple[int, int, int, int] | None:

@@ -5,6 +5,9 @@ direction (depth range 2 rho). The fragment shader (shading_common.glsl, ``shado
 does PCSS: a blocker search on the raw depth, then hardware-compared PCF over a disc whose
 radius is the penumbra of a light of the light's angular radius. Bias: slope-scaled polygon
 offset when drawing, plus a normal offset of 1.5 texels at look-up.
+
+A wide light's map is coarser (:func:`shadow_map_level`): its penumbrae span many texels,
+and the few PCF taps, each a bilinear look-up, then cover the disc instead of showing as noise.
 """
 
 from __future__ import annotations
@@ -37,6 +40,19 @@ def ortho_light_matrix(direction_m: np.ndarray, center_m: np.ndarray, radius_m: 
     return P @ V, far - near
 
 
+PCF_FINE_TEXELS = 6.0  # typical penumbra radius (texels) up to which a light gets the full map
+
+
+def shadow_map_level(extent_rad: float, tile: int) -> int:
+    """How many halvings (0, 1 or 2) of the ``tile``-texel map a light of angular radius
+    ``extent_rad`` gets: its typical penumbra, from an occluder half the fitted sphere's depth
+    away (0.5 * tile * tan(extent) texels of the full map), brought to about PCF_FINE_TEXELS."""
+    typical = 0.5 * tile * np.tan(max(float(extent_rad), 0.0))
+    if typical <= PCF_FINE_TEXELS:
+        return 0
+    return int(np.clip(np.floor(np.log2(typical / PCF_FINE_TEXELS)), 0, 2))
+
+
 class ShadowMaps:
     """Depth atlas of up to four lights' shadow maps, each ``tile`` x ``tile`` texels."""
 
@@ -57,8 +73,9 @@ class ShadowMaps:
         self.texel_m = np.ones(MAX_LIGHTS, np.float32)
 
     def update(self, vaos: list[moderngl.VertexArray], directions: list[np.ndarray],
-               center_m: np.ndarray, radius_m: float) -> None:
-        """Render the model's depth (``vaos`` built on the depth program) for each light."""
+               center_m: np.ndarray, radius_m: float, levels=None) -> None:
+        """Render the model's depth (``vaos`` built on the depth program) for each light, light
+        i's map ``tile >> levels[i]`` texels wide in the corner of its atlas slot."""
         ctx = self.ctx
         self.n_lights = min(len(directions), MAX_LIGHTS)
         self.fbo.use()
@@ -70,14 +87,16 @@ class ShadowMaps:
         for i in range(self.n_lights):
             vp, rng = ortho_light_matrix(directions[i], center_m, radius_m)
             ox, oy = (i % 2) * self.tile, (i // 2) * self.tile
-            self.fbo.viewport = (ox, oy, self.tile, self.tile)
+            size = self.tile >> (int(levels[i]) if levels is not None else 0)
+            self.fbo.viewport = (ox, oy, size, size)
             self.prog["u_mvp"].write(gl_bytes(vp))
             for vao in vaos:
                 vao.render(moderngl.TRIANGLES)
             self.light_vp[i] = vp
-            self.tiles[i] = (ox / (2 * self.tile), oy / (2 * self.tile), 0.5, 0.5)
+            scale = size / (2 * self.tile)
+            self.tiles[i] = (ox / (2 * self.tile), oy / (2 * self.tile), scale, scale)
             self.depth_range[i] = rng
-            self.texel_m[i] = 2.0 * radius_m / self.tile
+            self.texel_m[i] = 2.0 * radius_m / size
         ctx.polygon_offset = (0.0, 0.0)
         self.fbo.viewport = (0, 0, 2 * self.tile, 2 * self.tile)
 

@@ -1,0 +1,72 @@
+"""Compiled (numba) kernels of the lighting stage.
+
+The NumPy implementation in :mod:`probelit.lighting.lights` is vectorised per level of the
+median cut: a dozen array calls per level on arrays of at most 64 boxes, where the per-call
+overhead is the cost. The kernel below runs the same cuts box by box; it reproduces the
+reference's boxes exactly (same float64 sums and comparisons) and the tests compare the two.
+Compiled on first use and cached on disk (``cache=True``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+_JIT = dict(cache=True, fastmath=False, nogil=True)
+
+
+@njit(**_JIT)
+def median_cut_boxes(cums, sin_c, dth, dph, h, w, levels):
+    """(4, K) int64 boxes (rows r0, r1, c0, c1; half-open, coarse cells) of a median cut of an
+    h x w cell grid into up to 2^levels boxes, in the order the reference builds them (first
+    halves in place, second halves appended per level).
+
+    ``cums`` (2, L, L) float64 energy cut tables (lights._cut_tables: [0] the summed-area
+    table, [1] its transpose, padded); ``sin_c`` (h + 1,) sin(polar angle) at the cell rows;
+    ``dth``, ``dph`` the cell's polar and azimuthal extent (radians). A box is split across
+    its longer side as an angle (the azimuthal side times sin theta at its middle row), at the
+    first position whose cumulative energy reaches half of the box's.
+    """
+    n_max = 1 << levels
+    B = np.zeros((4, n_max), np.int64)
+    B[1, 0], B[3, 0] = h, w
+    n = 1
+    L = cums.shape[2]
+    for _ in range(levels):
+        n_new = n
+        for k in range(n):
+            r0, r1, c0, c1 = B[0, k], B[1, k], B[2, k], B[3, k]
+            ang_w = (c1 - c0) * dph * sin_c[(r0 + r1) // 2]
+            can_c, can_r = (c1 - c0) >= 2, (r1 - r0) >= 2
+            split_c = can_c and ((ang_w >= (r1 - r0) * dth) or not can_r)
+            if not (split_c or can_r):
+                continue
+            axis = 0 if split_c else 1
+            b0, b1 = (r0, r1) if split_c else (c0, c1)  # the band summed over
+            s0, s1 = (c0, c1) if split_c else (r0, r1)  # the side that is cut
+            lo = cums[axis, b1, s0] - cums[axis, b0, s0]
+            hi = cums[axis, b1, s1] - cums[axis, b0, s1]
+            half = 0.5 * (lo + hi)
+            below = 0  # entries under half: the cumulative sum is non-decreasing
+            for i in range(L):
+                if cums[axis, b1, i] - cums[axis, b0, i] < half:
+                    below += 1
+            cut = min(max(below, s0 + 1), s1 - 1)
+            upper = 3 if split_c else 1
+            for j in range(4):
+                B[j, n_new] = B[j, k]
+            B[upper, k] = cut
+            B[upper - 1, n_new] = cut
+            n_new += 1
+        if n_new == n:
+            break
+        n = n_new
+    return B[:, :n].copy()
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) the kernels through the code that calls them, on a
+    small map (the argument types of real calls)."""
+    from probelit.lighting.lights import median_cut
+
+    median_cut(np.ones((32, 64, 3), np.float32), 2)

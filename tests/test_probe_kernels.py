@@ -1,0 +1,103 @@
+"""Compiled probe kernels against their NumPy/OpenCV references, on synthetic frames of a room
+with a clipped lamp (the per-frame update) and on a mirror-ball photo (the offline unwrap)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from probelit.core.color import decode_8bit
+from probelit.core.envmap import equirect_directions
+from probelit.probe import kernels
+from probelit.probe.capture import BallSampler, _taps_of_fraction_index, blind_spot_deg, capture_environment
+from probelit.probe.extract import locate_probe
+from probelit.probe.formats import convert, format_directions
+from probelit.probe.unwrap import BallView, equirect_maps
+from probelit.synth import (Lamp, add_lamps, auto_exposure, default_camera, default_rig, orbit_pose,
+                            procedural_room_env, render_frame)
+
+
+@pytest.fixture(scope="module")
+def frames():
+    """Three 640 x 480 8-bit frames (linear RGB, pose) of a room with a lamp that clips."""
+    cam, rig = default_camera(), default_rig()
+    env = add_lamps(procedural_room_env(256, 128, seed=3), [Lamp([0.3, 0.2, 0.93], [3.0, 2.8, 2.5], 0.05)])
+    exp = auto_exposure(env)
+    out = []
+    for i in range(3):
+        pose = orbit_pose(0.45, 45 + 5 * i, -60 + 40 * i, (0, 0.05, 0))
+        fr = render_frame(cam, rig, pose, env, exposure=exp, seed=i, supersample=1)
+        out.append((decode_8bit(fr.image_bgr), pose))
+    return cam, rig, out
+
+
+def _maps_pair(cam, rig, lin, pose):
+    obs = locate_probe(lin, cam, rig, pose)
+    view = BallView.from_pose(cam, rig, pose, center_c=obs.center_c)
+    blind = blind_spot_deg(view, obs.radius_px)
+    kw = dict(max_gamma_deg=180.0 - blind, min_gamma_deg=8.0)
+    return equirect_maps(view, 256, 128, 4, compiled=False, **kw), equirect_maps(view, 256, 128, 4, **kw)
+
+
+def test_compiled_maps_match_the_reference(frames):
+    cam, rig, fr = frames
+    for lin, pose in fr:
+        ref, fast = _maps_pair(cam, rig, lin, pose)
+        assert np.array_equal(ref.valid, fast.valid)
+        v = ref.valid
+        # float64 solve in the kernel vs float32 in the reference: far below a pixel
+        assert np.abs(ref.map_xy - fast.map_xy)[v].max() < 1e-3
+        assert np.abs(ref.confidence - fast.confidence).max() < 2e-3
+        assert np.array_equal(ref.cos_gamma, fast.cos_gamma)
+        assert abs(ref.density_ref / fast.density_ref - 1.0) < 1e-3
+        assert ref.box_px == fast.box_px
+        assert np.all(fast.map_xy[~v] == -1.0) and np.all(fast.confidence[~v] == 0)
+
+
+def test_compiled_maps_carry_cv2_fixed_point_form(frames):
+    cam, rig, fr = frames
+    _, fast = _maps_pair(cam, rig, *fr[0])
+    m1, m2 = cv2.convertMaps(fast.map_xy, None, cv2.CV_16SC2)
+    f1, f2, taps = fast.fixed_point
+    assert np.array_equal(m1, f1) and np.array_equal(m2, f2)
+    assert np.array_equal(np.repeat(_taps_of_fraction_index().take(m2)[..., None], 3, axis=2), taps)
+    s = BallSampler.from_maps(fast)
+    assert s.map1 is f1 and s.taps is taps
+
+
+def test_compiled_capture_matches_the_reference(frames):
+    cam, rig, fr = frames
+    for lin, pose in fr:
+        ref = capture_environment(lin, cam, rig, pose, compiled=False, reuse_maps=False)
+        fast = capture_environment(lin, cam, rig, pose, reuse_maps=False)
+        assert np.array_equal(ref.clipped, fast.clipped)
+        scale = float(np.median(ref.equirect))
+        err = np.abs(ref.equirect - fast.equirect)
+        assert err.mean() < 1e-3 * scale
+        assert np.percentile(err, 99) < 2e-2 * scale
+        assert np.allclose(ref.meta["energy_scale"], fast.meta["energy_scale"], rtol=1e-2)
+        assert np.abs(ref.confidence - fast.confidence).max() < 2e-3
+
+
+def test_compiled_unwrap_matches_cv2_remap():
+    d, inside = format_directions("ball", 512, 512)
+    x, y, z = d[..., 0], d[..., 1], d[..., 2]
+    photo = np.where(inside[..., None], np.stack([0.5 + 0.3 * x, 0.4 + 0.2 * y * z, 0.3 + 0.2 * z], -1), 0.0)
+    photo = photo.astype(np.float32)
+    ref = convert(photo, "ball", "equirect", 1024, compiled=False)
+    fast = convert(photo, "ball", "equirect", 1024)
+    assert fast.shape == ref.shape == (512, 1024, 3)
+    # cv2 interpolates with 1/32-pixel weights, the kernel exactly: differences of that order.
+    assert np.abs(fast - ref).max() < 5e-3 and np.abs(fast - ref).mean() < 1e-4
+    dirs = equirect_directions(1024, 512)
+    truth = np.stack([0.5 + 0.3 * dirs[..., 0], 0.4 + 0.2 * dirs[..., 1] * dirs[..., 2], 0.3 + 0.2 * dirs[..., 2]], -1)
+    front = dirs[..., 0] > -0.5  # the side the ball shows well ((x, y, z)_B -> (-z, -x, y)_M)
+    assert np.abs(fast - truth)[front].mean() <= np.abs(ref - truth)[front].mean() * 1.02
+
+
+def test_warm_up_compiles_every_kernel():
+    kernels.warm_up()
+    for f in (kernels.equirect_maps_kernel, kernels.reference_density,
+              kernels.remap_rgb_kernel):
+        assert f.signatures
