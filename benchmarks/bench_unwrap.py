@@ -268,6 +268,9 @@ def main() -> None:
     ap.add_argument("--skip-skylibs", action="store_true")
     ap.add_argument("--png", default=None, help="folder to write the unwraps to, to look at")
     args = ap.parse_args()
+    # Compile the kernels before pinning: numba's worker threads keep the CPUs they start with,
+    # and (b) below lets the threaded offline remap use every CPU.
+    warm_up_kernels()
     pin_one_core()
     try:
         print("load average (1, 5, 15 min): %.2f %.2f %.2f on %d CPUs" % (*os.getloadavg(), os.cpu_count() or 0))

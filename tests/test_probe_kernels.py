@@ -99,5 +99,17 @@ def test_compiled_unwrap_matches_cv2_remap():
 def test_warm_up_compiles_every_kernel():
     kernels.warm_up()
     for f in (kernels.equirect_maps_kernel, kernels.reference_density,
-              kernels.remap_rgb_kernel):
+              kernels.remap_rgb_kernel_threads):
         assert f.signatures
+
+
+def test_threaded_remap_equals_the_single_thread_kernel_to_the_bit():
+    rng = np.random.default_rng(4)
+    src = rng.random((40, 50, 3)).astype(np.float32)
+    n = 3 * 4096 + 17  # chunks of 4096 texels, the last one partial
+    idx = rng.integers(-1, 39 * 50 - 2, n).astype(np.int32)
+    idx[(idx % 50) == 49] = -1  # a block's right column must lie inside the row
+    fx, fy = rng.random(n).astype(np.float32), rng.random(n).astype(np.float32)
+    one = kernels.remap_rgb_kernel(src, idx, fx, fy, np.empty((n, 1, 3), np.float32))
+    many = kernels.remap_rgb_kernel_threads(src, idx, fx, fy, np.empty((n, 1, 3), np.float32))
+    assert np.array_equal(one, many) and np.all(one[idx < 0] == 0)

@@ -83,8 +83,7 @@ class Compositor:
                 t.filter = (moderngl.NEAREST, moderngl.NEAREST)
         # The output holds the frame where nothing is drawn: frames are uploaded to it as well.
         self._out = ctx.texture((W, H), 4, dtype="f1", **fmt)
-        self._depth = ctx.depth_renderbuffer((W, H)) if self._rays is None else None
-        self._fbo = ctx.framebuffer([self._out], self._depth)
+        self._fbo = ctx.framebuffer([self._out])
         self._cells_key = None  # (floor shadow, its cells' vertex buffer and arrays)
 
     def _program(self, has_layer: bool, has_shadow: bool, mesh: bool) -> moderngl.Program:
@@ -169,10 +168,6 @@ class Compositor:
         area = lambda b: (b[2] - b[0]) * (b[3] - b[1])  # noqa: E731
         if len(boxes) == 1 or sum(area(b) for b in boxes) > 0.8 * area(union):
             boxes = [union]
-        self._fbo.use()
-        if self._rays is None:  # the depth that keeps the shadow's cells off the object's pass
-            for x0, y0, x1, y1 in boxes:
-                self._fbo.clear(depth=1.0, viewport=(x0, y0, x1 - x0, y1 - y0))
         for x0, y0, x1, y1 in boxes:  # only the shaded part of the frame is uploaded
             data = cv2.cvtColor(frame[y0:y1, x0:x1], cv2.COLOR_BGR2BGRA)
             for tex in (self._frame, self._out):
@@ -188,12 +183,17 @@ class Compositor:
         self.ctx.enable_only(moderngl.NOTHING)
         if self._srgb:
             self.ctx.enable_direct(_GL_FRAMEBUFFER_SRGB)
+        self._fbo.use()
         if self._rays is None:
-            # The object's rectangle with the layer (and the shadow under it) first, at depth
-            # 0.5; then the shadow's active cells, drawn on the floor through the camera at
-            # depth 0.9, so that the depth test spares the pixels the first pass shaded.
-            self.ctx.enable_only(moderngl.DEPTH_TEST)
-            self.ctx.depth_func = "<"
+            # Shadow: only its active cells, drawn on the floor through the camera; then the
+            # object's rectangle with the layer (and the shadow under it) over them.
+            if floor_shadow is not None:
+                prog = self._program(False, True, mesh=True)
+                self._bind(prog, pose, floor_shadow)
+                vao = self._cells_vao(prog, floor_shadow)
+                if vao is not None:
+                    prog["u_mvp"].write(gl_bytes(gl_projection(self.camera) @ gl_view(pose)))
+                    vao.render(moderngl.TRIANGLES)
             passes = self._boxes(pose, object_layer, None) if layer is not None else []
         else:
             passes = boxes
@@ -204,14 +204,6 @@ class Compositor:
                 self._fbo.scissor = (x0, y0, x1 - x0, y1 - y0)
                 self._full_quad(prog).render(moderngl.TRIANGLES, vertices=3)
             self._fbo.scissor = None
-        if self._rays is None and floor_shadow is not None:
-            prog = self._program(False, True, mesh=True)
-            self._bind(prog, pose, floor_shadow)
-            vao = self._cells_vao(prog, floor_shadow)
-            if vao is not None:
-                prog["u_mvp"].write(gl_bytes(gl_projection(self.camera) @ gl_view(pose)))
-                vao.render(moderngl.TRIANGLES)
-        self.ctx.enable_only(moderngl.NOTHING)
         if self._srgb:
             self.ctx.disable_direct(_GL_FRAMEBUFFER_SRGB)
         for x0, y0, x1, y1 in boxes:
@@ -288,8 +280,7 @@ class Compositor:
 
     def release(self) -> None:
         cells = list(self._cells_key[1:]) if self._cells_key is not None else []
-        for obj in [*cells, *self._quad_vaos.values(), *self._progs.values(), self._fbo, self._depth, self._out,
-                    self._frame,
+        for obj in [*cells, *self._quad_vaos.values(), *self._progs.values(), self._fbo, self._out, self._frame,
                     self._rays, self._lut, self._dummy, self._layer_np]:
             if obj is not None:
                 obj.release()

@@ -7,7 +7,4 @@ out vec2 v_floor_uv;
 void main() {
     v_floor_uv = (in_xy_m - u_rect.xy) / (u_rect.zw - u_rect.xy);
     gl_Position = u_mvp * vec4(in_xy_m, 0.0, 1.0);
-    // A fixed depth behind the object pass's (0.5): window depth 0.9 (z / w = 0.8), which
-    // still clips what lies behind the camera (w < 0).
-    gl_Position.z = 0.8 * gl_Position.w;
 }

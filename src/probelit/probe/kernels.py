@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 _JIT = dict(cache=True, fastmath=False, nogil=True)
 
@@ -225,17 +225,37 @@ def remap_rgb_kernel(src, idx, fx, fy, out):
     s = src.reshape(-1, 3)
     o = out.reshape(-1, 3)
     for t in range(idx.shape[0]):
-        i = idx[t]
-        if i < 0:
-            o[t, 0] = 0.0
-            o[t, 1] = 0.0
-            o[t, 2] = 0.0
-            continue
-        ax, ay = fx[t], fy[t]
-        for ch in range(3):
-            top = s[i, ch] + ax * (s[i + 1, ch] - s[i, ch])
-            bot = s[i + ws, ch] + ax * (s[i + ws + 1, ch] - s[i + ws, ch])
-            o[t, ch] = top + ay * (bot - top)
+        _remap_texel(s, ws, idx, fx, fy, o, t)
+    return out
+
+
+@njit(inline="always")
+def _remap_texel(s, ws, idx, fx, fy, o, t):
+    i = idx[t]
+    if i < 0:
+        o[t, 0] = 0.0
+        o[t, 1] = 0.0
+        o[t, 2] = 0.0
+        return
+    ax, ay = fx[t], fy[t]
+    for ch in range(3):
+        top = s[i, ch] + ax * (s[i + 1, ch] - s[i, ch])
+        bot = s[i + ws, ch] + ax * (s[i + ws + 1, ch] - s[i + ws, ch])
+        o[t, ch] = top + ay * (bot - top)
+
+
+@njit(parallel=True, **_JIT)
+def remap_rgb_kernel_threads(src, idx, fx, fy, out):
+    """:func:`remap_rgb_kernel` over numba's threads (all CPUs): the offline unwrap of one
+    large photo, where the wall time is what a user waits for. Same result, to the bit."""
+    ws = src.shape[1]
+    s = src.reshape(-1, 3)
+    o = out.reshape(-1, 3)
+    n = idx.shape[0]
+    chunk = 4096
+    for c in prange((n + chunk - 1) // chunk):
+        for t in range(c * chunk, min(n, (c + 1) * chunk)):
+            _remap_texel(s, ws, idx, fx, fy, o, t)
     return out
 
 

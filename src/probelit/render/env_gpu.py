@@ -147,7 +147,7 @@ class EnvironmentGPU:
         self._equirect.write(env.tobytes())
         cones = np.zeros((MAX_LIGHTS, 4), np.float32)
         cones[:, 3] = 2.0  # never inside
-        lights = list(lights)[:MAX_LIGHTS]
+        lights = list(lights)[:MAX_LIGHTS] if sh_ambient_radiance is not None else []
         for i, light in enumerate(lights):
             cones[i, :3] = light.direction / np.linalg.norm(light.direction)
             cones[i, 3] = math.cos(light_extent_rad(light))
@@ -155,7 +155,6 @@ class EnvironmentGPU:
         p = self._to_cube
         p["u_equirect"] = 0
         p["u_size"] = float(S)
-        p["u_n_lights"] = len(lights) if sh_ambient_radiance is not None else 0
         p["u_light_cone"].write(cones.tobytes())
         p["u_sh_ambient"].write(sh_amb.tobytes())
         self._equirect.use(0)

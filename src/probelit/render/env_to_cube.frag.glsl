@@ -5,7 +5,6 @@
 uniform sampler2D u_equirect;
 flat in int g_face;            // the cube face (layer) drawn, from cube_layers.geom.glsl
 uniform float u_size;
-uniform int u_n_lights;
 uniform vec4 u_light_cone[4];   // xyz = direction in M, w = cos(extent)
 uniform vec3 u_sh_ambient[9];   // radiance SH of the environment without the lights
 layout(location = 0) out vec4 frag;
@@ -23,10 +22,10 @@ void main() {
     vec2 st = gl_FragCoord.xy / u_size * 2.0 - 1.0;
     vec3 d = cube_face_dir(g_face, st);
     vec3 c = textureLod(u_equirect, equirect_uv(d), 0.0).rgb;
-    for (int i = 0; i < 4; ++i) {
-        if (i >= u_n_lights) break;
-        if (dot(d, u_light_cone[i].xyz) > u_light_cone[i].w) c = max(sh_radiance(d), vec3(0.0));
-    }
-    frag = vec4(c, 1.0);
+    // Unused cones have w = 2 (never inside): a fixed loop, and the SH once (llvmpipe would
+    // evaluate it in every branch).
+    bool in_light = false;
+    for (int i = 0; i < 4; ++i) in_light = in_light || dot(d, u_light_cone[i].xyz) > u_light_cone[i].w;
+    frag = vec4(in_light ? max(sh_radiance(d), vec3(0.0)) : c, 1.0);
     frag_mirror = frag;
 }
