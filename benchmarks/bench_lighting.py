@@ -6,7 +6,7 @@ Scenes: HDRIs of ../shared/data/hdri (low-passed to 128 x 64, at 512 x 256), eac
 3 degrees radius, irradiance 3 x the map's own floor irradiance, or more when the map's own
 sun is brighter, so that the lamp is the strongest light), seen by synth.default_camera at
 640 x 480 (ball radius about 29 px) and 1280 x 720 (about 55 px) from a random pose, with the
-true pose given.
+true pose given. The frames are ray-cast with 4 x 4 rays per pixel (SUPERSAMPLE; see main for why).
 
 Figures, per resolution and input:
 - ``hdr``: the frame's linear radiance with sensor noise (what a bracket merge gives);
@@ -56,6 +56,7 @@ from probelit.synth import (Lamp, add_lamps, auto_exposure, default_camera, defa
                             floor_irradiance, random_pose, render_frame)
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "hdri"
+SUPERSAMPLE = 4  # rays per pixel along each axis in the synthetic frames (see main)
 UP_N = equirect_directions(64, 32)[:16]
 UP_W = equirect_solid_angles(64, 32)[:16]
 
@@ -74,8 +75,8 @@ def sh_rmse(est_map: np.ndarray, true_map: np.ndarray) -> float:
 
 def make_scene(path: Path, rng: np.random.Generator):
     # Low-pass the map to 128 x 64 (2.8 degree texels) and back to 512 x 256: the renderer
-    # point-samples the ball with 2 x 2 rays per pixel (one pixel sees about 6 degrees), so a
-    # 0.5 degree sun would be hit or missed at random, which no estimator can undo.
+    # point-samples the ball with SUPERSAMPLE^2 rays per pixel (one pixel sees about 6 degrees),
+    # so a 0.5 degree sun would be hit or missed at random, which no estimator can undo.
     env0 = cv2.resize(resize_equirect(read_env(path), 128, 64), (512, 256), interpolation=cv2.INTER_LINEAR)
     el, az = np.radians(rng.uniform(25, 70)), rng.uniform(-np.pi, np.pi)
     d = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
@@ -225,8 +226,13 @@ def main(argv: list[str]) -> int:
         true_map = resize_equirect(env, 256, 128) * np.float32(exposure)
         for w, h in resolutions:
             cam = default_camera(w, h)
-            fr = render_frame(cam, rig, pose, env, exposure=exposure, noise_std=0.002, supersample=2, ball_shadow=True, blur_px=0.5,
-                              seed=int(rng.integers(1 << 30)))
+            # 4 x 4 rays per pixel: a sensor integrates the whole pixel. With 2 x 2 point samples a
+            # sun or lamp about a pixel wide on a 30 px ball is hit or missed at random: on
+            # lebombo at 640 x 480 the SH error then swings from 4.5 to 20 % with the renderer's
+            # seed alone (0.8-1.0 % at 4 x 4, 0.6-0.8 % at 6 x 6), which measures the synthetic
+            # camera, not the probe.
+            fr = render_frame(cam, rig, pose, env, exposure=exposure, noise_std=0.002, supersample=SUPERSAMPLE,
+                              ball_shadow=True, blur_px=0.5, seed=int(rng.integers(1 << 30)))
             frames.append((p.name, f"{w}x{h}", fr, lamp, true_map))
             if w == 640:
                 frames640.append(fr)

@@ -262,3 +262,31 @@ def _solid(w, h):
     from probelit.core.envmap import equirect_solid_angles
 
     return equirect_solid_angles(w, h)
+
+
+def test_a_region_clipped_in_one_channel_does_not_become_a_coloured_lamp():
+    """A white lamp clipped in all channels and, beside it, a blue patch clipped only in blue:
+    the paper's missing light goes to the lamp (which stays white), the patch's blue at most
+    doubles, and the map's +Z irradiance still equals the paper's, per channel."""
+    from probelit.probe.paper import recover_clipped_energy, upward_weights
+
+    h, w = 64, 128
+    d = equirect_directions(w, h)
+    env = np.full((h, w, 3), 0.05, np.float32)
+    lamp = d @ np.array([0.0, -0.8, 0.6]) > np.cos(np.radians(6))
+    patch = d @ np.array([0.3, -0.76, 0.57]) / np.linalg.norm([0.3, -0.76, 0.57]) > np.cos(np.radians(3))
+    patch &= ~lamp
+    env[lamp] = 1.0
+    env[patch] = (0.4, 0.6, 1.0)
+    clipped = np.zeros((h, w, 3), bool)
+    clipped[lamp] = True
+    clipped[patch, 2] = True
+    wts = upward_weights(w, h)
+    true = env.copy()
+    true[lamp] = 30.0  # what the lamp really was
+    paper = (wts[..., None] * true).sum((0, 1))
+    out, scale, _ = recover_clipped_energy(env, clipped, paper)
+    assert np.allclose((wts[..., None] * out).sum((0, 1)), paper, rtol=1e-4)
+    assert out[patch, 2].max() <= 2.0 + 1e-5 and np.array_equal(out[patch, :2], env[patch, :2])
+    lamp_rgb = out[lamp].mean(0)
+    assert lamp_rgb.max() / lamp_rgb.min() < 1.1  # white, not yellow

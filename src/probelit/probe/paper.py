@@ -222,7 +222,8 @@ def _region_directions(dirs: np.ndarray, sa: np.ndarray, lab: np.ndarray, n: int
 def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np.ndarray, *,
                            clipped_any: np.ndarray | None = None, size_prior: float = 2.0,
                            min_region_sr: float = 0.01, shadow_shares=None,
-                           max_scale: float = 1e5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                           max_scale: float = 1e5, partial_max_gain: float = 1.0
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Put the energy that clipping took back into the clipped texels of ``env`` (H, W, 3), so
     that its +Z irradiance equals ``paper_E`` (3,).
 
@@ -240,7 +241,13 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     - otherwise by a size prior: small regions are lamps or the sun, far over the clip level,
       large ones windows or sky, a little over it. Region c is raised in proportion to
       (omega_ref / omega_c) ** ``size_prior`` (regions under ``min_region_sr`` count as that
-      size), sharing what the measured regions leave.
+      size), times its mean d_z squared (a horizon region would need an absurd radiance),
+      sharing what the measured regions leave.
+    A texel clipped in one or two channels only, the others under the clip level, is only a
+    little over it (a bright sky, a tinted wall): its clipped channels are raised by at most
+    ``partial_max_gain`` (x 2 by default), and what that leaves of a channel goes to the
+    texels clipped in all three, so that the lamp keeps its colour instead of a blue or yellow
+    blob appearing beside it.
     One factor per channel then makes the map's +Z irradiance match the paper exactly.
 
     Returns the new map, the mean factor applied to the clipped texels per channel (1 where
@@ -297,11 +304,25 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
         p = prior_irr[~measured]
         extra[~measured] = rest * p / max(p.sum(), 1e-12)
     g = extra / np.maximum(part_irr, 1e-12)  # per-region factor on its clipped texels (minus one)
-    Wk = wflat * g[lab]
+    g_t = g[lab]  # per texel
+    Wk = wflat * g_t
     C = Wk @ part  # irradiance a unit k adds, per channel
     C_plain = wflat @ part
     k = np.where((C > 1e-12) & (missing > 0), missing / np.maximum(C, 1e-12), 0.0)
-    gain = np.minimum(g[lab][:, None] * k[None, :], max_scale - 1.0)  # per texel and channel
+    gain = np.minimum(g_t[:, None] * k[None, :], max_scale - 1.0)  # per texel and channel
+    full = clipped_rgb.reshape(-1, 3).take(idx, axis=0).all(axis=1)
+    if full.any() and not full.all():
+        gain[~full] = np.minimum(gain[~full], partial_max_gain)
+        Wt = wflat[:, None] * part  # (N, 3) irradiance per unit gain, per texel and channel
+        short = missing - (Wt * gain).sum(0)
+        cap_full = (Wt[full] * gain[full]).sum(0)
+        plain_full = Wt[full].sum(0)
+        more = np.where((short > 0) & (cap_full > 1e-12), short / np.maximum(cap_full, 1e-12), 0.0)
+        flat = np.where((short > 0) & (cap_full <= 1e-12) & (plain_full > 1e-12),
+                        short / np.maximum(plain_full, 1e-12), 0.0)  # no gain there yet: an even one
+        gain[full] = np.minimum(gain[full] * (1.0 + more[None, :]) + flat[None, :], max_scale - 1.0)
+        C = (Wt * gain).sum(0)
+        k = np.ones(3)  # C now holds what the gains add; the scale below reads it per channel
     out = env.copy()
     out.reshape(-1, 3)[idx] += (part * gain).astype(np.float32)
     scale = np.where(C_plain > 1e-12, 1.0 + k * C / np.maximum(C_plain, 1e-12), 1.0)
