@@ -40,6 +40,14 @@ def pixel_rays(camera: Camera) -> np.ndarray:
     return (p[..., :2] / p[..., 2:3]).astype(np.float32)
 
 
+def _around(rect, width: int, height: int) -> list[tuple[int, int, int, int]]:
+    """The (up to four, non-empty) rectangles that tile the frame outside ``rect`` (x0, y0,
+    x1, y1; exclusive end): the bands above and below it, and left and right of it."""
+    x0, y0, x1, y1 = rect
+    bands = [(0, 0, width, y0), (0, y1, width, height), (0, y0, x0, y1), (x1, y0, width, y1)]
+    return [b for b in bands if b[2] > b[0] and b[3] > b[1]]
+
+
 def _union(boxes) -> tuple[int, int, int, int]:
     b = np.array(boxes)
     return (int(b[:, 0].min()), int(b[:, 1].min()), int(b[:, 2].max()), int(b[:, 3].max()))
@@ -185,16 +193,21 @@ class Compositor:
             self.ctx.enable_direct(_GL_FRAMEBUFFER_SRGB)
         self._fbo.use()
         if self._rays is None:
-            # Shadow: only its active cells, drawn on the floor through the camera; then the
-            # object's rectangle with the layer (and the shadow under it) over them.
+            # Shadow: only its active cells, drawn on the floor through the camera, outside the
+            # object's rectangle (four scissored bands around it); the rectangle itself is
+            # shaded once, with the layer and the shadow under it.
+            passes = self._boxes(pose, object_layer, None) if layer is not None else []
             if floor_shadow is not None:
                 prog = self._program(False, True, mesh=True)
                 self._bind(prog, pose, floor_shadow)
                 vao = self._cells_vao(prog, floor_shadow)
                 if vao is not None:
                     prog["u_mvp"].write(gl_bytes(gl_projection(self.camera) @ gl_view(pose)))
-                    vao.render(moderngl.TRIANGLES)
-            passes = self._boxes(pose, object_layer, None) if layer is not None else []
+                    bands = _around(passes[0], self.camera.width, self.camera.height) if passes else [None]
+                    for b in bands:
+                        self._fbo.scissor = None if b is None else (b[0], b[1], b[2] - b[0], b[3] - b[1])
+                        vao.render(moderngl.TRIANGLES)
+                    self._fbo.scissor = None
         else:
             passes = boxes
         if passes:

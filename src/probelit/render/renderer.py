@@ -196,16 +196,20 @@ class Renderer:
     (default: fxaa on software rasterisers such as llvmpipe, which shade every MSAA sample and
     make 4x MSAA about 4-5x slower, msaa on a GPU); ``env_size``/``env_levels``
     /``env_samples`` of the prefiltered cube; ``shadow_size`` texels per light map (0 = no
-    self-shadows); ``pcf_taps``; ``ao`` bakes per-vertex AO in :meth:`set_model`.
+    self-shadows); ``pcf_taps``; ``shadow_lights``: how many of the strongest lights cast
+    self-shadows (the others light the model unshadowed: the estimator's third and fourth
+    lights carry a few per cent, and each shadow is a per-pixel PCSS); ``ao`` bakes per-vertex AO in :meth:`set_model`.
     """
 
     def __init__(self, camera: Camera, *, shading: str = "pbr", msaa: int = 4, ctx: moderngl.Context | None = None,
                  env_size: int = 64, env_levels: int = 5, env_samples: int = 16, shadow_size: int = 512,
-                 pcf_taps: int = 6, ao: bool = True, near: float = 0.01, far: float = 20.0,
+                 pcf_taps: int = 6, shadow_lights: int = 2, ao: bool = True, near: float = 0.01,
+                 far: float = 20.0,
                  aa: str = "auto", depth_prepass: bool = True) -> None:
         if shading not in SHADINGS:
             raise ProbelitError(f"--shading {shading!r}: must be one of {', '.join(SHADINGS)}")
         self.camera, self.shading, self.ao, self.pcf_taps = camera, shading, bool(ao), int(pcf_taps)
+        self.shadow_lights = max(1, int(shadow_lights))
         self.near, self.far = float(near), float(far)
         self.depth_prepass = bool(depth_prepass)
         self.ctx = ctx or gl_context()
@@ -305,8 +309,9 @@ class Renderer:
     def _update_shadows(self, force: bool = False) -> None:
         if self.shadows is None or self.model is None or not self._lights:
             return
-        dirs = np.array([l.direction / np.linalg.norm(l.direction) for l in self._lights])
-        levels = tuple(shadow_map_level(light_extent_rad(l), self.shadows.tile) for l in self._lights)
+        casting = self._lights[:self.shadow_lights]
+        dirs = np.array([l.direction / np.linalg.norm(l.direction) for l in casting])
+        levels = tuple(shadow_map_level(light_extent_rad(l), self.shadows.tile) for l in casting)
         last = getattr(self, "_shadow_key", None)
         if (not force and last is not None and last[0] is self.model and last[1].shape == dirs.shape
                 and last[2] == levels
@@ -316,7 +321,7 @@ class Renderer:
         lo, hi = self.model.bounds_m
         center, radius = (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2) * 1.02 + 1e-6
         vaos = [p.vao(self.ctx, self._depth_prog, depth_only=True) for p in self._parts]
-        self.shadows.update(vaos, [l.direction for l in self._lights], center, radius, levels)
+        self.shadows.update(vaos, [l.direction for l in casting], center, radius, levels)
 
     # ------------------------------------------------------------------ per frame
     def object_rect(self, pose: Pose) -> tuple[int, int, int, int] | None:
@@ -435,10 +440,11 @@ class Renderer:
         """The shading program for the current shading, light count and shadow setting."""
         n = len(self._lights)
         shadows = int(self.shadows is not None and n > 0)
-        key = (self.shading, n, shadows, self.pcf_taps)
+        key = (self.shading, n, shadows, self.pcf_taps, self.shadow_lights)
         if key not in self._progs:
             self._progs[key] = program(self.ctx, "object.vert.glsl", f"shading_{self.shading}.frag.glsl",
-                                       N_LIGHTS=n, SHADOWS=shadows, PCF_TAPS=self.pcf_taps, BLOCKER_TAPS=4,
+                                       N_LIGHTS=n, SHADOWS=shadows, SHADOWED_LIGHTS=min(n, self.shadow_lights),
+                                       PCF_TAPS=self.pcf_taps, BLOCKER_TAPS=4,
                                        PCF_DISC=_glsl_disc(self.pcf_taps), BLOCKER_DISC=_glsl_disc(4))
         return self._progs[key]
 

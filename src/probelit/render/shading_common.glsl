@@ -9,6 +9,9 @@
 #ifndef SHADOWS
 #define SHADOWS 0
 #endif
+#ifndef SHADOWED_LIGHTS
+#define SHADOWED_LIGHTS N_LIGHTS   // the first (strongest) lights that have a shadow map
+#endif
 #ifndef PCF_TAPS
 #define PCF_TAPS 8
 #endif

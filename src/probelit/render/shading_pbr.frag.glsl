@@ -2,6 +2,23 @@
 // Physically based shading: GGX split-sum image-based light + SH9 diffuse + main lights.
 #include "shading_common.glsl"
 
+// Light i's GGX + Lambert reflection, unshadowed (0 for a light behind the surface: no branch,
+// llvmpipe runs both sides of one anyway).
+vec3 direct_light(int i, vec3 N, vec3 V, float n_dot_v, float alpha, vec3 f0, float spec_scale, vec3 diffuse_albedo) {
+    vec3 L = u_light_dir[i];
+    float n_dot_l = max(dot(N, L), 0.0);
+    vec3 H = normalize(L + V);
+    float n_dot_h = max(dot(N, H), 0.0);
+    float v_dot_h = max(dot(V, H), 0.0);
+    float alpha_l = min(sqrt(alpha * alpha + u_light_t2[i]), 1.0);
+    float fc = 1.0 - v_dot_h;
+    float fc2 = fc * fc;
+    vec3 F = f0 + (1.0 - f0) * (fc2 * fc2 * fc);
+    vec3 spec = d_ggx(n_dot_h, alpha_l) * v_smith_ggx(n_dot_v, n_dot_l, alpha_l) * F * spec_scale;
+    vec3 diff = diffuse_albedo * (1.0 - F * spec_scale) / PI;
+    return (diff + spec) * u_light_color[i] * n_dot_l;
+}
+
 void main() {
     Surface sf = surface();
     vec3 N = sf.N, V = sf.V;
@@ -28,23 +45,12 @@ void main() {
     vec3 bounce = 0.4 * E_up / PI;
     color += (diffuse_albedo * (1.0 - spec_albedo) * (1.0 - sf.ao) + spec_albedo * (1.0 - so)) * bounce;
 
-    // Main lights, shadowed; their highlight widened by the light's angular size.
+    // Main lights, the strongest SHADOWED_LIGHTS shadowed; their highlight widened by the
+    // light's angular size.
     mat2 rm = shadow_rotation();
-    for (int i = 0; i < N_LIGHTS; ++i) {
-        vec3 L = u_light_dir[i];
-        float n_dot_l = dot(N, L);
-        if (n_dot_l <= 0.0) continue;
-        float sh = shadow_factor(i, v_pos, N, rm);
-        vec3 H = normalize(L + V);
-        float n_dot_h = max(dot(N, H), 0.0);
-        float v_dot_h = max(dot(V, H), 0.0);
-        float alpha_l = min(sqrt(alpha * alpha + u_light_t2[i]), 1.0);
-        float fc = 1.0 - v_dot_h;
-        float fc2 = fc * fc;
-        vec3 F = f0 + (1.0 - f0) * (fc2 * fc2 * fc);
-        vec3 spec = d_ggx(n_dot_h, alpha_l) * v_smith_ggx(n_dot_v, n_dot_l, alpha_l) * F * spec_scale;
-        vec3 diff = diffuse_albedo * (1.0 - F * spec_scale) / PI;
-        color += (diff + spec) * u_light_color[i] * (n_dot_l * sh);
-    }
+    for (int i = 0; i < SHADOWED_LIGHTS; ++i)
+        color += direct_light(i, N, V, n_dot_v, alpha, f0, spec_scale, diffuse_albedo) * shadow_factor(i, v_pos, N, rm);
+    for (int i = SHADOWED_LIGHTS; i < N_LIGHTS; ++i)
+        color += direct_light(i, N, V, n_dot_v, alpha, f0, spec_scale, diffuse_albedo);
     frag = vec4(color, 1.0);  // premultiplied; alpha = coverage after the MSAA resolve
 }

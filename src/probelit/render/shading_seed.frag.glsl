@@ -7,6 +7,15 @@
 // reflection = the mirror (mip 0) of the cube map along R.
 #include "shading_common.glsl"
 
+// Light i's diffuse + Blinn-Phong terms, unshadowed (0 behind the surface, without a branch).
+vec3 seed_light(int i, vec3 N, vec3 V, vec3 kd, float n) {
+    vec3 L = u_light_dir[i];
+    float n_dot_l = max(dot(N, L), 0.0);
+    vec3 H = normalize(L + V);
+    vec3 Sl = u_light_color[i];
+    return kd * Sl * (n_dot_l / PI) + u_ks * Sl * pow(max(dot(N, H), 0.0), n) * ((n + 8.0) / (8.0 * PI)) * n_dot_l;
+}
+
 void main() {
     Surface sf = surface();
     vec3 N = sf.N, V = sf.V;
@@ -16,16 +25,10 @@ void main() {
     vec3 color = kd * E * (sf.ao / PI);
     float n = max(u_ns, 1.0);
     mat2 rm = shadow_rotation();
-    for (int i = 0; i < N_LIGHTS; ++i) {
-        vec3 L = u_light_dir[i];
-        float n_dot_l = dot(N, L);
-        if (n_dot_l <= 0.0) continue;
-        float sh = shadow_factor(i, v_pos, N, rm);
-        vec3 H = normalize(L + V);
-        vec3 Sl = u_light_color[i] * sh;
-        color += kd * Sl * (n_dot_l / PI);
-        color += u_ks * Sl * pow(max(dot(N, H), 0.0), n) * ((n + 8.0) / (8.0 * PI)) * n_dot_l;
-    }
+    for (int i = 0; i < SHADOWED_LIGHTS; ++i)
+        color += seed_light(i, N, V, kd, n) * shadow_factor(i, v_pos, N, rm);
+    for (int i = SHADOWED_LIGHTS; i < N_LIGHTS; ++i)
+        color += seed_light(i, N, V, kd, n);
     vec3 R = reflect(-V, N);
     color += u_kr * textureLod(u_specular, R, 0.0).rgb;
     frag = vec4(color, 1.0);
