@@ -8,21 +8,22 @@ machine does not inflate them; cv2 runs with one thread and the process is pinne
 1. Per-frame probe update at 640x480 on one core:
    extraction (pose -> ball, edge refinement, sharpness), maps, remap to a 256x128 equirect,
    fill, clipped-energy recovery, 64x64 cube faces; median time per stage over N frames of a
-   synthetic orbit. Target: under 1.5 ms in all.
+   synthetic orbit: the probe's share of the issue's < 3 ms lighting update (bench_lighting.py
+   times the whole update).
 2. Offline unwrap of a 512x512 orthographic mirror-ball photo to a 1024x512 equirect: ours
-   (probelit.probe.formats.convert: one cv2.remap on cached fixed-point maps, then the blind
-   spot's fill) against skylibs' ``EnvironmentMap(img, 'sphere').convertTo('latlong', 512)``,
+   (probelit.probe.formats.convert: one compiled bilinear remap on cached per-texel blocks,
+   then the blind spot's fill) against skylibs' ``EnvironmentMap(img, 'sphere').convertTo('latlong', 512)``,
    both compared with the analytic environment the synthetic ball was rendered from (skylibs'
    latlong axes aligned to ours first). Timed: one call each, from the float32 photo in memory
    to the filled float32 map, maps cached (ours; the first call is shown too); the best of
    several runs. Two ways, both printed: (a) one core, CPU time of the process, cv2 with one
-   thread; (b) wall time with every CPU of the machine allowed, cv2 with its worker threads
-   (the remap splits by rows; our compiled remap kernel itself is single-threaded, the fill
-   uses cv2's threads) and skylibs as it runs (NumPy/SciPy, single-threaded here). Both are
-   timed the same way within (a) and within (b). The issue's target (at least 30x faster at
-   equal accuracy) is printed for both: (a), one core, is the reliable one on a shared
-   machine; (b) depends on how busy the other CPUs are. The compiled kernels are compiled (or
-   loaded from numba's cache) before any timing.
+   thread (which also holds numba's OpenMP pool to one thread); (b) wall time with every CPU
+   of the machine allowed: our remap kernel splits the texels over numba's threads (one per
+   CPU), the fill uses cv2's, and skylibs runs as it does (NumPy/SciPy, single-threaded here):
+   what a user waits for. Both are timed the same way within (a) and within (b). The issue's
+   target (at least 30x faster at equal accuracy) is printed for both; (b) depends on how busy
+   the other CPUs are. The kernels are compiled (or loaded from numba's cache) before the
+   process is pinned to one core, so that numba's worker threads may run on every CPU.
 3. Clipped-energy recovery: upper-hemisphere irradiance error against the unclipped truth with
    and without the paper-based recovery, on synthetic frames with clipped lamps.
 """
@@ -127,8 +128,8 @@ def bench_per_frame(n_frames: int) -> None:
               f"one core, median of {n_frames}:")
         for k, v in stages.items():
             print(f"  {k:20s} {np.median(v):7.3f} ms   (p10 {np.percentile(v, 10):.3f}, p90 {np.percentile(v, 90):.3f})")
-        print(f"  target: under 1.5 ms -> {'met' if np.median(stages['capture_environment']) < 1.5 else 'NOT met'}"
-              " (capture_environment, median)")
+        print("  (the probe's share of one lighting update; the issue's < 3 ms is for the whole update, "
+              "probe + SH + lights + filter: bench_lighting.py prints it)")
 
 
 def _analytic_env(d: np.ndarray) -> np.ndarray:
