@@ -49,12 +49,15 @@ class FrameInfo:
 
 
 def lighting_changed(a: Lighting | None, b: Lighting | None, *, sh_tol: float = 0.03,
-                     direction_tol_deg: float = 3.0, color_tol: float = 0.15) -> bool:
+                     direction_tol_deg: float = 3.0, color_tol: float = 0.15, group_deg: float = 15.0) -> bool:
     """Whether ``a`` differs from ``b`` enough to re-light the renderer and recast the shadow:
-    relative SH irradiance change above ``sh_tol``, a different number of significant lights
-    (at least a tenth of the strongest), a significant light of ``a`` with none of ``b`` within
-    ``direction_tol_deg``, or its colour changed by more than ``color_tol`` (relative). Lights are matched by direction, not by rank: two lights of
-    about equal strength swap ranks from frame to frame without anything changing."""
+    relative SH irradiance change above ``sh_tol``, or, around any significant light (at least
+    a tenth of the strongest) of either, the lights within ``group_deg`` of it: none in one of
+    the two, their luminance-weighted mean direction moved by more than ``direction_tol_deg``,
+    or their summed colour changed by more than ``color_tol`` (relative). Lights are compared
+    in such groups, not one by one: median cut splits one lamp into two or three lights whose
+    shares trade from frame to frame (and two lights of about equal strength swap ranks)
+    without the light that reaches the object changing."""
     if a is None or b is None:
         return a is not b
     from probelit.lighting.temporal import irradiance_change
@@ -62,18 +65,27 @@ def lighting_changed(a: Lighting | None, b: Lighting | None, *, sh_tol: float = 
     if irradiance_change(a.sh, b.sh) > sh_tol:
         return True
     la_s, lb_s = _significant(a.lights), _significant(b.lights)
-    if len(la_s) != len(lb_s):
-        return True
-    cos_tol = np.cos(np.radians(direction_tol_deg))
-    for la in la_s:
-        cos = [float(la.direction @ lb.direction) for lb in lb_s]
-        j = int(np.argmax(cos))
-        if cos[j] < cos_tol:
+    if not la_s or not lb_s:
+        return bool(la_s) != bool(lb_s)
+    cos_g, cos_tol = np.cos(np.radians(group_deg)), np.cos(np.radians(direction_tol_deg))
+    for centre in la_s + lb_s:
+        (da, ca), (db, cb) = _group(la_s, centre.direction, cos_g), _group(lb_s, centre.direction, cos_g)
+        if da is None or db is None or float(da @ db) < cos_tol:
             return True
-        lb = lb_s[j]
-        if np.linalg.norm(la.color - lb.color) > color_tol * max(np.linalg.norm(lb.color), 1e-9):
+        if np.linalg.norm(ca - cb) > color_tol * max(np.linalg.norm(cb), 1e-9):
             return True
     return False
+
+
+def _group(lights: list, direction: np.ndarray, cos_g: float):
+    """(luminance-weighted mean unit direction, summed colour) of the ``lights`` within the cone
+    cos >= ``cos_g`` around ``direction``; (None, 0) when none is."""
+    near = [L for L in lights if float(L.direction @ direction) >= cos_g]
+    if not near:
+        return None, np.zeros(3)
+    w = np.array([max(float(np.dot(L.color, (0.2126, 0.7152, 0.0722))), 1e-12) for L in near])
+    d = (w[:, None] * np.array([L.direction for L in near])).sum(0)
+    return d / max(np.linalg.norm(d), 1e-12), np.sum([L.color for L in near], axis=0)
 
 
 def _significant(lights: list, share: float = 0.1) -> list:
