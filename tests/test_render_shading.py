@@ -269,3 +269,30 @@ def test_specular_environment_leaves_out_the_main_lights():
     top = np.frombuffer(gpu.source.read(4), np.float16).reshape(32, 32, 4)
     assert top[15:17, 15:17, :3].min() > 10.0
     gpu.release()
+
+
+def test_prefiltered_cube_from_the_face_atlas_equals_the_layered_one(monkeypatch):
+    """The large cube levels are drawn as six faces side by side in a 2-D atlas and copied in
+    (llvmpipe then shares them among its threads); the result must be the layered draw's, texel
+    for texel: a face put in the wrong place or orientation would show on rough spheres."""
+    import probelit.render.env_gpu as env_gpu
+
+    env = _synthetic_env()
+    d = equirect_directions(256, 128)
+    env = env + (10.0 * (d @ np.array([0.6, -0.5, 0.62]) > 0.97))[..., None].astype(np.float32)  # a spot
+    cam, pose = _camera_pose()
+    images = []
+    for atlas in (True, False):
+        monkeypatch.setattr(env_gpu, "can_copy_images", lambda ctx, a=atlas: a)
+        row = []
+        for rough in (0.02, 0.3, 0.6):
+            r = Renderer(cam, shadow_size=0, ao=False)
+            assert bool(r.env._atlas) == atlas
+            r.set_model(_sphere_model(Material.metallic_roughness((0.9, 0.9, 0.9, 1), 1.0, rough), 4))
+            r.set_lighting(_env_lighting(env))
+            row.append(r.render(pose).read())
+            r.release()
+        images.append(row)
+    for a, b in zip(*images):
+        assert (a[..., 3] > 0.99).sum() > 5000
+        assert np.array_equal(a, b)

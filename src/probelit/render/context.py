@@ -23,6 +23,8 @@ _SHADER_DIR = Path(__file__).resolve().parent
 GL_FRAMEBUFFER = 0x8D40
 GL_COLOR_ATTACHMENT0 = 0x8CE0
 GL_TEXTURE_CUBE_MAP_POSITIVE_X = 0x8515
+GL_TEXTURE_2D = 0x0DE1
+GL_TEXTURE_CUBE_MAP = 0x8513
 
 
 def gl_context() -> moderngl.Context:
@@ -98,6 +100,12 @@ class _RawGL:
         self.fb_tex = lib.glFramebufferTexture
         self.fb_tex.argtypes = [ctypes.c_uint, ctypes.c_uint, ctypes.c_uint, ctypes.c_int]
         self.fb_tex.restype = None
+        self.copy_image = getattr(lib, "glCopyImageSubData", None)  # GL 4.3
+        if self.copy_image is not None:
+            self.copy_image.argtypes = [ctypes.c_uint, ctypes.c_uint, ctypes.c_int, ctypes.c_int, ctypes.c_int,
+                                        ctypes.c_int, ctypes.c_uint, ctypes.c_uint, ctypes.c_int, ctypes.c_int,
+                                        ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_int]
+            self.copy_image.restype = None
 
 
 _RAW: _RawGL | None = None
@@ -130,3 +138,22 @@ def attach_cube_layers(fbo: moderngl.Framebuffer, cube: moderngl.TextureCube, le
         _RAW = _RawGL()
     fbo.use()
     _RAW.fb_tex(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0 + attachment, cube.glo, level)
+
+
+def can_copy_images(ctx: moderngl.Context) -> bool:
+    """Whether :func:`copy_atlas_to_cube` works here (GL 4.3's glCopyImageSubData)."""
+    global _RAW
+    if _RAW is None:
+        _RAW = _RawGL()
+    return _RAW.copy_image is not None and ctx.version_code >= 430
+
+
+def copy_atlas_to_cube(atlas: moderngl.Texture, cube: moderngl.TextureCube, level: int, size: int) -> None:
+    """Copy the six ``size`` x ``size`` faces laid side by side in the 2-D ``atlas`` (face f at
+    x = f size, the order +X -X +Y -Y +Z -Z) into mip ``level`` of ``cube``, texel for texel."""
+    global _RAW
+    if _RAW is None:
+        _RAW = _RawGL()
+    for f in range(6):
+        _RAW.copy_image(atlas.glo, GL_TEXTURE_2D, 0, f * size, 0, 0,
+                        cube.glo, GL_TEXTURE_CUBE_MAP, level, 0, 0, f, size, size, 1)

@@ -23,7 +23,7 @@ import moderngl
 import numpy as np
 
 from probelit.core.sh import SH_BAND_FACTORS
-from probelit.render.context import attach_cube_layers, program
+from probelit.render.context import attach_cube_layers, can_copy_images, copy_atlas_to_cube, program
 
 MAX_LIGHTS = 4
 
@@ -119,13 +119,34 @@ class EnvironmentGPU:
         # program; level 0 is the mirror copy, written with the source cube.
         self._prefilter, self._vao_pref = {}, {}
         for k in range(1, self.levels):
-            smp = ggx_samples(k / (self.levels - 1), min(self.samples, 64), self.size)
-            consts = ", ".join("vec4(" + ", ".join(f"{v:.8g}" for v in row) + ")" for row in smp)
             prog = program(ctx, "fullscreen.vert.glsl", "prefilter.frag.glsl", "cube_layers.geom.glsl",
-                           N_SAMPLES=len(smp), SAMPLES=f"vec4[{len(smp)}]({consts})")
+                           **self._prefilter_defines(k))
             self._prefilter[k] = prog
             self._vao_pref[k] = ctx.vertex_array(prog, [(self._tri, "2f", "in_pos")])
         self.dfg = dfg_lut(ctx)
+        # Levels with faces of 16 texels or more are drawn into a 2-D atlas (the faces side by
+        # side) and copied into the cube: a layered draw puts all six faces of a level in the
+        # same 64 x 64 tile bins, which llvmpipe rasterises on one thread.
+        self._atlas = {}
+        if can_copy_images(ctx):
+            for k in range(self.levels):
+                s = max(1, S >> k)
+                if s < 16:
+                    continue
+                tex = ctx.texture((6 * s, s), 4, dtype="f2")
+                if k == 0:
+                    prog = program(ctx, "fullscreen.vert.glsl", "env_to_cube.frag.glsl", ATLAS=1)
+                else:
+                    prog = program(ctx, "fullscreen.vert.glsl", "prefilter.frag.glsl", ATLAS=1,
+                                   **self._prefilter_defines(k))
+                self._atlas[k] = {"tex": tex, "fbo": ctx.framebuffer([tex]), "prog": prog,
+                                  "vao": ctx.vertex_array(prog, [(self._tri, "2f", "in_pos")])}
+
+    def _prefilter_defines(self, k: int) -> dict:
+        """Shader defines of level k's prefilter: its GGX samples as constants."""
+        smp = ggx_samples(k / (self.levels - 1), min(self.samples, 64), self.size)
+        consts = ", ".join("vec4(" + ", ".join(f"{v:.8g}" for v in row) + ")" for row in smp)
+        return {"N_SAMPLES": len(smp), "SAMPLES": f"vec4[{len(smp)}]({consts})"}
 
     @property
     def max_lod(self) -> float:
@@ -152,16 +173,23 @@ class EnvironmentGPU:
             cones[i, :3] = light.direction / np.linalg.norm(light.direction)
             cones[i, 3] = math.cos(light_extent_rad(light))
         sh_amb = np.zeros((9, 3), np.float32) if sh_ambient_radiance is None else np.asarray(sh_ambient_radiance, np.float32)
-        p = self._to_cube
+        atlas = self._atlas.get(0)
+        p = atlas["prog"] if atlas else self._to_cube
         p["u_equirect"] = 0
         p["u_size"] = float(S)
         p["u_light_cone"].write(cones.tobytes())
         p["u_sh_ambient"].write(sh_amb.tobytes())
         self._equirect.use(0)
         self.ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND | moderngl.CULL_FACE)
-        attach_cube_layers(self._fbo_pair, self.source, 0, attachment=0)
-        attach_cube_layers(self._fbo_pair, self.specular, 0, attachment=1)
-        self._vao_cube.render(moderngl.TRIANGLES)
+        if atlas:
+            atlas["fbo"].use()
+            atlas["vao"].render(moderngl.TRIANGLES)
+            copy_atlas_to_cube(atlas["tex"], self.source, 0, S)
+            copy_atlas_to_cube(atlas["tex"], self.specular, 0, S)
+        else:
+            attach_cube_layers(self._fbo_pair, self.source, 0, attachment=0)
+            attach_cube_layers(self._fbo_pair, self.specular, 0, attachment=1)
+            self._vao_cube.render(moderngl.TRIANGLES)
         self._source_mips()
         self._prefilter_all()
 
@@ -183,16 +211,24 @@ class EnvironmentGPU:
     def _prefilter_all(self) -> None:
         self.source.use(0)
         for k in range(1, self.levels):  # mip 0 was written with the source cube
-            p = self._prefilter[k]
+            s = max(1, self.size >> k)
+            atlas = self._atlas.get(k)
+            p = atlas["prog"] if atlas else self._prefilter[k]
             p["u_source"] = 0
-            p["u_size"] = float(max(1, self.size >> k))
-            attach_cube_layers(self._fbos[k], self.specular, k)
-            self._vao_pref[k].render(moderngl.TRIANGLES)
+            p["u_size"] = float(s)
+            if atlas:
+                atlas["fbo"].use()
+                atlas["vao"].render(moderngl.TRIANGLES)
+                copy_atlas_to_cube(atlas["tex"], self.specular, k, s)
+            else:
+                attach_cube_layers(self._fbos[k], self.specular, k)
+                self._vao_pref[k].render(moderngl.TRIANGLES)
 
     def release(self) -> None:
         for obj in [self.source, self.specular, self._equirect, self._tri, self._vao_cube, *self._vao_pref.values(),
                     self._to_cube, *self._prefilter.values(), self._fbo_pair, *self._fbos,
-                    self._vao_mip, self._mip, *self._mip_fbos[1:]]:
+                    self._vao_mip, self._mip, *self._mip_fbos[1:],
+                    *[o for a in self._atlas.values() for o in (a["vao"], a["fbo"], a["tex"], a["prog"])]]:
             if obj is not None:
                 obj.release()
 
