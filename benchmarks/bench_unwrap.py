@@ -100,17 +100,10 @@ def warm_up_kernels() -> float:
 
 
 def bench_per_frame(n_frames: int) -> None:
-    from probelit.synth import Lamp, add_lamps, auto_exposure, default_camera, default_rig, orbit_pose, \
-        procedural_room_env, render_frame
+    from probelit.synth import clipped_lamp_views, default_camera, default_rig
 
     cam, rig = default_camera(), default_rig()
-    env = add_lamps(procedural_room_env(256, 128, seed=3), [Lamp([0.3, 0.2, 0.93], [3.0, 2.8, 2.5], 0.05)])
-    exp = auto_exposure(env)
-    frames = []
-    for i in range(3):
-        pose = orbit_pose(0.45, 45 + 5 * i, -60 + 40 * i, (0, 0.05, 0))
-        fr = render_frame(cam, rig, pose, env, exposure=exp, seed=i, supersample=1)
-        frames.append((decode_8bit(fr.image_bgr), pose))
+    frames = [(decode_8bit(fr.image_bgr), fr.truth.pose) for fr in clipped_lamp_views(3, camera=cam, rig=rig)]
     warm_up_kernels()
     for lin, pose in frames:  # warm caches (tables, grids)
         cap.capture_environment(lin, cam, rig, pose)

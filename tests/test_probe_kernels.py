@@ -14,22 +14,14 @@ from probelit.probe.capture import BallSampler, _taps_of_fraction_index, blind_s
 from probelit.probe.extract import locate_probe
 from probelit.probe.formats import convert, format_directions
 from probelit.probe.unwrap import BallView, equirect_maps
-from probelit.synth import (Lamp, add_lamps, auto_exposure, default_camera, default_rig, orbit_pose,
-                            procedural_room_env, render_frame)
+from probelit.synth import clipped_lamp_views, default_camera, default_rig
 
 
 @pytest.fixture(scope="module")
 def frames():
     """Three 640 x 480 8-bit frames (linear RGB, pose) of a room with a lamp that clips."""
     cam, rig = default_camera(), default_rig()
-    env = add_lamps(procedural_room_env(256, 128, seed=3), [Lamp([0.3, 0.2, 0.93], [3.0, 2.8, 2.5], 0.05)])
-    exp = auto_exposure(env)
-    out = []
-    for i in range(3):
-        pose = orbit_pose(0.45, 45 + 5 * i, -60 + 40 * i, (0, 0.05, 0))
-        fr = render_frame(cam, rig, pose, env, exposure=exp, seed=i, supersample=1)
-        out.append((decode_8bit(fr.image_bgr), pose))
-    return cam, rig, out
+    return cam, rig, [(decode_8bit(fr.image_bgr), fr.truth.pose) for fr in clipped_lamp_views(3, camera=cam, rig=rig)]
 
 
 def _maps_pair(cam, rig, lin, pose):

@@ -287,7 +287,7 @@ def test_prefiltered_cube_from_the_face_atlas_equals_the_layered_one(monkeypatch
         row = []
         for rough in (0.02, 0.3, 0.6):
             r = Renderer(cam, shadow_size=0, ao=False)
-            assert bool(r.env._atlas) == atlas
+            assert any(p["atlas"] is not None for p in r.env._passes) == atlas
             r.set_model(_sphere_model(Material.metallic_roughness((0.9, 0.9, 0.9, 1), 1.0, rough), 4))
             r.set_lighting(_env_lighting(env))
             row.append(r.render(pose).read())

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from probelit.core.color import luminance
 from probelit.core.errors import ProbelitError
 from probelit.core.types import Camera, Pose, Rig
 from probelit.lighting.types import Lighting
@@ -83,7 +84,7 @@ def _group(lights: list, direction: np.ndarray, cos_g: float):
     near = [L for L in lights if float(L.direction @ direction) >= cos_g]
     if not near:
         return None, np.zeros(3)
-    w = np.array([max(float(np.dot(L.color, (0.2126, 0.7152, 0.0722))), 1e-12) for L in near])
+    w = np.maximum(luminance(np.array([L.color for L in near])), 1e-12)
     d = (w[:, None] * np.array([L.direction for L in near])).sum(0)
     return d / max(np.linalg.norm(d), 1e-12), np.sum([L.color for L in near], axis=0)
 
@@ -91,7 +92,7 @@ def _group(lights: list, direction: np.ndarray, cos_g: float):
 def _significant(lights: list, share: float = 0.1) -> list:
     """The lights with at least ``share`` of the strongest one's luminance: the faint ones come
     and go with noise and change neither the shading nor the shadow visibly."""
-    lum = [float(np.dot(L.color, (0.2126, 0.7152, 0.0722))) for L in lights]
+    lum = [float(luminance(L.color)) for L in lights]
     top = max(lum, default=0.0)
     return [L for L, v in zip(lights, lum) if v >= share * top]
 

@@ -22,6 +22,7 @@ import numpy as np
 from probelit.core.color import _SRGB_LUT
 from probelit.core.types import Camera, Pose
 from probelit.render.camera import gl_bytes, gl_projection, gl_view
+from probelit.render.context import gl_context, program
 
 _HERE = Path(__file__).resolve().parent
 _GL_FRAMEBUFFER_SRGB = 0x8DB9
@@ -64,11 +65,10 @@ class Compositor:
     def __init__(self, camera: Camera, ctx: moderngl.Context | None = None, *,
                  response: np.ndarray | None = None) -> None:
         if ctx is None:
-            from probelit.render.context import gl_context
-
             ctx = gl_context()
         self.ctx, self.camera = ctx, camera
         W, H = camera.width, camera.height
+        self._K_inv = np.linalg.inv(camera.K)  # pixel -> camera ray (no distortion)
         self._progs: dict[tuple, moderngl.Program] = {}
         self._quad_vaos: dict[tuple, moderngl.VertexArray] = {}
         # sRGB frames: sRGB textures, so that GL decodes on fetch and encodes on write (far
@@ -98,14 +98,11 @@ class Compositor:
         """The differential program for one pass (see differential_fs.glsl's variants)."""
         key = (has_layer, has_shadow, mesh)
         if key not in self._progs:
-            defines = {"HAS_LAYER": int(has_layer), "HAS_SHADOW": int(has_shadow),
-                       "RAYS": int(self._rays is not None), "ENCODE_LUT": int(not self._srgb),
-                       "FLOOR_UV": int(mesh)}
-            head = "".join(f"#define {k} {v}\n" for k, v in defines.items())
-            fs = (_HERE / "differential_fs.glsl").read_text()
-            first, _, rest = fs.partition("\n")
-            vs = (_HERE / ("differential_floor_vs.glsl" if mesh else "differential_vs.glsl")).read_text()
-            self._progs[key] = self.ctx.program(vertex_shader=vs, fragment_shader=f"{first}\n{head}{rest}")
+            vs = "differential_floor_vs.glsl" if mesh else "differential_vs.glsl"
+            self._progs[key] = program(self.ctx, vs, "differential_fs.glsl", directory=_HERE,
+                                       HAS_LAYER=int(has_layer), HAS_SHADOW=int(has_shadow),
+                                       RAYS=int(self._rays is not None), ENCODE_LUT=int(not self._srgb),
+                                       FLOOR_UV=int(mesh))
         return self._progs[key]
 
     def _full_quad(self, prog: moderngl.Program) -> moderngl.VertexArray:
@@ -230,7 +227,7 @@ class Compositor:
             if name in prog:
                 prog[name].value = unit
         Rcm = pose.R.T
-        uniforms = {"u_cam_to_m": Rcm, "u_pix_to_m": Rcm @ np.linalg.inv(self.camera.K)}
+        uniforms = {"u_cam_to_m": Rcm, "u_pix_to_m": Rcm @ self._K_inv}
         for name, M in uniforms.items():
             if name in prog:
                 prog[name].write(np.ascontiguousarray(np.asarray(M, np.float32).T).tobytes())  # column-major

@@ -43,37 +43,40 @@ def gl_context() -> moderngl.Context:
     return _CTX
 
 
-def load_shader_source(name: str) -> str:
-    """The text of a ``.glsl`` file that sits next to this module."""
-    return (_SHADER_DIR / name).read_text()
+def load_shader_source(name: str, directory: Path | None = None) -> str:
+    """The text of a ``.glsl`` file in ``directory`` (default: next to this module)."""
+    return ((directory or _SHADER_DIR) / name).read_text()
 
 
-def program(ctx: moderngl.Context, vertex: str, fragment: str, geometry: str | None = None,
-            **defines) -> moderngl.Program:
-    """A program from two (three with ``geometry``) ``.glsl`` files next to this module, with
-    ``#define`` lines inserted after the ``#version`` line (``defines`` name -> value)."""
+def program(ctx: moderngl.Context, vertex: str, fragment: str, geometry: str | None = None, *,
+            directory: Path | None = None, **defines) -> moderngl.Program:
+    """A program from two (three with ``geometry``) ``.glsl`` files in ``directory`` (default:
+    next to this module; other stages pass their own), with ``#define`` lines inserted after
+    the ``#version`` line (``defines`` name -> value)."""
 
     def prep(src: str) -> str:
-        src = _resolve_includes(src)
+        src = _resolve_includes(src, directory)
         if not defines:
             return src
         head, _, rest = src.partition("\n")
         lines = "".join(f"#define {k} {v}\n" for k, v in defines.items())
         return f"{head}\n{lines}{rest}"
 
-    return ctx.program(vertex_shader=prep(load_shader_source(vertex)),
-                       fragment_shader=prep(load_shader_source(fragment)),
-                       geometry_shader=prep(load_shader_source(geometry)) if geometry else None)
+    def source(name: str) -> str:
+        return prep(load_shader_source(name, directory))
+
+    return ctx.program(vertex_shader=source(vertex), fragment_shader=source(fragment),
+                       geometry_shader=source(geometry) if geometry else None)
 
 
-def _resolve_includes(src: str, depth: int = 0) -> str:
+def _resolve_includes(src: str, directory: Path | None = None, depth: int = 0) -> str:
     """Replace ``#include "name.glsl"`` lines with that file's text (GLSL has no includes)."""
     out = []
     for line in src.splitlines():
         stripped = line.strip()
         if stripped.startswith("#include") and depth < 4:
             name = stripped.split('"')[1]
-            out.append(_resolve_includes(load_shader_source(name), depth + 1))
+            out.append(_resolve_includes(load_shader_source(name, directory), directory, depth + 1))
         else:
             out.append(line)
     return "\n".join(out) + "\n"
@@ -111,6 +114,14 @@ class _RawGL:
 _RAW: _RawGL | None = None
 
 
+def _raw() -> _RawGL:
+    """The raw GL entry points, loaded on first use."""
+    global _RAW
+    if _RAW is None:
+        _RAW = _RawGL()
+    return _RAW
+
+
 def attach_cube_face(fbo: moderngl.Framebuffer, cube: moderngl.TextureCube, face: int, level: int,
                      attachment: int = 0) -> None:
     """Bind ``fbo`` and make mip ``level`` of cube ``face`` (0..5 = +X -X +Y -Y +Z -Z) its
@@ -119,11 +130,8 @@ def attach_cube_face(fbo: moderngl.Framebuffer, cube: moderngl.TextureCube, face
     ``fbo`` should have been made with a 2-D colour texture of the level's size, so moderngl's
     viewport matches; only the attachment is swapped here.
     """
-    global _RAW
-    if _RAW is None:
-        _RAW = _RawGL()
     fbo.use()
-    _RAW.fb_tex2d(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0 + attachment, GL_TEXTURE_CUBE_MAP_POSITIVE_X + face,
+    _raw().fb_tex2d(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0 + attachment, GL_TEXTURE_CUBE_MAP_POSITIVE_X + face,
                   cube.glo, level)
 
 
@@ -133,27 +141,19 @@ def attach_cube_layers(fbo: moderngl.Framebuffer, cube: moderngl.TextureCube, le
     -Y +Z -Z), its layered colour ``attachment``: one draw through a geometry shader that sets
     ``gl_Layer`` (cube_layers.geom.glsl) fills every face. ``fbo`` as for
     :func:`attach_cube_face`."""
-    global _RAW
-    if _RAW is None:
-        _RAW = _RawGL()
     fbo.use()
-    _RAW.fb_tex(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0 + attachment, cube.glo, level)
+    _raw().fb_tex(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0 + attachment, cube.glo, level)
 
 
 def can_copy_images(ctx: moderngl.Context) -> bool:
     """Whether :func:`copy_atlas_to_cube` works here (GL 4.3's glCopyImageSubData)."""
-    global _RAW
-    if _RAW is None:
-        _RAW = _RawGL()
-    return _RAW.copy_image is not None and ctx.version_code >= 430
+    return _raw().copy_image is not None and ctx.version_code >= 430
 
 
 def copy_atlas_to_cube(atlas: moderngl.Texture, cube: moderngl.TextureCube, level: int, size: int) -> None:
     """Copy the six ``size`` x ``size`` faces laid side by side in the 2-D ``atlas`` (face f at
     x = f size, the order +X -X +Y -Y +Z -Z) into mip ``level`` of ``cube``, texel for texel."""
-    global _RAW
-    if _RAW is None:
-        _RAW = _RawGL()
+    copy = _raw().copy_image
     for f in range(6):
-        _RAW.copy_image(atlas.glo, GL_TEXTURE_2D, 0, f * size, 0, 0,
+        copy(atlas.glo, GL_TEXTURE_2D, 0, f * size, 0, 0,
                         cube.glo, GL_TEXTURE_CUBE_MAP, level, 0, 0, f, size, size, 1)

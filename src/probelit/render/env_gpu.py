@@ -90,12 +90,8 @@ class EnvironmentGPU:
     def __init__(self, ctx: moderngl.Context, *, size: int = 64, levels: int = 5, samples: int = 24) -> None:
         self.ctx, self.size, self.levels, self.samples = ctx, int(size), int(levels), int(samples)
         self._tri = ctx.buffer(np.array([-1, -1, 3, -1, -1, 3], np.float32).tobytes())
-        # All six faces of a level in one draw (layered rendering): per-draw and per-FBO-change
-        # costs dominate on llvmpipe at these sizes.
-        self._to_cube = program(ctx, "fullscreen.vert.glsl", "env_to_cube.frag.glsl", "cube_layers.geom.glsl")
         self._mip = program(ctx, "fullscreen.vert.glsl", "env_mip.frag.glsl", "cube_layers.geom.glsl")
         self._vao_mip = ctx.vertex_array(self._mip, [(self._tri, "2f", "in_pos")])
-        self._vao_cube = ctx.vertex_array(self._to_cube, [(self._tri, "2f", "in_pos")])
         S = self.size
         self.source = ctx.texture_cube((S, S), 4, dtype="f2")
         self.source.build_mipmaps()
@@ -104,43 +100,32 @@ class EnvironmentGPU:
         self.specular.build_mipmaps(0, self.levels - 1)
         self.specular.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
         ctx.enable_direct(0x884F)  # GL_TEXTURE_CUBE_MAP_SEAMLESS: filter across face edges
-        # One FBO per mip size; its own 2-D texture only sets the viewport size.
-        self._fbos = []
-        for k in range(self.levels):
-            s = max(1, S >> k)
-            self._fbos.append(ctx.framebuffer([ctx.texture((s, s), 4, dtype="f2")]))
         self._n_source_levels = S.bit_length()  # S, S/2, ..., 1
+        # One FBO per mip size; its own 2-D texture only sets the viewport size.
         self._mip_fbos = [None] + [ctx.framebuffer([ctx.texture((max(1, S >> k),) * 2, 4, dtype="f2")])
                                    for k in range(1, self._n_source_levels)]
-        # Two attachments: the source cube and mip 0 (mirror) of the specular cube at once.
-        self._fbo_pair = ctx.framebuffer([ctx.texture((S, S), 4, dtype="f2") for _ in range(2)])
         self._equirect: moderngl.Texture | None = None
-        # Per level k >= 1: roughness k / (levels - 1), its samples compiled into its own
-        # program; level 0 is the mirror copy, written with the source cube.
-        self._prefilter, self._vao_pref = {}, {}
-        for k in range(1, self.levels):
-            prog = program(ctx, "fullscreen.vert.glsl", "prefilter.frag.glsl", "cube_layers.geom.glsl",
-                           **self._prefilter_defines(k))
-            self._prefilter[k] = prog
-            self._vao_pref[k] = ctx.vertex_array(prog, [(self._tri, "2f", "in_pos")])
         self.dfg = dfg_lut(ctx)
+        # One pass per specular level k: level 0 draws the equirect into the source cube and the
+        # specular cube's mirror level at once; level k >= 1 prefilters for roughness
+        # k / (levels - 1), its samples compiled into its own program. All six faces of a level
+        # in one draw: per-draw and per-FBO-change costs dominate on llvmpipe at these sizes.
         # Levels with faces of 16 texels or more are drawn into a 2-D atlas (the faces side by
-        # side) and copied into the cube: a layered draw puts all six faces of a level in the
-        # same 64 x 64 tile bins, which llvmpipe rasterises on one thread.
-        self._atlas = {}
-        if can_copy_images(ctx):
-            for k in range(self.levels):
-                s = max(1, S >> k)
-                if s < 16:
-                    continue
-                tex = ctx.texture((6 * s, s), 4, dtype="f2")
-                if k == 0:
-                    prog = program(ctx, "fullscreen.vert.glsl", "env_to_cube.frag.glsl", ATLAS=1)
-                else:
-                    prog = program(ctx, "fullscreen.vert.glsl", "prefilter.frag.glsl", ATLAS=1,
-                                   **self._prefilter_defines(k))
-                self._atlas[k] = {"tex": tex, "fbo": ctx.framebuffer([tex]), "prog": prog,
-                                  "vao": ctx.vertex_array(prog, [(self._tri, "2f", "in_pos")])}
+        # side) and copied into the cube, where GL can copy images: a layered draw puts all
+        # six faces in the same 64 x 64 tile's bins, which llvmpipe rasterises on one thread.
+        atlas_ok = can_copy_images(ctx)
+        self._passes = []
+        for k in range(self.levels):
+            s = max(1, S >> k)
+            atlas = atlas_ok and s >= 16
+            shader, defines = ("env_to_cube.frag.glsl", {}) if k == 0 else \
+                ("prefilter.frag.glsl", self._prefilter_defines(k))
+            geometry = None if atlas else "cube_layers.geom.glsl"
+            prog = program(ctx, "fullscreen.vert.glsl", shader, geometry, ATLAS=int(atlas), **defines)
+            n_targets = 1 if atlas or k > 0 else 2  # layered level 0: source and specular at once
+            tex = [ctx.texture((6 * s if atlas else s, s), 4, dtype="f2") for _ in range(n_targets)]
+            self._passes.append({"prog": prog, "vao": ctx.vertex_array(prog, [(self._tri, "2f", "in_pos")]),
+                                 "fbo": ctx.framebuffer(tex), "tex": tex, "atlas": tex[0] if atlas else None})
 
     def _prefilter_defines(self, k: int) -> dict:
         """Shader defines of level k's prefilter: its GGX samples as constants."""
@@ -173,23 +158,14 @@ class EnvironmentGPU:
             cones[i, :3] = light.direction / np.linalg.norm(light.direction)
             cones[i, 3] = math.cos(light_extent_rad(light))
         sh_amb = np.zeros((9, 3), np.float32) if sh_ambient_radiance is None else np.asarray(sh_ambient_radiance, np.float32)
-        atlas = self._atlas.get(0)
-        p = atlas["prog"] if atlas else self._to_cube
+        p = self._passes[0]["prog"]
         p["u_equirect"] = 0
         p["u_size"] = float(S)
         p["u_light_cone"].write(cones.tobytes())
         p["u_sh_ambient"].write(sh_amb.tobytes())
         self._equirect.use(0)
         self.ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND | moderngl.CULL_FACE)
-        if atlas:
-            atlas["fbo"].use()
-            atlas["vao"].render(moderngl.TRIANGLES)
-            copy_atlas_to_cube(atlas["tex"], self.source, 0, S)
-            copy_atlas_to_cube(atlas["tex"], self.specular, 0, S)
-        else:
-            attach_cube_layers(self._fbo_pair, self.source, 0, attachment=0)
-            attach_cube_layers(self._fbo_pair, self.specular, 0, attachment=1)
-            self._vao_cube.render(moderngl.TRIANGLES)
+        self._draw_level(0, (self.source, self.specular))
         self._source_mips()
         self._prefilter_all()
 
@@ -211,24 +187,28 @@ class EnvironmentGPU:
     def _prefilter_all(self) -> None:
         self.source.use(0)
         for k in range(1, self.levels):  # mip 0 was written with the source cube
-            s = max(1, self.size >> k)
-            atlas = self._atlas.get(k)
-            p = atlas["prog"] if atlas else self._prefilter[k]
+            p = self._passes[k]["prog"]
             p["u_source"] = 0
-            p["u_size"] = float(s)
-            if atlas:
-                atlas["fbo"].use()
-                atlas["vao"].render(moderngl.TRIANGLES)
-                copy_atlas_to_cube(atlas["tex"], self.specular, k, s)
-            else:
-                attach_cube_layers(self._fbos[k], self.specular, k)
-                self._vao_pref[k].render(moderngl.TRIANGLES)
+            p["u_size"] = float(max(1, self.size >> k))
+            self._draw_level(k, (self.specular,))
+
+    def _draw_level(self, k: int, cubes) -> None:
+        """Run level k's pass (uniforms set) into mip k of each of ``cubes``."""
+        pas, s = self._passes[k], max(1, self.size >> k)
+        if pas["atlas"] is not None:
+            pas["fbo"].use()
+            pas["vao"].render(moderngl.TRIANGLES)
+            for cube in cubes:
+                copy_atlas_to_cube(pas["atlas"], cube, k, s)
+        else:
+            for i, cube in enumerate(cubes):
+                attach_cube_layers(pas["fbo"], cube, k, attachment=i)
+            pas["vao"].render(moderngl.TRIANGLES)
 
     def release(self) -> None:
-        for obj in [self.source, self.specular, self._equirect, self._tri, self._vao_cube, *self._vao_pref.values(),
-                    self._to_cube, *self._prefilter.values(), self._fbo_pair, *self._fbos,
-                    self._vao_mip, self._mip, *self._mip_fbos[1:],
-                    *[o for a in self._atlas.values() for o in (a["vao"], a["fbo"], a["tex"], a["prog"])]]:
+        passes = [o for pas in self._passes for o in (pas["vao"], pas["prog"], pas["fbo"], *pas["tex"])]
+        for obj in [self.source, self.specular, self._equirect, self._tri, *passes,
+                    self._vao_mip, self._mip, *self._mip_fbos[1:]]:
             if obj is not None:
                 obj.release()
 

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import cv2
 import moderngl
 import numpy as np
 
@@ -367,13 +368,9 @@ class FloorShadow:
             n, c, t = self.resolution, int(cell_texels), self.texel_m
             m = np.any(self.read() != 1.0, axis=2)
             k = -(-n // c)
-            pad = np.zeros((k * c + 4, k * c + 4), bool)
-            pad[2:n + 2, 2:n + 2] = m
+            dil = np.zeros((k * c, k * c), np.uint8)
             # texel (i, j) is read by look-ups within 1.5 texels of its centre: dilate by 2
-            dil = np.zeros((k * c, k * c), bool)
-            for di in range(5):
-                for dj in range(5):
-                    dil |= pad[di:di + k * c, dj:dj + k * c]
+            dil[:n, :n] = cv2.dilate(m.view(np.uint8), np.ones((5, 5), np.uint8))
             cells = dil.reshape(k, c, k, c).any(axis=(1, 3))  # [row (y), column (x)]
             rects = []
             x0, y0 = float(self.rect_m[0]), float(self.rect_m[1])

@@ -7,17 +7,7 @@
 // xyz = L in the tangent frame (z = N), w = source lod), so that the loop unrolls.
 #include "env_common.glsl"
 uniform samplerCube u_source;
-#ifndef ATLAS
-#define ATLAS 0
-#endif
-#if ATLAS
-// The six faces side by side in a 2-D atlas (face f at x in [f S, (f + 1) S)), copied into the
-// cube afterwards: wider than one 64 x 64 tile, so llvmpipe's threads share the work.
-#define FACE_AND_COORD int g_face = int(gl_FragCoord.x / u_size); vec2 fc = vec2(gl_FragCoord.x - float(g_face) * u_size, gl_FragCoord.y);
-#else
-flat in int g_face;            // the cube face (layer) drawn, from cube_layers.geom.glsl
-#define FACE_AND_COORD vec2 fc = gl_FragCoord.xy;
-#endif
+#include "cube_face.glsl"
 uniform float u_size;                   // this level's face size, px
 const vec4 SAMPLE[N_SAMPLES] = SAMPLES;
 out vec4 frag;

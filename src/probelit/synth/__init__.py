@@ -21,13 +21,14 @@ from probelit.synth.capture import (SynthFrame, SynthTruth, orbit_pose, pixel_ra
 from probelit.synth.envs import (Lamp, add_lamps, auto_exposure, floor_irradiance, irradiance, lamp_share,
                                  lamp_weights, procedural_room_env)
 from probelit.synth.scene import DEFAULT_CAMERA_FILE, DEFAULT_RIG_FILE, INK_ALBEDO, default_camera, default_rig
-from probelit.synth.sequences import light_switch_sequence, orbit_poses, orbit_sequence, static_sequence
+from probelit.synth.sequences import (clipped_lamp_views, light_switch_sequence, orbit_poses, orbit_sequence,
+                                      static_sequence)
 from probelit.synth.shadow import ball_shadow_irradiance
 
 __all__ = [
     "render_frame", "SynthFrame", "SynthTruth", "default_rig", "default_camera", "procedural_room_env",
     "add_lamps", "random_pose", "Lamp", "auto_exposure", "floor_irradiance", "irradiance", "lamp_share",
     "lamp_weights", "orbit_pose", "orbit_poses", "rig_in_view", "probe_outline", "project_points", "pixel_rays",
-    "static_sequence", "orbit_sequence", "light_switch_sequence", "ball_shadow_irradiance",
+    "static_sequence", "orbit_sequence", "light_switch_sequence", "clipped_lamp_views", "ball_shadow_irradiance",
     "DEFAULT_CAMERA_FILE", "DEFAULT_RIG_FILE", "INK_ALBEDO",
 ]

@@ -61,6 +61,21 @@ def orbit_sequence(n: int, env: np.ndarray | None = None, *, camera: Camera | No
                            **render_kwargs)
 
 
+def clipped_lamp_views(n: int = 3, *, camera: Camera | None = None, rig: Rig | None = None,
+                       **render_kwargs) -> Iterator[SynthFrame]:
+    """``n`` frames of a room (procedural_room_env seed 3) with a lamp that clips at the
+    paper's auto exposure, from views 5 degrees apart in elevation and 40 in azimuth round the
+    rig (frame i with seed i): the probe's per-frame update on 8-bit frames, in tests and
+    benchmarks alike. ``render_kwargs`` go to render_frame (default supersample 1)."""
+    camera, rig = camera or default_camera(), rig or default_rig()
+    env = add_lamps(procedural_room_env(256, 128, seed=3), [Lamp([0.3, 0.2, 0.93], [3.0, 2.8, 2.5], 0.05)])
+    exposure = auto_exposure(env)
+    render_kwargs.setdefault("supersample", 1)
+    for i in range(int(n)):
+        pose = orbit_pose(0.45, 45 + 5 * i, -60 + 40 * i, (0, 0.05, 0))
+        yield render_frame(camera, rig, pose, env, exposure=exposure, seed=i, **render_kwargs)
+
+
 def light_switch_sequence(n: int, switch_frame: int, pose: Pose | None = None, env: np.ndarray | None = None,
                           lamp: Lamp | None = None, *, camera: Camera | None = None, rig: Rig | None = None,
                           exposure: float | None = None, seed: int = 0, **render_kwargs) -> Iterator[SynthFrame]:
