@@ -32,3 +32,31 @@ def test_compiled_median_cut_on_a_flat_map_splits_evenly():
     assert np.array_equal(ref.boxes, fast.boxes) and len(fast.boxes) == 16
     kernels.warm_up()
     assert kernels.median_cut_boxes.signatures
+
+
+def _lamp_maps(shared_data):
+    """Real maps with two or three small lamps added a few tens of degrees apart (so seeds are
+    joined) and the maps as they are."""
+    from probelit.synth import Lamp, add_lamps
+
+    out = []
+    for i, env in enumerate(_maps(shared_data)):
+        out.append(env)
+        unit = lambda v: np.asarray(v, float) / np.linalg.norm(v)  # noqa: E731
+        lamps = [Lamp(unit((np.cos(a), np.sin(a), 0.8)), np.array([40.0, 35.0, 30.0]), np.radians(3.0))
+                 for a in (0.3 * i, 0.3 * i + 0.35)]
+        if i % 2:
+            lamps.append(Lamp(unit((-0.5, 0.2, 0.5)), np.array([20.0, 20.0, 25.0]), np.radians(6.0)))
+        out.append(add_lamps(env, lamps))
+    return out
+
+
+def test_compiled_light_merging_gives_the_reference_lights(shared_data):
+    for env in _lamp_maps(shared_data):
+        ref = median_cut_lights(env, compiled=False)
+        fast = median_cut_lights(env)
+        assert len(ref) == len(fast) >= 1
+        for a, b in zip(ref, fast):
+            assert np.allclose(a.direction, b.direction, atol=1e-9)
+            assert np.allclose(a.color, b.color, rtol=1e-9)
+            assert a.extent_rad == b.extent_rad

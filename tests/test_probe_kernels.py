@@ -59,17 +59,62 @@ def test_compiled_maps_carry_cv2_fixed_point_form(frames):
 
 
 def test_compiled_capture_matches_the_reference(frames):
+    """Same ball observation: the observed texels agree to the maps' rounding (a 1/32 px step
+    of the fixed-point maps on a lamp's edge moves a texel by a few per cent), the clipped
+    energy to 1 %; the holes are filled by two different push-pull pyramids (2 x 2 box and
+    bilinear in the kernel, Gaussian in OpenCV's), which agree to a few per cent."""
     cam, rig, fr = frames
     for lin, pose in fr:
-        ref = capture_environment(lin, cam, rig, pose, compiled=False, reuse_maps=False)
-        fast = capture_environment(lin, cam, rig, pose, reuse_maps=False)
+        obs = locate_probe(lin, cam, rig, pose, compiled=False)
+        ref = capture_environment(lin, cam, rig, pose, compiled=False, reuse_maps=False, observation=obs)
+        fast = capture_environment(lin, cam, rig, pose, reuse_maps=False, observation=obs)
         assert np.array_equal(ref.clipped, fast.clipped)
         scale = float(np.median(ref.equirect))
         err = np.abs(ref.equirect - fast.equirect)
-        assert err.mean() < 1e-3 * scale
-        assert np.percentile(err, 99) < 2e-2 * scale
+        seen = (ref.confidence > 0) & ~ref.clipped
+        assert err[seen].mean() < 1e-3 * scale
+        assert np.percentile(err[seen], 99) < 2e-2 * scale
         assert np.allclose(ref.meta["energy_scale"], fast.meta["energy_scale"], rtol=1e-2)
+        lamp = ref.clipped
+        assert np.median(err[lamp] / ref.equirect[lamp]) < 2e-3
+        holes = ref.confidence <= 0
+        assert err[holes].mean() < 0.1 * scale
         assert np.abs(ref.confidence - fast.confidence).max() < 2e-3
+
+
+def test_compiled_ball_location_matches_the_reference(frames):
+    """The edge search and sharpness on float bilinear samples (kernel) against cv2.remap's
+    1/32-pixel ones: the same offset to 0.02 px, the same sharpness to 0.03."""
+    cam, rig, fr = frames
+    for lin, pose in fr:
+        ref = locate_probe(lin, cam, rig, pose, compiled=False)
+        fast = locate_probe(lin, cam, rig, pose)
+        assert np.abs(ref.offset_px - fast.offset_px).max() < 0.02
+        assert abs(ref.sharpness - fast.sharpness) < 0.03
+        assert np.abs(ref.center_px - fast.center_px).max() < 0.02
+        # blurred: both see it
+        blurred = cv2.GaussianBlur(lin, (0, 0), 3.0)
+        a = locate_probe(blurred, cam, rig, pose, check_sharpness=False, compiled=False).sharpness
+        b = locate_probe(blurred, cam, rig, pose, check_sharpness=False).sharpness
+        assert b < 0.6 * fast.sharpness and abs(a - b) < 0.03
+
+
+def test_compiled_fill_matches_the_reference_pyramid():
+    """Kernel fill (box pyramid) against OpenCV's Gaussian pyramid on a smooth field with a
+    blind cone and a hole across the seam: both close to the field, and to each other."""
+    from probelit.probe.fill import fill_holes
+
+    h, w = 128, 256
+    d = equirect_directions(w, h)
+    img = np.stack([0.5 + 0.3 * d[..., 2], 0.4 + 0.2 * d[..., 0], 0.3 + 0.1 * d[..., 1]], -1).astype(np.float32)
+    axis = np.array([0.3, -0.9, 0.3]) / np.linalg.norm([0.3, -0.9, 0.3])
+    valid = d @ axis < np.cos(np.radians(25))
+    valid[:, :6] = valid[:, -6:] = False
+    fast, ref = fill_holes(img, valid), fill_holes(img, valid, compiled=False)
+    assert np.array_equal(fast[valid], img[valid])
+    hole = ~valid
+    assert np.abs(fast - img)[hole].max() < 0.06 and np.abs(ref - img)[hole].max() < 0.06
+    assert np.abs(fast - ref)[hole].mean() < 0.01
 
 
 def test_compiled_unwrap_matches_cv2_remap():

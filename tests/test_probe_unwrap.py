@@ -138,7 +138,8 @@ def test_equirect_cube_round_trip_of_smooth_map():
     assert np.abs(back - env).max() < 0.03
 
 
-def test_fill_does_not_invent_bright_lights():
+@pytest.mark.parametrize("compiled", [True, False])
+def test_fill_does_not_invent_bright_lights(compiled):
     rng = np.random.default_rng(0)
     h, w = 128, 256
     img = (0.3 + 0.05 * rng.random((h, w, 3))).astype(np.float32)
@@ -150,7 +151,7 @@ def test_fill_does_not_invent_bright_lights():
     valid &= dirs @ centre < np.cos(np.radians(25))  # a blind cone
     valid[:, :6] = False  # and a hole across the seam
     valid[:, -6:] = False
-    out = fill_holes(img, valid)
+    out = fill_holes(img, valid, compiled=compiled)
     assert np.all(np.isfinite(out))
     assert np.array_equal(out[valid], img[valid])
     assert out[~valid].max() < 0.4  # capped at the ring, far below the lamp

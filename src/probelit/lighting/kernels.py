@@ -64,6 +64,73 @@ def median_cut_boxes(cums, sin_c, dth, dph, h, w, levels):
     return B[:, :n].copy()
 
 
+@njit(**_JIT)
+def merge_boxes(energy, density, moment, close, min_energy, max_clusters, cos_merge):
+    """Greedy clusters of median-cut boxes, as :func:`probelit.lighting.lights.median_cut_lights`
+    builds them: seeds in order of ``density`` (K,) (stable), each taking the unassigned boxes
+    ``close`` (K, K) bool to it, until what is left of ``energy`` (K,) falls under
+    ``min_energy`` or ``max_clusters`` are made; then clusters whose energy-weighted mean
+    directions (from ``moment`` (K, 3)) are within ``cos_merge`` are joined, the closest pair
+    first (as ``_merge_close_clusters``).
+
+    Returns per box its cluster (K,) int64 (-1: none) and per cluster (n,) its energy and its
+    seed density (the densest of a joined pair), clusters in order of creation."""
+    K = energy.shape[0]
+    label = np.full(K, -1, np.int64)
+    assigned = energy <= 0
+    e_c = np.zeros(K)
+    d_c = np.zeros(K)
+    free = 0.0
+    for i in range(K):
+        free += energy[i]
+    n = 0
+    for seed in np.argsort(-density, kind="mergesort"):
+        if free < min_energy or n >= max_clusters:
+            break
+        if assigned[seed]:
+            continue
+        e = 0.0
+        for j in range(K):
+            if (close[seed, j] and not assigned[j]) or j == seed:
+                assigned[j] = True
+                label[j] = n
+                e += energy[j]
+        free -= e
+        e_c[n], d_c[n] = e, density[seed]
+        n += 1
+    while n > 1:
+        mom = np.zeros((n, 3))
+        for j in range(K):
+            if label[j] >= 0:
+                for a in range(3):
+                    mom[label[j], a] += moment[j, a]
+        for c in range(n):
+            norm = max(np.sqrt(mom[c, 0] ** 2 + mom[c, 1] ** 2 + mom[c, 2] ** 2), 1e-12)
+            for a in range(3):
+                mom[c, a] /= norm
+        best, bi, bj = -2.0, 0, 0
+        for i in range(n):
+            for j in range(n):
+                if i != j:
+                    cij = mom[i, 0] * mom[j, 0] + mom[i, 1] * mom[j, 1] + mom[i, 2] * mom[j, 2]
+                    if cij > best:
+                        best, bi, bj = cij, i, j
+        if best < cos_merge:
+            break
+        lo, hi = min(bi, bj), max(bi, bj)
+        e_c[lo] += e_c[hi]
+        d_c[lo] = max(d_c[lo], d_c[hi])
+        for c in range(hi, n - 1):
+            e_c[c], d_c[c] = e_c[c + 1], d_c[c + 1]
+        for j in range(K):
+            if label[j] == hi:
+                label[j] = lo
+            elif label[j] > hi:
+                label[j] -= 1
+        n -= 1
+    return label, e_c[:n].copy(), d_c[:n].copy()
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) the kernels through the code that calls them, on a
     small map (the argument types of real calls)."""

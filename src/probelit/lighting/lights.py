@@ -272,7 +272,7 @@ def _light_from_sums(env: np.ndarray, energy_rgb: np.ndarray, moment: np.ndarray
 def median_cut_lights(env_equirect: np.ndarray, *, levels: int = 6, coarse_width: int = 64,
                       max_lights: int = 4, merge_deg: float = 12.0, min_share: float = 0.04,
                       min_contrast: float = 4.0,
-                      regions: MedianCutRegions | None = None) -> list[Light]:
+                      regions: MedianCutRegions | None = None, compiled: bool = True) -> list[Light]:
     """Main lights of the upper hemisphere by median cut and merging (strongest first).
 
     Boxes are merged greedily: the densest unassigned box (energy / solid angle) seeds a light
@@ -280,7 +280,8 @@ def median_cut_lights(env_equirect: np.ndarray, *, levels: int = 6, coarse_width
     is kept when it carries at least ``min_share`` of the upper hemisphere's energy and its core
     (the seed box) has a mean radiance at least ``min_contrast`` times the hemisphere's mean (a
     lamp, not sky); the strongest light is kept in any case so that there is always a shadow,
-    soft if it is wide.
+    soft if it is wide. ``compiled``: the seeding and joining by the kernel
+    :func:`probelit.lighting.kernels.merge_boxes` (the same clusters); False: the Python loop.
     """
     env = _working_map(env_equirect, coarse_width)
     H, W = env.shape[:2]
@@ -293,23 +294,32 @@ def median_cut_lights(env_equirect: np.ndarray, *, levels: int = 6, coarse_width
     cen = reg.centroids
     close = cen @ cen.T >= np.cos(np.radians(merge_deg))  # (K, K) boxes within merge_deg
     sums = np.concatenate([reg.energy_rgb, reg.moment], axis=1)  # (K, 6) to sum per light
-    assigned = reg.energy <= 0
-    free_energy = total
-    clusters = []
-    # Seeds in order of density; stop once what is left could not make a light.
-    for seed in np.argsort(-density).tolist():
-        if free_energy < min_share * total or len(clusters) >= 3 * max_lights:
-            break
-        if assigned[seed]:
-            continue
-        members = close[seed] & ~assigned
-        members[seed] = True
-        assigned |= members
-        e = float(reg.energy @ members)
-        free_energy -= e
-        # Contrast is judged on the seed (the light's core): merged neighbours dilute it.
-        clusters.append((e, float(density[seed]), members))
-    clusters = _merge_close_clusters(clusters, sums, np.cos(np.radians(merge_deg)))
+    cos_merge = np.cos(np.radians(merge_deg))
+    if compiled:
+        from probelit.lighting.kernels import merge_boxes
+
+        label, e_c, d_c = merge_boxes(reg.energy.astype(np.float64), density.astype(np.float64),
+                                      np.ascontiguousarray(reg.moment, np.float64), close,
+                                      min_share * total, 3 * max_lights, cos_merge)
+        clusters = [(float(e_c[i]), float(d_c[i]), label == i) for i in range(len(e_c))]
+    else:
+        assigned = reg.energy <= 0
+        free_energy = total
+        clusters = []
+        # Seeds in order of density; stop once what is left could not make a light.
+        for seed in np.argsort(-density, kind="stable").tolist():
+            if free_energy < min_share * total or len(clusters) >= 3 * max_lights:
+                break
+            if assigned[seed]:
+                continue
+            members = close[seed] & ~assigned
+            members[seed] = True
+            assigned |= members
+            e = float(reg.energy @ members)
+            free_energy -= e
+            # Contrast is judged on the seed (the light's core): merged neighbours dilute it.
+            clusters.append((e, float(density[seed]), members))
+        clusters = _merge_close_clusters(clusters, sums, cos_merge)
     clusters.sort(key=lambda c: -c[0])
     min_extent = 0.5 * np.pi / H  # half a pixel of the map
     window = np.radians(min(2 * merge_deg, 30.0))  # an area light may be wider than the merge

@@ -68,7 +68,7 @@ def _taps_of_fraction_index() -> np.ndarray:
 
 
 def sample_ball(frame: np.ndarray, sampler: BallSampler, scale: np.ndarray,
-                clip_level: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                clip_level: float, compiled: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sample the frame (H, W, 3) float32 at the sampler's equirect maps, on the ball only.
 
     Returns ``radiance`` (h, w, 3) float32: the bilinear samples times ``scale`` (3,) (1 /
@@ -81,11 +81,25 @@ def sample_ball(frame: np.ndarray, sampler: BallSampler, scale: np.ndarray,
     region ``maps.box_px`` is written, then zeroed again: the scaled frame, and per pixel the
     clipped flags of its 2 x 2 block to the lower right packed in 4 bits, which a nearest
     look-up at each footprint's top-left pixel reads and the texel's ``taps`` select.
+    ``compiled``: instead, one remap of the frame itself and one kernel
+    (:func:`probelit.probe.kernels.scale_and_clip_flags`) that scales the samples and reads the
+    footprints' pixels for the flags (the same result; the tests compare the two).
     """
     maps = sampler.maps
     H, W = frame.shape[:2]
     h, w = maps.valid.shape
     x0, y0, x1, y1 = maps.box_px
+    if compiled:
+        from probelit.probe.kernels import scale_and_clip_flags
+
+        if x1 <= x0 or y1 <= y0:
+            x0, y0, x1, y1 = 0, 0, W, H
+        radiance = cv2.remap(frame, sampler.map1, sampler.map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        s = np.broadcast_to(np.asarray(scale, np.float64), (3,))
+        box = np.array([x0, y0, x1, y1], np.int64)
+        clipped_rgb, clipped = scale_and_clip_flags(frame, box, sampler.map1, sampler.taps, float(clip_level),
+                                                    np.ascontiguousarray(s), radiance)
+        return radiance, clipped_rgb, clipped
     if x1 <= x0 or y1 <= y0:
         if not maps.valid.any():
             z = np.zeros((h, w, 3), bool)
@@ -212,7 +226,8 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     :mod:`probelit.probe.kernels` where they apply (False: the NumPy reference throughout).
     """
     clock = _Stages(timings)
-    obs = observation or locate_probe(frame_linear_rgb, camera, rig, pose, refine=refine, **locate_kwargs)
+    obs = observation or locate_probe(frame_linear_rgb, camera, rig, pose, refine=refine, compiled=compiled,
+                                      **locate_kwargs)
     clock("extract")
     view = BallView.from_pose(camera, rig, pose, center_c=obs.center_c)
     blind = blind_spot_deg(view, obs.radius_px, blind_deg=blind_deg, rim_px=rim_px, height=height, lowres=lowres)
@@ -232,9 +247,9 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     clock("maps")
     frame = np.asarray(frame_linear_rgb, np.float32)
     # (cv2's SIMD remap on fixed-point maps beats a compiled per-texel loop here: kept.)
-    radiance, clipped_rgb, clipped = sample_ball(frame, sampler, 1.0 / view.reflectance, clip_level)
+    radiance, clipped_rgb, clipped = sample_ball(frame, sampler, 1.0 / view.reflectance, clip_level, compiled)
     clock("remap")
-    env = fill_holes(radiance, seen, lowres=lowres, invalid_is_zero=True)
+    env = fill_holes(radiance, seen, lowres=lowres, invalid_is_zero=True, compiled=compiled)
     clock("fill")
     meta: dict = {"view_dir_m": view.view_dir_m, "blind_spot_deg": blind, "camera_mask_deg": camera_deg,
                   "density_px_per_sr": maps.density_ref, "energy_scale": np.ones(3), "paper_irradiance": None,

@@ -72,26 +72,34 @@ def _roi(camera: Camera, outline: np.ndarray, margin: float) -> tuple[int, int, 
 
 
 def refine_offset(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, search_px: float = 2.0,
-                  step_px: float = 0.5) -> np.ndarray:
+                  step_px: float = 0.5, compiled: bool = True) -> np.ndarray:
     """(2,) image shift of the outline that maximises the mean edge strength across it.
 
     ``gray`` is the (smoothed) image region the outline coordinates refer to. The best grid
     offset (``step_px`` apart within +-``search_px``) is refined to sub-pixel by a parabola per
     axis; a best offset on the search border means the edge is not there, and gives (0, 0).
+    ``compiled``: the scores by :func:`probelit.probe.kernels.edge_score_grid` (float
+    bilinear samples); False: cv2.remap (1/32-pixel weights).
     """
     gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
     gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
     k = int(round(search_px / step_px))
     offs = np.arange(-k, k + 1) * step_px
     m = 2 * k + 1
-    # Sample both gradients at every shifted outline point in one remap: rows = offsets.
-    ox = np.repeat(offs, m)[:, None]  # (m*m, 1): x shift varies slowest
-    oy = np.tile(offs, m)[:, None]
-    mapx = (outline[None, :, 0] + ox).astype(np.float32)
-    mapy = (outline[None, :, 1] + oy).astype(np.float32)
-    sx = cv2.remap(gx, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    sy = cv2.remap(gy, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    score = np.abs(sx * normals[None, :, 0] + sy * normals[None, :, 1]).mean(axis=1).reshape(m, m)  # [ix, iy]
+    if compiled:
+        from probelit.probe.kernels import edge_score_grid
+
+        score = edge_score_grid(gx, gy, np.ascontiguousarray(outline, np.float64),
+                                np.ascontiguousarray(normals, np.float64), offs.astype(np.float64))
+    else:
+        # Sample both gradients at every shifted outline point in one remap: rows = offsets.
+        ox = np.repeat(offs, m)[:, None]  # (m*m, 1): x shift varies slowest
+        oy = np.tile(offs, m)[:, None]
+        mapx = (outline[None, :, 0] + ox).astype(np.float32)
+        mapy = (outline[None, :, 1] + oy).astype(np.float32)
+        sx = cv2.remap(gx, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        sy = cv2.remap(gy, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        score = np.abs(sx * normals[None, :, 0] + sy * normals[None, :, 1]).mean(axis=1).reshape(m, m)  # [ix, iy]
     ix, iy = np.unravel_index(int(np.argmax(score)), score.shape)
     if ix in (0, m - 1) or iy in (0, m - 1):
         return np.zeros(2)
@@ -105,20 +113,29 @@ def refine_offset(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, se
     return np.array([offs[ix] + dx * step_px, offs[iy] + dy * step_px])
 
 
-def edge_sharpness(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, radius_px: float) -> float:
+def edge_sharpness(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, radius_px: float,
+                   compiled: bool = True) -> float:
     """Edge sharpness across the outline in [0, 1]: the steepest slope of the intensity profile
     along the outline normal (per pixel) over the step's contrast, median over the half of the
     outline with the most contrast. A step spread by a Gaussian of sigma px gives about
-    1 / (2.5 sigma); a crisp edge about 1. 1.0 where no part of the outline has contrast."""
-    w = float(np.clip(0.5 * radius_px, 3.0, 12.0))
+    1 / (2.5 sigma); a crisp edge about 1. 1.0 where no part of the outline has contrast.
+    ``compiled``: the profiles by :func:`probelit.probe.kernels.edge_profiles`; False: cv2.remap."""
+    w = min(max(0.5 * radius_px, 3.0), 12.0)
     t = np.arange(-w, w + 1e-9, 0.5)
-    px = (outline[:, None, 0] + t[None, :] * normals[:, None, 0]).astype(np.float32)
-    py = (outline[:, None, 1] + t[None, :] * normals[:, None, 1]).astype(np.float32)
-    prof = cv2.remap(gray, px, py, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)  # (n, m)
     band = max(2, len(t) // 4)
-    contrast = np.abs(prof[:, -band:].mean(axis=1) - prof[:, :band].mean(axis=1))
-    slope = np.abs(np.diff(prof, axis=1)).max(axis=1) / 0.5
-    scale = float(np.abs(prof).max()) + 1e-12
+    if compiled:
+        from probelit.probe.kernels import edge_profiles
+
+        contrast, slope, peak = edge_profiles(gray, np.ascontiguousarray(outline, np.float64),
+                                              np.ascontiguousarray(normals, np.float64), t, band)
+        scale = peak + 1e-12
+    else:
+        px = (outline[:, None, 0] + t[None, :] * normals[:, None, 0]).astype(np.float32)
+        py = (outline[:, None, 1] + t[None, :] * normals[:, None, 1]).astype(np.float32)
+        prof = cv2.remap(gray, px, py, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)  # (n, m)
+        contrast = np.abs(prof[:, -band:].mean(axis=1) - prof[:, :band].mean(axis=1))
+        slope = np.abs(np.diff(prof, axis=1)).max(axis=1) / 0.5
+        scale = float(np.abs(prof).max()) + 1e-12
     strong = contrast > max(0.05 * scale, median0(contrast))
     if np.count_nonzero(strong) < 4:
         return 1.0
@@ -128,10 +145,11 @@ def edge_sharpness(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, r
 def locate_probe(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: Pose, *,
                  refine: bool = True, search_px: float = 2.0, n_outline: int = 64,
                  min_radius_px: float = 8.0, min_visible_fraction: float = 0.9,
-                 min_sharpness: float = 0.12, check_sharpness: bool = True) -> ProbeObservation:
+                 min_sharpness: float = 0.12, check_sharpness: bool = True, compiled: bool = True) -> ProbeObservation:
     """Where the ball of ``rig`` is in a frame (H, W, 3) linear RGB, seen by ``camera`` at
     ``pose``; raises :class:`ProbeRejected` if it is too small, behind the camera, cut by the
-    frame edge or blurred (thresholds are the keyword arguments)."""
+    frame edge or blurred (thresholds are the keyword arguments). ``compiled``: the edge
+    search's and sharpness's samples by :mod:`probelit.probe.kernels` (False: cv2.remap)."""
     r = float(rig.probe.radius_m)
     c = pose.to_camera(rig.probe.center_m)
     if c[2] <= r * 1.0001 or np.linalg.norm(c) <= r * 1.7:
@@ -156,14 +174,14 @@ def locate_probe(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: P
     normals = _outline_normals(outline)
     offset = np.zeros(2)
     if refine:
-        offset = refine_offset(gray, local[inside], normals[inside], search_px)
+        offset = refine_offset(gray, local[inside], normals[inside], search_px, compiled=compiled)
         if np.any(offset):
             # Move the centre parallel to the image plane so its projection shifts by ``offset``.
             c = c + c[2] * np.array([offset[0] / camera.fx, offset[1] / camera.fy, 0.0])
             # A shift of a pixel or two leaves the outline's shape as it is (to ~1e-3 px).
             outline = outline + offset
             local = local + offset
-    sharp = edge_sharpness(gray, local[inside], normals[inside], radius_px)
+    sharp = edge_sharpness(gray, local[inside], normals[inside], radius_px, compiled=compiled)
     if check_sharpness and sharp < min_sharpness:
         raise ProbeRejected(f"mirror ball: too blurred (edge sharpness {sharp:.2f} < {min_sharpness:g})")
     center_px = project_c(camera, c[None])[0]

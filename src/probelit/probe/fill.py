@@ -62,13 +62,17 @@ def dilate3(mask: np.ndarray) -> np.ndarray:
 
 
 def fill_holes(img: np.ndarray, valid: np.ndarray, *, lowres: int = 4, cap_quantile: float = 0.9,
-               wrap: bool = True, invalid_is_zero: bool = False) -> np.ndarray:
+               wrap: bool = True, invalid_is_zero: bool = False, compiled: bool = True) -> np.ndarray:
     """Fill the holes (``valid`` False) of an equirect (H, W, C) float32 by push-pull.
 
     The fill is computed on a grid ``lowres`` times coarser (holes are filled smoothly anyway)
     and each channel is capped at the ``cap_quantile`` of the observed texels bordering the
     holes; observed texels are returned unchanged. ``invalid_is_zero`` says the hole texels of
     ``img`` are already 0 (saves a copy). All-invalid gives zeros.
+
+    ``compiled``: one fused kernel (:func:`probelit.probe.kernels.fill_holes_kernel`: a 2 x 2
+    box push-pull and bilinear up-sampling) for (H, W, 3) images; False: this module's OpenCV
+    pyramid (Gaussian pyrDown/pyrUp), the reference the tests compare it with.
     """
     img = np.asarray(img, np.float32)
     valid = np.ascontiguousarray(valid, bool)
@@ -79,6 +83,10 @@ def fill_holes(img: np.ndarray, valid: np.ndarray, *, lowres: int = 4, cap_quant
     h, w = valid.shape
     vu8 = valid.view(np.uint8)
     k = lowres if (lowres > 1 and h % lowres == 0 and w % lowres == 0 and h // lowres >= 4) else 1
+    if compiled and img.ndim == 3 and img.shape[2] == 3:
+        from probelit.probe.kernels import fill_holes_kernel
+
+        return fill_holes_kernel(np.ascontiguousarray(img), valid, k, bool(wrap), float(cap_quantile), 6)
     if k > 1:
         zeroed = img if invalid_is_zero else cv2.copyTo(img, vu8, np.zeros_like(img))
         cw = cv2.resize(zeroed, (w // k, h // k), interpolation=cv2.INTER_AREA)

@@ -259,6 +259,286 @@ def remap_rgb_kernel_threads(src, idx, fx, fy, out):
     return out
 
 
+# --- ball outline: edge search and sharpness ------------------------------------------------
+
+
+@njit(**_JIT)
+def _sample_clamped(a, x, y):
+    """Bilinear value of the plane ``a`` (H, W) at pixel (x, y), coordinates clamped to the
+    image (cv2's BORDER_REPLICATE)."""
+    H, W = a.shape
+    x = min(max(x, 0.0), W - 1.0)
+    y = min(max(y, 0.0), H - 1.0)
+    x0, y0 = int(x), int(y)
+    x1, y1 = min(x0 + 1, W - 1), min(y0 + 1, H - 1)
+    fx, fy = x - x0, y - y0
+    top = a[y0, x0] + fx * (a[y0, x1] - a[y0, x0])
+    bot = a[y1, x0] + fx * (a[y1, x1] - a[y1, x0])
+    return top + fy * (bot - top)
+
+
+@njit(**_JIT)
+def edge_score_grid(gx, gy, outline, normals, offs):
+    """(m, m) mean over the outline points (n, 2) px of |gradient . normal| with the outline
+    shifted by (offs[ix], offs[iy]) (``offs`` (m,) px), index [ix, iy]; ``gx``, ``gy`` (H, W)
+    the image gradients, ``normals`` (n, 2) unit."""
+    m, n = offs.shape[0], outline.shape[0]
+    score = np.zeros((m, m))
+    for ix in range(m):
+        for iy in range(m):
+            acc = 0.0
+            for i in range(n):
+                x, y = outline[i, 0] + offs[ix], outline[i, 1] + offs[iy]
+                acc += abs(_sample_clamped(gx, x, y) * normals[i, 0] + _sample_clamped(gy, x, y) * normals[i, 1])
+            score[ix, iy] = acc / max(n, 1)
+    return score
+
+
+@njit(**_JIT)
+def edge_profiles(gray, outline, normals, t, band):
+    """Intensity profiles of ``gray`` (H, W) across the outline (n, 2) px along its unit
+    ``normals`` (n, 2), at offsets ``t`` (m,) px (0.5 px apart): per point its contrast (n,)
+    (|mean of the last ``band`` samples - mean of the first ``band``|) and steepest slope
+    (n,) per px, and the largest |sample| of all."""
+    n, m = outline.shape[0], t.shape[0]
+    contrast = np.empty(n)
+    slope = np.empty(n)
+    peak = 0.0
+    for i in range(n):
+        lo = hi = 0.0
+        prev = 0.0
+        steep = 0.0
+        for j in range(m):
+            v = _sample_clamped(gray, outline[i, 0] + t[j] * normals[i, 0], outline[i, 1] + t[j] * normals[i, 1])
+            peak = max(peak, abs(v))
+            if j < band:
+                lo += v
+            if j >= m - band:
+                hi += v
+            if j > 0:
+                steep = max(steep, abs(v - prev))
+            prev = v
+        contrast[i] = abs(hi - lo) / band
+        slope[i] = steep / 0.5
+    return contrast, slope, peak
+
+
+# --- ball sampling: clipped flags of each texel's footprint -----------------------------------
+
+
+@njit(**_JIT)
+def scale_and_clip_flags(frame, box, m1, taps, clip_level, scale, radiance):
+    """Per texel of the fixed-point map ``m1`` (h, w, 2) int16 (footprint top-left pixel x, y;
+    -1 where invalid) with ``taps`` (h, w, 3) uint8 (bits 1, 2, 4, 8: top-left, top-right,
+    bottom-left, bottom-right pixel with non-zero bilinear weight), which channels of the
+    footprint's weighted pixels of ``frame`` (H, W, 3) float32 are at or above ``clip_level``:
+    returns ``clipped_rgb`` (h, w, 3) bool and ``clipped`` (h, w) bool (any channel). Every
+    footprint lies in the frame region ``box`` (x0, y0, x1, y1), end exclusive. Scales
+    ``radiance`` (h, w, 3) float32 (the remapped samples) by ``scale`` (3,) in place."""
+    h, w = m1.shape[:2]
+    x0, y0, x1, y1 = box[0], box[1], box[2], box[3]
+    clip = np.float32(clip_level)
+    # The region's pixels' clipped channels as 3 bits (few pixels: the ball's square).
+    code = np.zeros((y1 - y0 + 1, x1 - x0 + 1), np.uint8)
+    for y in range(y0, y1):
+        for x in range(x0, x1):
+            code[y - y0, x - x0] = ((frame[y, x, 0] >= clip) | ((frame[y, x, 1] >= clip) << 1)
+                                    | ((frame[y, x, 2] >= clip) << 2))
+    s0, s1, s2 = np.float32(scale[0]), np.float32(scale[1]), np.float32(scale[2])
+    crgb = np.zeros((h, w, 3), np.bool_)
+    cany = np.zeros((h, w), np.bool_)
+    for y in range(h):
+        for x in range(w):
+            px, py = m1[y, x, 0] - x0, m1[y, x, 1] - y0
+            if px < 0 or py < 0:
+                continue  # invalid texel (its sample is 0)
+            radiance[y, x, 0] *= s0
+            radiance[y, x, 1] *= s1
+            radiance[y, x, 2] *= s2
+            bits = taps[y, x, 0]
+            c = code[py, px]
+            if bits & 2:
+                c |= code[py, px + 1]
+            if bits & 4:
+                c |= code[py + 1, px]
+            if bits & 8:
+                c |= code[py + 1, px + 1]
+            if c:
+                cany[y, x] = True
+                crgb[y, x, 0] = (c & 1) != 0
+                crgb[y, x, 1] = (c & 2) != 0
+                crgb[y, x, 2] = (c & 4) != 0
+    return crgb, cany
+
+
+# --- hole fill: push-pull on a coarse grid -------------------------------------------------
+
+
+@njit(**_JIT)
+def _axis_taps(n_fine, n_coarse, wrap):
+    """Bilinear taps of a resampling from ``n_coarse`` to ``n_fine`` texels along one axis
+    (texel centres aligned: fine texel i at coarse coordinate (i + 0.5) n_coarse / n_fine - 0.5):
+    (n_fine,) int lower and upper taps and (n_fine,) float32 fractions; the taps wrap when
+    ``wrap`` (equirect columns), else clamp at the edges."""
+    i0 = np.empty(n_fine, np.int64)
+    i1 = np.empty(n_fine, np.int64)
+    f = np.empty(n_fine, np.float32)
+    for i in range(n_fine):
+        sc = (i + 0.5) * n_coarse / n_fine - 0.5
+        lo = _floor_int(sc)
+        f[i] = sc - lo
+        hi = lo + 1
+        if wrap:
+            lo, hi = lo % n_coarse, hi % n_coarse
+        else:
+            lo, hi = min(max(lo, 0), n_coarse - 1), min(max(hi, 0), n_coarse - 1)
+        i0[i], i1[i] = lo, hi
+    return i0, i1, f
+
+
+@njit(**_JIT)
+def _bilinear3(a, ya, yb, fy, xa, xb, fx, dst, y, x):
+    """dst[y, x, :3] = bilinear value of ``a`` (h, w, 3) between rows ya, yb and columns xa, xb."""
+    for ch in range(3):
+        top = a[ya, xa, ch] + fx * (a[ya, xb, ch] - a[ya, xa, ch])
+        bot = a[yb, xa, ch] + fx * (a[yb, xb, ch] - a[yb, xa, ch])
+        dst[y, x, ch] = top + fy * (bot - top)
+
+
+@njit(**_JIT)
+def _push_pull3(own, m, wrap, max_levels):
+    """Push-pull (Gortler et al. 1996) of ``own`` (h, w, 3) with weights ``m`` (h, w) in
+    [0, 1]: a pyramid of 2 x 2 means (weights and premultiplied values) down to a level two
+    texels high or wide (or ``max_levels`` levels), then back up, each level keeping its own
+    value where its weight is a quarter of full or more and blending in the bilinear coarser
+    fill below that. Columns wrap when ``wrap``."""
+    cols = [own * np.expand_dims(m, 2)]
+    ms = [m.copy()]
+    while min(ms[-1].shape[0], ms[-1].shape[1]) > 2 and len(ms) < max_levels:
+        c0, m0 = cols[-1], ms[-1]
+        h, w = m0.shape
+        hn, wn = (h + 1) // 2, (w + 1) // 2
+        c1 = np.zeros((hn, wn, 3), np.float32)
+        m1 = np.zeros((hn, wn), np.float32)
+        for y in range(hn):
+            for x in range(wn):
+                n = 0
+                for yy in range(2 * y, min(2 * y + 2, h)):
+                    for xx in range(2 * x, min(2 * x + 2, w)):
+                        n += 1
+                        m1[y, x] += m0[yy, xx]
+                        c1[y, x, 0] += c0[yy, xx, 0]
+                        c1[y, x, 1] += c0[yy, xx, 1]
+                        c1[y, x, 2] += c0[yy, xx, 2]
+                inv = np.float32(1.0 / n)
+                m1[y, x] *= inv
+                c1[y, x, 0] *= inv
+                c1[y, x, 1] *= inv
+                c1[y, x, 2] *= inv
+        cols.append(c1)
+        ms.append(m1)
+    top = len(ms) - 1
+    c, mm = cols[top], ms[top]
+    filled = np.zeros_like(c)
+    for y in range(mm.shape[0]):
+        for x in range(mm.shape[1]):
+            if mm[y, x] > 0:
+                for ch in range(3):
+                    filled[y, x, ch] = c[y, x, ch] / mm[y, x]
+    for lev in range(top - 1, -1, -1):
+        c, mm = cols[lev], ms[lev]
+        h, w = mm.shape
+        y0s, y1s, fys = _axis_taps(h, filled.shape[0], False)
+        x0s, x1s, fxs = _axis_taps(w, filled.shape[1], wrap)
+        finer = np.empty((h, w, 3), np.float32)
+        for y in range(h):
+            for x in range(w):
+                _bilinear3(filled, y0s[y], y1s[y], fys[y], x0s[x], x1s[x], fxs[x], finer, y, x)
+                wt = mm[y, x]
+                if wt > 0:
+                    a = min(wt * np.float32(4.0), np.float32(1.0))
+                    iw = np.float32(1.0) / wt
+                    for ch in range(3):
+                        up = finer[y, x, ch]
+                        finer[y, x, ch] = up + a * (c[y, x, ch] * iw - up)
+        filled = finer
+    return filled
+
+
+@njit(**_JIT)
+def fill_holes_kernel(img, valid, k, wrap, cap_quantile, max_levels):
+    """Fused :func:`probelit.probe.fill.fill_holes`: ``img`` (H, W, 3) float32, ``valid``
+    (H, W) bool, H and W multiples of ``k``. Means of the valid texels of each k x k block (a
+    block counts as seen when half its texels are valid), push-pull on that grid
+    (:func:`_push_pull3`), capped per channel at the ``cap_quantile`` of the seen cells that
+    border a hole, then bilinear back up into the hole texels only; valid texels are copied."""
+    H, W = valid.shape
+    h, w = H // k, W // k
+    own = np.zeros((h, w, 3), np.float32)
+    seen = np.zeros((h, w), np.float32)
+    half = 0.5 * k * k
+    for yy in range(h):
+        for xx in range(w):
+            n = 0
+            r = g = b = np.float32(0.0)
+            for y in range(yy * k, yy * k + k):
+                for x in range(xx * k, xx * k + k):
+                    if valid[y, x]:
+                        n += 1
+                        r += img[y, x, 0]
+                        g += img[y, x, 1]
+                        b += img[y, x, 2]
+            if n > 0:
+                inv = np.float32(1.0 / n)
+                own[yy, xx, 0], own[yy, xx, 1], own[yy, xx, 2] = r * inv, g * inv, b * inv
+                if n > half:
+                    seen[yy, xx] = 1.0
+    low = _push_pull3(own, seen, wrap, max_levels)
+    # Cap at the seen cells bordering the holes: a lamp beside a hole is not smeared into it.
+    ring = np.empty((3, h * w), np.float32)
+    n_ring = 0
+    for y in range(h):
+        for x in range(w):
+            if seen[y, x] == 0:
+                continue
+            border = False
+            for yy in range(max(y - 1, 0), min(y + 2, h)):
+                for dx in range(-1, 2):
+                    xx = x + dx
+                    if xx < 0 or xx >= w:
+                        if not wrap:
+                            continue
+                        xx %= w
+                    if seen[yy, xx] == 0:
+                        border = True
+            if border:
+                for ch in range(3):
+                    ring[ch, n_ring] = own[y, x, ch]
+                n_ring += 1
+    if n_ring == 0:  # no hole on the coarse grid: cap at the seen cells
+        for y in range(h):
+            for x in range(w):
+                if seen[y, x] > 0:
+                    for ch in range(3):
+                        ring[ch, n_ring] = own[y, x, ch]
+                    n_ring += 1
+    if n_ring > 0:
+        q = int(round(cap_quantile * (n_ring - 1)))
+        for ch in range(3):
+            cap = np.sort(ring[ch, :n_ring])[q]
+            for y in range(h):
+                for x in range(w):
+                    low[y, x, ch] = min(low[y, x, ch], cap)
+    out = img.copy()
+    y0s, y1s, fys = _axis_taps(H, h, False)
+    x0s, x1s, fxs = _axis_taps(W, w, wrap)
+    for y in range(H):
+        for x in range(W):
+            if not valid[y, x]:
+                _bilinear3(low, y0s[y], y1s[y], fys[y], x0s[x], x1s[x], fxs[x], out, y, x)
+    return out
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel of this module through the code that calls
     it, on small inputs (so with the very argument types of real calls: read-only cached grids
@@ -271,5 +551,18 @@ def warm_up() -> None:
     pose = Pose.look_at((0.3, -0.35, 0.35), (0.0, 0.05, 0.03))
     view = BallView(cam, pose.R, pose.to_camera([0.0, 0.11, 0.035]), 0.025, np.ones(3))
     equirect_maps(view, 32, 16, 4, max_gamma_deg=170.0, min_gamma_deg=8.0)
-    equirect_maps(view, 32, 16, 4)
+    maps = equirect_maps(view, 32, 16, 4)
     convert(np.ones((16, 16, 3), np.float32), "ball", "equirect", 32)
+    from probelit.probe.capture import BallSampler, sample_ball
+    from probelit.probe.extract import edge_sharpness, refine_offset
+    from probelit.probe.fill import fill_holes
+
+    frame = np.full((48, 64, 3), 0.5, np.float32)
+    radiance, _, _ = sample_ball(frame, BallSampler.from_maps(maps), np.ones(3), 0.999)
+    valid = np.ones((16, 32), bool)
+    valid[:4] = False
+    fill_holes(radiance, valid)
+    outline = np.stack([32 + 8 * np.cos(np.arange(16) / 2.5), 24 + 8 * np.sin(np.arange(16) / 2.5)], 1)
+    normals = (outline - (32, 24)) / 8.0
+    refine_offset(frame[..., 0].copy(), outline, normals)
+    edge_sharpness(frame[..., 0].copy(), outline, normals, 8.0)
