@@ -1,4 +1,5 @@
-"""The compiled median cut gives the reference's boxes, on real HDRIs and a lamp map."""
+"""The compiled median cut and light merging give the reference's boxes and lights, on real HDRIs
+with and without added lamps."""
 
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ def test_compiled_median_cut_gives_the_reference_boxes(shared_data):
             ref = median_cut(env, levels, compiled=False)
             fast = median_cut(env, levels)
             assert np.array_equal(ref.boxes, fast.boxes)
-            assert np.array_equal(ref.energy, fast.energy)
+            assert np.allclose(ref.energy, fast.energy, rtol=1e-6)  # float32 sums, another order
         assert len(median_cut_lights(env)) >= 1
 
 
@@ -57,6 +58,6 @@ def test_compiled_light_merging_gives_the_reference_lights(shared_data):
         fast = median_cut_lights(env)
         assert len(ref) == len(fast) >= 1
         for a, b in zip(ref, fast):
-            assert np.allclose(a.direction, b.direction, atol=1e-9)
-            assert np.allclose(a.color, b.color, rtol=1e-9)
-            assert a.extent_rad == b.extent_rad
+            assert np.allclose(a.direction, b.direction, atol=1e-6)
+            assert np.allclose(a.color, b.color, rtol=1e-6)
+            assert abs(a.extent_rad - b.extent_rad) < 1e-6

@@ -47,7 +47,12 @@ class Camera:
 
     @property
     def has_distortion(self) -> bool:
-        return bool(np.any(np.abs(self.dist) > 0))
+        # Asked several times per frame: worked out once (the arrays are not changed in place).
+        known = self.__dict__.get("_has_distortion")
+        if known is None:
+            known = bool(np.any(np.abs(self.dist) > 0))
+            object.__setattr__(self, "_has_distortion", known)
+        return known
 
     def scaled_to(self, width: int, height: int) -> "Camera":
         """The same camera for frames resized to ``width`` x ``height`` (pixel-centre exact).

@@ -131,9 +131,75 @@ def merge_boxes(energy, density, moment, close, min_energy, max_clusters, cos_me
     return label, e_c[:n].copy(), d_c[:n].copy()
 
 
+@njit(**_JIT)
+def upper_moments(env, sa, dx, dy, dz, block):
+    """(h, w, 7) float32 per coarse cell means (block x block pixels) of the upper-hemisphere
+    rows of ``env`` (H, W, 3) float32, as :func:`probelit.lighting.lights._upper_moments`:
+    RGB radiance x dω (3), luminance x dω x direction (3), luminance x dω (1); ``sa`` (H/2, W)
+    pixel solid angles and ``dx``, ``dy``, ``dz`` (H/2, W) pixel directions."""
+    H2, W = sa.shape
+    h, w = H2 // block, W // block
+    out = np.zeros((h, w, 7), np.float32)
+    inv = np.float32(1.0 / (block * block))
+    for i in range(h):
+        for j in range(w):
+            acc = np.zeros(7, np.float32)
+            for y in range(i * block, (i + 1) * block):
+                for x in range(j * block, (j + 1) * block):
+                    wt = sa[y, x]
+                    r, g, b = env[y, x, 0] * wt, env[y, x, 1] * wt, env[y, x, 2] * wt
+                    lum = np.float32(0.2126) * r + np.float32(0.7152) * g + np.float32(0.0722) * b
+                    acc[0] += r
+                    acc[1] += g
+                    acc[2] += b
+                    acc[3] += lum * dx[y, x]
+                    acc[4] += lum * dy[y, x]
+                    acc[5] += lum * dz[y, x]
+                    acc[6] += lum
+            for c in range(7):
+                out[i, j, c] = acc[c] * inv
+    return out
+
+
+@njit(**_JIT)
+def core_solid_angles(env, d_rows, sa, directions, cos_window):
+    """(K,) solid angle (sr) of the upper-hemisphere pixels above half the peak luminance
+    within the cone ``cos_window`` of each unit direction (K, 3), as
+    :func:`probelit.lighting.lights._core_extents` (0 where the cone holds no light).
+    ``env`` (H, W, 3) float32; ``d_rows`` (3, N) float32 and ``sa`` (N,) float32 the N = H/2 W
+    upper pixels' directions and solid angles."""
+    K = directions.shape[0]
+    N = sa.shape[0]
+    flat = env.reshape(-1, 3)
+    lum = np.empty(N, np.float32)
+    for t in range(N):
+        lum[t] = np.float32(0.2126) * flat[t, 0] + np.float32(0.7152) * flat[t, 1] + np.float32(0.0722) * flat[t, 2]
+    out = np.zeros(K)
+    for k in range(K):
+        ax, ay, az = np.float32(directions[k, 0]), np.float32(directions[k, 1]), np.float32(directions[k, 2])
+        peak = np.float32(0.0)
+        for t in range(N):
+            if ax * d_rows[0, t] + ay * d_rows[1, t] + az * d_rows[2, t] >= cos_window:
+                peak = max(peak, lum[t])
+        if peak <= 0:
+            continue
+        half = np.float32(0.5) * peak
+        acc = 0.0
+        for t in range(N):
+            if lum[t] >= half and ax * d_rows[0, t] + ay * d_rows[1, t] + az * d_rows[2, t] >= cos_window:
+                acc += sa[t]
+        out[k] = acc
+    return out
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) the kernels through the code that calls them, on a
     small map (the argument types of real calls)."""
     from probelit.lighting.lights import median_cut
 
-    median_cut(np.ones((32, 64, 3), np.float32), 2)
+    from probelit.lighting.lights import median_cut_lights
+
+    env = np.ones((32, 64, 3), np.float32)
+    env[4:6, 10:12] = 100.0
+    median_cut(env, 2)
+    median_cut_lights(env)

@@ -60,15 +60,22 @@ def _moment_planes(width: int, height: int) -> tuple[np.ndarray, ...]:
     return (w3, *(np.ascontiguousarray(d[..., i]) for i in range(3)))
 
 
-def _upper_moments(env: np.ndarray, block: int) -> np.ndarray:
+def _upper_moments(env: np.ndarray, block: int, compiled: bool = True) -> np.ndarray:
     """(h, w, 7) float32 per coarse cell means over the upper-hemisphere pixels it covers
     (times block^2 for the sums).
 
     Channels: RGB radiance x dω (3), luminance x dω x direction (3), luminance x dω (1).
     ``block`` full-resolution pixels per coarse cell along each axis. The direction moment is
     built per full-resolution pixel, so centroids are finer than the coarse cells.
+    ``compiled``: one pass of :func:`probelit.lighting.kernels.upper_moments`.
     """
     H, W = env.shape[:2]
+    if compiled and env.dtype == np.float32 and (H // 2) % block == 0 and W % block == 0:
+        from probelit.lighting.kernels import upper_moments
+
+        d, sa = _pixel_geometry(W, H)
+        _, dx, dy, dz = _moment_planes(W, H)
+        return upper_moments(np.ascontiguousarray(env), sa, dx, dy, dz, block)
     w3, dx, dy, dz = _moment_planes(W, H)
     Ldw = np.ascontiguousarray(env[: H // 2], np.float32) * w3  # (H/2, W, 3)
     lumw = Ldw @ _LUM  # (H/2, W)
@@ -194,7 +201,7 @@ def median_cut(env_equirect: np.ndarray, levels: int = 6, *, coarse_width: int =
     env = _working_map(env_equirect, coarse_width)
     H, W = env.shape[:2]
     block = W // coarse_width
-    cells = _upper_moments(env, block)
+    cells = _upper_moments(env, block, compiled)
     h, w = cells.shape[:2]
     # Summed-area table of the cell sums (cv2.integral: ten times numpy's two cumsums here).
     sat = cv2.integral(cells, sdepth=cv2.CV_64F).reshape(h + 1, w + 1, 7) * float(block * block)
@@ -228,17 +235,24 @@ def _upper_rows(width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
     return rows, flat_w
 
 
-def _core_extents(env: np.ndarray, directions: np.ndarray, window_rad: float) -> np.ndarray:
+def _core_extents(env: np.ndarray, directions: np.ndarray, window_rad: float, compiled: bool = True) -> np.ndarray:
     """(K,) angular radii (rad) of the lamps at unit ``directions`` (K, 3): per lamp, the disc
     of equal solid angle to the upper-hemisphere pixels above half its peak luminance within
     ``window_rad`` of it (full-resolution map ``env`` (H, W, 3)).
 
     Half-maximum area is robust to the dim sky that a merged region also holds, and gives the
     true size of a disc blurred by the probe's optics. All lamps in one pass over the
-    hemisphere, as (K, N) rows (reductions along contiguous rows are the fast ones).
+    hemisphere, as (K, N) rows (reductions along contiguous rows are the fast ones);
+    ``compiled``: :func:`probelit.lighting.kernels.core_solid_angles` instead.
     """
     H, W = env.shape[:2]
     d_rows, w = _upper_rows(W, H)
+    if compiled:
+        from probelit.lighting.kernels import core_solid_angles
+
+        omega = core_solid_angles(np.ascontiguousarray(env[: H // 2], np.float32), d_rows, w,
+                                  np.ascontiguousarray(directions, np.float64), np.float32(np.cos(window_rad)))
+        return np.arccos(np.clip(1.0 - omega / (2 * np.pi), -1.0, 1.0))
     lum = np.ascontiguousarray(env[: H // 2]).reshape(-1, 3) @ _LUM  # (N,)
     near = np.asarray(directions, np.float32) @ d_rows >= np.cos(window_rad)  # (K, N)
     win = np.where(near, lum, np.float32(0.0))
@@ -249,14 +263,15 @@ def _core_extents(env: np.ndarray, directions: np.ndarray, window_rad: float) ->
     return np.arccos(np.clip(1.0 - omega / (2 * np.pi), -1.0, 1.0))
 
 
-def _lights_from_sums(env: np.ndarray, sums: np.ndarray, window_rad: float, min_extent_rad: float) -> list[Light]:
+def _lights_from_sums(env: np.ndarray, sums: np.ndarray, window_rad: float, min_extent_rad: float,
+                      compiled: bool = True) -> list[Light]:
     """Lights from per-light sums (K, 6): radiance x dω (3) and the luminance-weighted
     direction moment (3)."""
     if len(sums) == 0:
         return []
     mom = sums[:, 3:]
     directions = mom / np.maximum(np.linalg.norm(mom, axis=1, keepdims=True), 1e-30)
-    extents = np.maximum(_core_extents(env, directions, window_rad), min_extent_rad)
+    extents = np.maximum(_core_extents(env, directions, window_rad, compiled), min_extent_rad)
     solid = 2 * np.pi * (1 - np.cos(extents))
     return [Light(directions[i], np.maximum(sums[i, :3], 0.0), float(solid[i]), float(extents[i]))
             for i in range(len(sums))]
@@ -285,7 +300,7 @@ def median_cut_lights(env_equirect: np.ndarray, *, levels: int = 6, coarse_width
     """
     env = _working_map(env_equirect, coarse_width)
     H, W = env.shape[:2]
-    reg = regions if regions is not None else median_cut(env, levels, coarse_width=coarse_width)
+    reg = regions if regions is not None else median_cut(env, levels, coarse_width=coarse_width, compiled=compiled)
     total = float(reg.energy.sum())
     if total <= 0:
         return []
@@ -330,7 +345,7 @@ def median_cut_lights(env_equirect: np.ndarray, *, levels: int = 6, coarse_width
         kept.append(members)
         if len(kept) >= max_lights:
             break
-    lights = _lights_from_sums(env, np.array(kept, np.float64) @ sums, window, min_extent) if kept else []
+    lights = _lights_from_sums(env, np.array(kept, np.float64) @ sums, window, min_extent, compiled) if kept else []
     if len(lights) > 1 and (clusters[0][1] < min_contrast * mean_radiance):
         # The strongest is only sky; when lamps were found besides it, drop it.
         lights = lights[1:]

@@ -128,8 +128,9 @@ def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma
 
     ``low_rows`` (3, hp * wp) float32 directions of the low-res grid padded by 2 texels;
     ``full_rows`` (3, H * W) float32 full-res directions; ``xg_low`` (hp * wp,) and ``xg_full``
-    (H * W,) their gamma table indices (:func:`_solve_one`); ``cos_gamma`` (H, W) float32
-    cosine of gamma of the full-res texels; ``omega_low`` (hp - 2, wp - 2) texel
+    (H * W,) their gamma table indices (:func:`_solve_one`; NumPy's vectorised arccos costs a
+    tenth of a scalar acos per texel); ``cos_gamma`` (H, W) float32 cosine of gamma of the
+    full-res texels; ``omega_low`` (hp - 2, wp - 2) texel
     solid angles; ``density_ref`` frame pixels per steradian; cosine limits ``c_max``/``c_min``
     (applied where ``use_max``/``use_min``) and ``c_rim`` (full-res solve between c_max and
     c_rim where ``refine_band``). Returns map_xy (H, W, 2) float32 (-1 where invalid), valid
@@ -170,43 +171,60 @@ def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma
                 hi_x, hi_y = max(hi_x, u[q]), max(hi_y, v[q])
             else:
                 xl[i, j] = yl[i, j] = cl[i, j] = np.float32(np.nan)
-    xy = np.full((H, W, 2), np.float32(-1.0))
-    cf = np.zeros((H, W), np.float32)
-    valid = np.zeros((H, W), np.bool_)
-    m1 = np.full((H, W, 2), np.int16(-1))  # cv2's fixed-point form of xy, as cv2.convertMaps
-    m2 = np.zeros((H, W), np.uint16)
-    taps = np.ones((H, W, 3), np.uint8)  # bit 1 as cv2.convertMaps gives invalid texels (fraction 0)
+    # Every texel is written below, valid or not (no separate initialising passes).
+    xy = np.empty((H, W, 2), np.float32)
+    cf = np.empty((H, W), np.float32)
+    valid = np.empty((H, W), np.bool_)
+    m1 = np.empty((H, W, 2), np.int16)  # cv2's fixed-point form of xy, as cv2.convertMaps
+    m2 = np.empty((H, W), np.uint16)
+    taps = np.empty((H, W, 3), np.uint8)
     # Bilinear upsampling as cv2.resize INTER_LINEAR: full-res texel x sits at x + k of the
     # upsampled padded grid, source coordinate (x + k + 0.5) / k - 0.5 (never at an edge).
     # Separable: per-column taps once (a floor per texel costs more than the lerps).
     x0s, fxs = _upsample_taps(W, k)
     y0s, fys = _upsample_taps(H, k)
+    # Each output row interpolates the same two low-res rows: blend them once per row (then a
+    # texel is one lerp per plane instead of three).
+    rx = np.empty(wq, np.float32)
+    ry = np.empty(wq, np.float32)
+    rc = np.empty(wq, np.float32)
     for y in range(H):
         y0, fy = y0s[y], fys[y]
+        for j in range(wq):
+            rx[j] = xl[y0, j] + fy * (xl[y0 + 1, j] - xl[y0, j])
+            ry[j] = yl[y0, j] + fy * (yl[y0 + 1, j] - yl[y0, j])
+            rc[j] = cl[y0, j] + fy * (cl[y0 + 1, j] - cl[y0, j])
         for x in range(W):
+            ok = False
             cos_g = cos_gamma[y, x]
-            if (use_max and not cos_g > c_max) or (use_min and not cos_g < c_min):
-                continue  # the caller's cones: invalid whatever the ball shows
             x0, fx = x0s[x], fxs[x]
-            mx = _lerp2(xl, y0, x0, fx, fy)
-            if not math.isfinite(mx):
-                continue  # interpolates an invalid low-res texel
-            if refine_band and cos_g < c_rim and cos_g > c_max:
-                # Near the rim the map bends too fast to interpolate: solve this texel itself.
-                t = y * W + x
-                bu, bv, o = _solve_one(float(full_rows[0, t]), float(full_rows[1, t]), float(full_rows[2, t]),
-                                       float(xg_full[t]), R, c, r, v0_c, ab, K)
-                if not o:
-                    continue
-                mx, my = np.float32(bu), np.float32(bv)
-                lo_x, lo_y = min(lo_x, bu), min(lo_y, bv)
-                hi_x, hi_y = max(hi_x, bu), max(hi_y, bv)
-            else:
-                my = _lerp2(yl, y0, x0, fx, fy)
-            valid[y, x] = True
-            xy[y, x, 0], xy[y, x, 1] = mx, my
-            cf[y, x] = _lerp2(cl, y0, x0, fx, fy)
-            _fixed_point(mx, my, m1, m2, taps, y, x)
+            mx = my = np.float32(0.0)
+            # the caller's cones first: invalid whatever the ball shows
+            if not ((use_max and not cos_g > c_max) or (use_min and not cos_g < c_min)):
+                mx = rx[x0] + fx * (rx[x0 + 1] - rx[x0])
+                ok = math.isfinite(mx)  # NaN: interpolates an invalid low-res texel
+                if ok and refine_band and cos_g < c_rim and cos_g > c_max:
+                    # Near the rim the map bends too fast to interpolate: solve this texel itself.
+                    t = y * W + x
+                    bu, bv, ok = _solve_one(float(full_rows[0, t]), float(full_rows[1, t]), float(full_rows[2, t]),
+                                            float(xg_full[t]), R, c, r, v0_c, ab, K)
+                    if ok:
+                        mx, my = np.float32(bu), np.float32(bv)
+                        lo_x, lo_y = min(lo_x, bu), min(lo_y, bv)
+                        hi_x, hi_y = max(hi_x, bu), max(hi_y, bv)
+                elif ok:
+                    my = ry[x0] + fx * (ry[x0 + 1] - ry[x0])
+            valid[y, x] = ok
+            if ok:
+                xy[y, x, 0], xy[y, x, 1] = mx, my
+                cf[y, x] = rc[x0] + fx * (rc[x0 + 1] - rc[x0])
+                _fixed_point(mx, my, m1, m2, taps, y, x)
+            else:  # as cv2.convertMaps gives (-1, -1): fraction 0, tap bit 1
+                xy[y, x, 0] = xy[y, x, 1] = np.float32(-1.0)
+                cf[y, x] = np.float32(0.0)
+                m1[y, x, 0] = m1[y, x, 1] = np.int16(-1)
+                m2[y, x] = np.uint16(0)
+                taps[y, x, 0] = taps[y, x, 1] = taps[y, x, 2] = np.uint8(1)
     box = np.array([lo_x, lo_y, hi_x, hi_y])
     if not lo_x <= hi_x:
         box[:] = np.nan
