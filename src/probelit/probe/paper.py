@@ -145,34 +145,70 @@ def clipped_components(clipped_any: np.ndarray) -> tuple[int, np.ndarray]:
     return int(compact[-1]), compact[roots][labels].astype(np.int32)
 
 
+@lru_cache(maxsize=4)
+def _coarse_grid(width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """Read-only (N, 3) directions and (N,) max(d.z, 0) d_omega of the upper-hemisphere texels
+    of a ``width`` x ``height`` equirect map (N = width * height / 2)."""
+    d = equirect_directions(width, height)[: height // 2].reshape(-1, 3).astype(np.float64)
+    w = upward_weights(width, height)[: height // 2].reshape(-1).astype(np.float64)
+    d.setflags(write=False)
+    w.setflags(write=False)
+    return d, w
+
+
+def hidden_irradiance(known_env: np.ndarray, directions_m: np.ndarray, distances_m: np.ndarray,
+                      radius_m: float) -> np.ndarray:
+    """(J, 3) irradiance on the floor's +Z that the ball hides from J floor points, each seen
+    along ``directions_m`` (J, 3) unit from the point towards the ball's centre at
+    ``distances_m`` (J,) metres, coming from the map ``known_env`` (h, w, 3) (a coarse map,
+    e.g. 64 x 32: the ball hides a cone tens of degrees wide).
+
+    The ball hides a cone of half-angle asin(r / D) round the direction to its centre."""
+    h, w = known_env.shape[:2]
+    dirs, wts = _coarse_grid(w, h)
+    L = np.asarray(known_env, np.float64)[: h // 2].reshape(-1, 3) * wts[:, None]  # (N, 3)
+    cos_half = np.sqrt(np.clip(1.0 - (radius_m / np.maximum(distances_m, radius_m)) ** 2, 0.0, 1.0))
+    inside = (np.asarray(directions_m, np.float64) @ dirs.T) > cos_half[:, None]  # (J, N)
+    return inside.astype(np.float64) @ L
+
+
 def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: Pose,
                        directions_m: np.ndarray, open_radiance: np.ndarray, *,
                        ball_center_px: np.ndarray | None = None, ball_radius_px: float | None = None,
+                       known_env: np.ndarray | None = None,
                        min_elevation_deg: float = 12.0, reach_m: float = 0.08,
-                       min_samples: int = 4) -> list[float | None]:
-    """Shares of the floor's irradiance from lights along K unit directions (K, 3) in M, read
-    off the mirror ball's own shadow on the paper: a list of K shares, None where not seen.
+                       min_samples: int = 4) -> list[np.ndarray | None]:
+    """Shares of the floor's irradiance, per channel, from lights along K unit directions
+    (K, 3) in M, read off the mirror ball's own shadow on the paper: a list of K (3,) shares,
+    None where not seen.
 
     A small light behind the ball puts the paper inside the ball's shadow (an ellipse round the
     point where the line from the ball's centre along -direction meets z = 0) in the dark by
-    exactly that light's share: share = 1 - L_shadow / L_open, with ``open_radiance`` (3,) the
-    unshadowed paper. Samples must lie on the paper near the ball (within ``reach_m`` of its
-    foot), off the marker's black square, in the frame and not behind the ball's image.
+    exactly that light's share: share = 1 - L_shadow / L_open, per channel (so a warm sun and a
+    white lamp keep their colours), with ``open_radiance`` (3,) the unshadowed paper. Samples
+    must lie on the paper near the ball (within ``reach_m`` of its foot), off the marker's black
+    square, in the frame and not behind the ball's image.
+
+    The ball hides more than the light: seen from its shadow it covers a cone some 30 degrees
+    wide round the light, whose sky or walls darken the shadow too. Where ``known_env``
+    (h, w, 3: the map's radiance outside the lights looked up, e.g. the unclipped texels, coarse)
+    is given, what it puts into each shadow is taken off before the shares are read.
 
     All K shadow discs' samples (K, S) are transformed and projected in one call each (a
     frame's clipped regions are looked up together: per-call overhead dominates the work), and
     the shares are fitted jointly, so that overlapping shadows are not counted twice.
     """
     K = len(directions_m)
-    out: list[float | None] = [None] * K
-    L_open = float(luminance(np.asarray(open_radiance, np.float32)))
+    out: list[np.ndarray | None] = [None] * K
+    L_open = np.asarray(open_radiance, np.float64).reshape(3)
     d = np.asarray(directions_m, np.float64).reshape(K, 3)
     look = np.flatnonzero(d[:, 2] >= np.sin(np.radians(min_elevation_deg)))
-    if len(look) == 0 or L_open <= 0:
+    if len(look) == 0 or not np.all(L_open > 0):
         return out
     d = d[look]  # (J, 3) directions high enough to cast a shadow near the ball
     c, r = rig.probe.center_m, float(rig.probe.radius_m)
-    centre = c[None] - d * (c[2] / d[:, 2:3])  # (J, 3) shadow centres on z = 0
+    reach = c[2] / d[:, 2]  # (J,) from each shadow's centre to the ball's centre, metres
+    centre = c[None] - d * reach[:, None]  # (J, 3) shadow centres on z = 0
     horiz = d[:, :2] / np.maximum(np.linalg.norm(d[:, :2], axis=1, keepdims=True), 1e-9)
     a = np.stack([horiz[:, 0], horiz[:, 1], np.zeros(len(d))], 1)  # (J, 3) along the shadow's long axis
     b = np.stack([-horiz[:, 1], horiz[:, 0], np.zeros(len(d))], 1)  # (J, 3) across it
@@ -192,22 +228,27 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     if not (counts >= min_samples).any():
         return out
     ij = np.rint(px[keep]).astype(np.int64)  # (N, 2) kept samples, direction by direction
-    lum = luminance(np.asarray(frame_linear_rgb)[ij[:, 1], ij[:, 0]].astype(np.float32))  # (N,) float32
-    darkness = np.clip(1.0 - lum.astype(np.float64) / L_open, 0.0, 1.0)
+    rgb = np.asarray(frame_linear_rgb)[ij[:, 1], ij[:, 0]].astype(np.float64)  # (N, 3)
+    darkness = 1.0 - rgb / L_open  # (N, 3) the share of the floor's light the ball hides there
+    if known_env is not None:
+        hidden = hidden_irradiance(known_env, d, reach, r)  # (J, 3) of it, from the known map
+        disc = np.repeat(np.arange(len(d)), counts)  # (N,) each sample's own shadow disc
+        darkness -= hidden[disc] * (float(rig.paper_albedo) / np.pi) / L_open[None]  # E_open = pi L_open / albedo
+    darkness = np.clip(darkness, 0.0, 1.0)
     # Shadows of lights a few tens of degrees apart overlap: a sample may sit in several. Its
     # darkness is the sum of the shares of the lights the ball hides from it, so the shares
     # come from one non-negative least-squares fit over all samples (A[s, j]: sample s lies in
-    # the shadow of direction j).
+    # the shadow of direction j), per channel.
     from scipy.optimize import nnls
 
     rel = c[None] - pts[keep]  # (N, 3) from each sample to the ball's centre
     t = rel @ d.T  # (N, J) along each direction
     dist2 = np.sum(rel * rel, axis=1, keepdims=True) - t * t
     A = ((t > 0) & (dist2 < r * r)).astype(np.float64)
-    shares, _ = nnls(A, darkness)
+    shares = np.stack([nnls(A, darkness[:, ch])[0] for ch in range(3)], 1)  # (J, 3)
     for j, k in enumerate(look.tolist()):
         if counts[j] >= min_samples:
-            out[k] = float(np.clip(shares[j], 0.0, 1.0))
+            out[k] = np.clip(shares[j], 0.0, 1.0)
     return out
 
 
@@ -219,10 +260,43 @@ def _region_directions(dirs: np.ndarray, sa: np.ndarray, lab: np.ndarray, n: int
     return sums / np.maximum(np.linalg.norm(sums, axis=1, keepdims=True), 1e-12)
 
 
+def _move_partial_gain(gain: np.ndarray, full: np.ndarray, Wt: np.ndarray, lab: np.ndarray, n: int,
+                       partial_max_gain: float, max_scale: float) -> np.ndarray:
+    """Cap the gains (N, 3) of the texels clipped in one or two channels only (``full`` (N,)
+    False) at ``partial_max_gain`` and give what that takes off, per channel, to the texels of
+    the same region clipped in all three (its core: a warm lamp's rim clips in red only), by a
+    common factor on their gains; to every fully clipped texel where a region has none.
+
+    ``Wt`` (N, 3): +Z irradiance per unit gain, ``lab`` (N,) region 0..n-1 of each texel."""
+    gain = gain.copy()
+    want = np.stack([np.bincount(lab, Wt[:, ch] * gain[:, ch], minlength=n) for ch in range(3)], 1)
+    gain[~full] = np.minimum(gain[~full], partial_max_gain)
+    Wg = Wt * gain
+    have = np.stack([np.bincount(lab, Wg[:, ch], minlength=n) for ch in range(3)], 1)
+    short = np.maximum(want - have, 0.0)  # (n, 3) what the cap took off each region
+    fw = full.astype(np.float64)
+    cap_full = np.stack([np.bincount(lab, fw * Wg[:, ch], minlength=n) for ch in range(3)], 1)
+    plain_full = np.stack([np.bincount(lab, fw * Wt[:, ch], minlength=n) for ch in range(3)], 1)
+    more = np.where(cap_full > 1e-12, short / np.maximum(cap_full, 1e-12), 0.0)  # (n, 3)
+    flat = np.where((cap_full <= 1e-12) & (plain_full > 1e-12), short / np.maximum(plain_full, 1e-12), 0.0)
+    # regions with no fully clipped texel: theirs goes to all fully clipped texels
+    orphan = np.where(plain_full > 1e-12, 0.0, short).sum(0)  # (3,)
+    gf, lf = gain[full], lab[full]
+    gf = gf * (1.0 + more[lf]) + flat[lf]
+    if np.any(orphan > 0):
+        Wf = Wt[full]
+        cap_all, plain_all = (Wf * gf).sum(0), Wf.sum(0)
+        gf = gf * (1.0 + np.where(cap_all > 1e-12, orphan / np.maximum(cap_all, 1e-12), 0.0))[None] + \
+            np.where((cap_all <= 1e-12) & (plain_all > 1e-12), orphan / np.maximum(plain_all, 1e-12), 0.0)[None]
+    gain[full] = np.minimum(gf, max_scale - 1.0)
+    return gain
+
+
 def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np.ndarray, *,
                            clipped_any: np.ndarray | None = None, size_prior: float = 2.0,
                            min_region_sr: float = 0.01, shadow_shares=None,
-                           max_scale: float = 1e5, partial_max_gain: float = 1.0
+                           max_scale: float = 1e5, partial_max_gain: float = 1.0,
+                           pixel_density: np.ndarray | None = None
                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Put the energy that clipping took back into the clipped texels of ``env`` (H, W, 3), so
     that its +Z irradiance equals ``paper_E`` (3,).
@@ -274,54 +348,57 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     grid_dirs, grid_sa = _map_grid(w, h)
     sa = grid_sa.take(idx)
     wflat = wts.reshape(-1).take(idx).astype(np.float64)
+    # frame pixels per steradian (relative) of each clipped texel: the blur that spreads a lamp
+    # into its clipped blob is even in the frame, not on the map (where the ball's rim stretches it)
+    px_w = np.ones(len(idx)) if pixel_density is None else \
+        np.maximum(np.asarray(pixel_density, np.float64).reshape(-1).take(idx), 1e-3)
     # (N, 3) the clipped channels of the clipped texels (0 in the channels that did not clip)
     part = (env.reshape(-1, 3).take(idx, axis=0) * clipped_rgb.reshape(-1, 3).take(idx, axis=0)).astype(np.float64)
-    part_irr = np.bincount(lab, wflat * luminance(part.astype(np.float32)), minlength=n)
+    # (n, 3) +Z irradiance of each region's clipped channels as observed, and its luminance
+    part_irr3 = np.stack([np.bincount(lab, wflat * part[:, ch], minlength=n) for ch in range(3)], 1)
+    part_irr = luminance(part_irr3.astype(np.float32)).astype(np.float64)
     omega = np.bincount(lab, sa, minlength=n)
-    # extra: the +Z irradiance (luminance) each region is to add
     prior = (max(omega.min(), min_region_sr) / np.maximum(omega, min_region_sr)) ** float(size_prior)
     # ...and high regions over low ones: light near the horizon gives the floor little, so a
     # horizon region made to carry the missing floor light would need an absurd radiance.
     mean_cos = np.bincount(lab, wflat, minlength=n) / np.maximum(omega, 1e-12)
     prior = prior * mean_cos ** 2
     prior_irr = prior * part_irr
-    missing_lum = float(luminance(np.maximum(missing, 0).astype(np.float32)))
-    E_lum = float(luminance(np.asarray(paper_E, np.float32)))
-    extra = np.full(n, np.nan)
+    paper3 = np.asarray(paper_E, np.float64).reshape(3)
+    missing3 = np.maximum(missing, 0.0)
+    missing_lum = float(luminance(missing3.astype(np.float32)))
+    # extra: the +Z irradiance each region is to add, per channel (a region's own colour: a warm
+    # sun and a white lamp clip alike, but their shadows and the paper tell them apart)
+    extra = np.full((n, 3), np.nan)
     if shadow_shares is not None:
         looks = np.argsort(-omega)[:8]  # the largest regions, at most 8 looks
-        dvecs = _region_directions(grid_dirs.take(idx, axis=0), sa, lab, n)[looks]  # (<= 8, 3)
+        dvecs = _region_directions(grid_dirs.take(idx, axis=0), sa * px_w, lab, n)[looks]  # (<= 8, 3)
         shares = shadow_shares(dvecs)
         for c, share in zip(looks.tolist(), shares):
             if share is not None:
-                extra[c] = max(share * E_lum - part_irr[c], 0.0)
-    if np.nansum(extra) < 0.1 * missing_lum:
-        # the measured shadows explain next to nothing: they were not seen, use the prior
+                share3 = np.broadcast_to(np.asarray(share, np.float64), (3,))
+                extra[c] = np.maximum(share3 * paper3 - part_irr3[c], 0.0)
+    measured = np.isfinite(extra[:, 0])
+    if measured.all() and float(luminance(extra.sum(0).astype(np.float32))) < 0.1 * missing_lum:
+        # every region was looked up and together they explain next to nothing: the shadows
+        # were not where they should be (the pose, the ball); use the prior. (With a region
+        # left unmeasured, weak shadows say that it is the one that carries the missing light.)
         extra[:] = np.nan
-    measured = np.isfinite(extra)
-    rest = max(missing_lum - float(np.nansum(extra)), 0.0)
+        measured[:] = False
+    rest = np.maximum(missing3 - extra[measured].sum(0), 0.0)  # (3,) what the others share
     if (~measured).any():
         p = prior_irr[~measured]
-        extra[~measured] = rest * p / max(p.sum(), 1e-12)
-    g = extra / np.maximum(part_irr, 1e-12)  # per-region factor on its clipped texels (minus one)
-    g_t = g[lab]  # per texel
-    Wk = wflat * g_t
-    C = Wk @ part  # irradiance a unit k adds, per channel
+        extra[~measured] = rest[None] * (p / max(p.sum(), 1e-12))[:, None]
+    g = extra / np.maximum(part_irr3, 1e-12)  # (n, 3) per-region factor on its clipped texels (minus one)
+    g_t = g[lab]  # (N, 3) per texel
+    C = np.einsum("t,tc,tc->c", wflat, g_t, part)  # irradiance a unit k adds, per channel
     C_plain = wflat @ part
     k = np.where((C > 1e-12) & (missing > 0), missing / np.maximum(C, 1e-12), 0.0)
-    gain = np.minimum(g_t[:, None] * k[None, :], max_scale - 1.0)  # per texel and channel
+    gain = np.minimum(g_t * k[None, :], max_scale - 1.0)  # per texel and channel
     full = clipped_rgb.reshape(-1, 3).take(idx, axis=0).all(axis=1)
     if full.any() and not full.all():
-        gain[~full] = np.minimum(gain[~full], partial_max_gain)
-        Wt = wflat[:, None] * part  # (N, 3) irradiance per unit gain, per texel and channel
-        short = missing - (Wt * gain).sum(0)
-        cap_full = (Wt[full] * gain[full]).sum(0)
-        plain_full = Wt[full].sum(0)
-        more = np.where((short > 0) & (cap_full > 1e-12), short / np.maximum(cap_full, 1e-12), 0.0)
-        flat = np.where((short > 0) & (cap_full <= 1e-12) & (plain_full > 1e-12),
-                        short / np.maximum(plain_full, 1e-12), 0.0)  # no gain there yet: an even one
-        gain[full] = np.minimum(gain[full] * (1.0 + more[None, :]) + flat[None, :], max_scale - 1.0)
-        C = (Wt * gain).sum(0)
+        gain = _move_partial_gain(gain, full, wflat[:, None] * part, lab, n, partial_max_gain, max_scale)
+        C = np.einsum("tc,tc->c", wflat[:, None] * part, gain)
         k = np.ones(3)  # C now holds what the gains add; the scale below reads it per channel
     out = env.copy()
     out.reshape(-1, 3)[idx] += (part * gain).astype(np.float32)
