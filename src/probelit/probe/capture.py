@@ -247,18 +247,20 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
         meta["paper_samples"] = n_used
         if E_obs is not None:
             open_L = E_obs * float(rig.paper_albedo) / np.pi  # the unshadowed paper's radiance
-            # the map's light outside the clipped regions, coarse: the ball hides some of it
-            # from its shadows as well
-            known = cv2.resize(np.where(clipped[..., None], 0.0, env).astype(np.float32), (64, 32),
-                               interpolation=cv2.INTER_AREA)
+            # the upper hemisphere's light outside the clipped regions, coarse (64 x 32 map):
+            # the ball hides some of it from its shadows as well
+            known = env[: height // 2].copy()
+            known[clipped[: height // 2]] = 0.0
+            known = cv2.resize(known, (64, 16), interpolation=cv2.INTER_AREA)
 
-            def shadow_shares(d_m):  # the lights' shares of the floor's irradiance, from the ball's shadow
+            def shadow_shares(d_m, sources=None):  # the lights' shares of the floor's light, from the ball's shadow
                 return ball_shadow_shares(frame_linear_rgb, camera, rig, pose, d_m, open_L,
                                           ball_center_px=obs.center_px, ball_radius_px=obs.radius_px,
-                                          known_env=known)
+                                          known_upper=known, sources=sources)
 
             env, scale, E_pred = recover_clipped_energy(env, clipped_rgb, E_obs, clipped_any=clipped,
-                                                        shadow_shares=shadow_shares, pixel_density=maps.confidence)
+                                                        shadow_shares=shadow_shares,
+                                                        pixel_density=maps.confidence * maps.density_ref)
             meta.update(energy_scale=scale, paper_irradiance=E_obs, predicted_irradiance=E_pred)
     clock("recover")
     meta["cube_faces"] = equirect_to_cube(env, cube_size)

@@ -17,6 +17,8 @@ from functools import lru_cache
 
 import numpy as np
 
+import cv2
+
 from probelit.core.color import luminance
 from probelit.core.envmap import equirect_directions, equirect_solid_angles
 from probelit.core.types import Camera, Pose, Rig
@@ -156,26 +158,52 @@ def _coarse_grid(width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
     return d, w
 
 
-def hidden_irradiance(known_env: np.ndarray, directions_m: np.ndarray, distances_m: np.ndarray,
+def hidden_irradiance(known_upper: np.ndarray, directions_m: np.ndarray, distances_m: np.ndarray,
                       radius_m: float) -> np.ndarray:
     """(J, 3) irradiance on the floor's +Z that the ball hides from J floor points, each seen
     along ``directions_m`` (J, 3) unit from the point towards the ball's centre at
-    ``distances_m`` (J,) metres, coming from the map ``known_env`` (h, w, 3) (a coarse map,
-    e.g. 64 x 32: the ball hides a cone tens of degrees wide).
+    ``distances_m`` (J,) metres, coming from the upper half ``known_upper`` (h/2, w, 3) of an
+    equirect map (a coarse one, e.g. 64 x 32: the ball hides a cone tens of degrees wide).
 
     The ball hides a cone of half-angle asin(r / D) round the direction to its centre."""
-    h, w = known_env.shape[:2]
-    dirs, wts = _coarse_grid(w, h)
-    L = np.asarray(known_env, np.float64)[: h // 2].reshape(-1, 3) * wts[:, None]  # (N, 3)
+    hh, w = known_upper.shape[:2]
+    dirs, wts = _coarse_grid(w, 2 * hh)
+    L = np.asarray(known_upper, np.float64).reshape(-1, 3) * wts[:, None]  # (N, 3)
     cos_half = np.sqrt(np.clip(1.0 - (radius_m / np.maximum(distances_m, radius_m)) ** 2, 0.0, 1.0))
     inside = (np.asarray(directions_m, np.float64) @ dirs.T) > cos_half[:, None]  # (J, N)
     return inside.astype(np.float64) @ L
 
 
+def _hidden_by_ball(rel: np.ndarray, directions: np.ndarray, radius_m: float) -> np.ndarray:
+    """(N, P) float64 1 where the ball (centre at ``rel`` (N, 3) from each of N floor points,
+    radius ``radius_m``) hides the unit direction (P, 3) from the point, else 0."""
+    t = rel @ directions.T  # (N, P) along each direction
+    dist2 = np.sum(rel * rel, axis=1, keepdims=True) - t * t
+    return ((t > 0) & (dist2 < radius_m * radius_m)).astype(np.float64)
+
+
+def _nnls3(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """(J, 3) non-negative least-squares solutions of A x = B[:, c] (A (N, J), B (N, 3)).
+
+    Where the unconstrained least-squares solution of a channel is non-negative it is the NNLS
+    solution; that is the common case here (each light darkens its own shadow), and one small
+    solve for the three channels costs far less than an NNLS call. Other channels go to NNLS."""
+    J = A.shape[1]
+    G = A.T @ A
+    x = np.linalg.solve(G + 1e-9 * max(float(np.trace(G)) / J, 1e-12) * np.eye(J), A.T @ B)  # (J, 3)
+    bad = np.flatnonzero((x < 0).any(0))
+    if len(bad):
+        from scipy.optimize import nnls
+
+        for ch in bad.tolist():
+            x[:, ch] = nnls(A, B[:, ch])[0]
+    return x
+
+
 def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: Pose,
                        directions_m: np.ndarray, open_radiance: np.ndarray, *,
                        ball_center_px: np.ndarray | None = None, ball_radius_px: float | None = None,
-                       known_env: np.ndarray | None = None,
+                       known_upper: np.ndarray | None = None, sources: tuple | None = None,
                        min_elevation_deg: float = 12.0, reach_m: float = 0.08,
                        min_samples: int = 4) -> list[np.ndarray | None]:
     """Shares of the floor's irradiance, per channel, from lights along K unit directions
@@ -190,9 +218,17 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     square, in the frame and not behind the ball's image.
 
     The ball hides more than the light: seen from its shadow it covers a cone some 30 degrees
-    wide round the light, whose sky or walls darken the shadow too. Where ``known_env``
-    (h, w, 3: the map's radiance outside the lights looked up, e.g. the unclipped texels, coarse)
-    is given, what it puts into each shadow is taken off before the shares are read.
+    wide round the light, whose sky or walls darken the shadow too. Where ``known_upper``
+    (h/2, w, 3: the upper half of a coarse equirect map of the radiance outside the lights
+    looked up, e.g. the unclipped texels) is given, what it puts into each shadow is taken off
+    before the shares are read.
+
+    A clipped region is not a point: a window or an overcast sky spreads over tens of degrees
+    and the ball hides only part of it from a point of the paper. ``sources`` = (directions
+    (P, 3), weights (P,), look (P,) int in 0..K-1) describes each looked-up light as P point
+    parts (e.g. its clipped texels, gathered into coarse cells, weighted by their observed
+    irradiance); a sample's darkness then counts the hidden fraction of each light's weight
+    (without it, each light is a point along its direction).
 
     All K shadow discs' samples (K, S) are transformed and projected in one call each (a
     frame's clipped regions are looked up together: per-call overhead dominates the work), and
@@ -230,8 +266,8 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     ij = np.rint(px[keep]).astype(np.int64)  # (N, 2) kept samples, direction by direction
     rgb = np.asarray(frame_linear_rgb)[ij[:, 1], ij[:, 0]].astype(np.float64)  # (N, 3)
     darkness = 1.0 - rgb / L_open  # (N, 3) the share of the floor's light the ball hides there
-    if known_env is not None:
-        hidden = hidden_irradiance(known_env, d, reach, r)  # (J, 3) of it, from the known map
+    if known_upper is not None:
+        hidden = hidden_irradiance(known_upper, d, reach, r)  # (J, 3) of it, from the known map
         disc = np.repeat(np.arange(len(d)), counts)  # (N,) each sample's own shadow disc
         darkness -= hidden[disc] * (float(rig.paper_albedo) / np.pi) / L_open[None]  # E_open = pi L_open / albedo
     darkness = np.clip(darkness, 0.0, 1.0)
@@ -239,13 +275,22 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     # darkness is the sum of the shares of the lights the ball hides from it, so the shares
     # come from one non-negative least-squares fit over all samples (A[s, j]: sample s lies in
     # the shadow of direction j), per channel.
-    from scipy.optimize import nnls
-
     rel = c[None] - pts[keep]  # (N, 3) from each sample to the ball's centre
-    t = rel @ d.T  # (N, J) along each direction
-    dist2 = np.sum(rel * rel, axis=1, keepdims=True) - t * t
-    A = ((t > 0) & (dist2 < r * r)).astype(np.float64)
-    shares = np.stack([nnls(A, darkness[:, ch])[0] for ch in range(3)], 1)  # (J, 3)
+    if sources is None:
+        A = _hidden_by_ball(rel, d, r)  # (N, J)
+    else:
+        src_d, src_w, src_look = sources
+        slot = np.full(K, -1, np.int64)
+        slot[look] = np.arange(len(look))
+        j_of = slot[np.asarray(src_look, np.int64)]  # (P,) column of each part, -1: too low
+        ok = j_of >= 0
+        # (P, J) each part's share of its light's weight
+        Wp = np.zeros((int(ok.sum()), len(look)))
+        wp = np.asarray(src_w, np.float64)[ok]
+        Wp[np.arange(len(wp)), j_of[ok]] = wp
+        Wp /= np.maximum(Wp.sum(0, keepdims=True), 1e-30)
+        A = _hidden_by_ball(rel, np.asarray(src_d, np.float64)[ok], r) @ Wp  # (N, J) hidden fraction
+    shares = _nnls3(A, darkness)  # (J, 3)
     for j, k in enumerate(look.tolist()):
         if counts[j] >= min_samples:
             out[k] = np.clip(shares[j], 0.0, 1.0)
@@ -269,34 +314,122 @@ def _move_partial_gain(gain: np.ndarray, full: np.ndarray, Wt: np.ndarray, lab: 
 
     ``Wt`` (N, 3): +Z irradiance per unit gain, ``lab`` (N,) region 0..n-1 of each texel."""
     gain = gain.copy()
-    want = np.stack([np.bincount(lab, Wt[:, ch] * gain[:, ch], minlength=n) for ch in range(3)], 1)
-    gain[~full] = np.minimum(gain[~full], partial_max_gain)
-    Wg = Wt * gain
-    have = np.stack([np.bincount(lab, Wg[:, ch], minlength=n) for ch in range(3)], 1)
-    short = np.maximum(want - have, 0.0)  # (n, 3) what the cap took off each region
-    fw = full.astype(np.float64)
-    cap_full = np.stack([np.bincount(lab, fw * Wg[:, ch], minlength=n) for ch in range(3)], 1)
-    plain_full = np.stack([np.bincount(lab, fw * Wt[:, ch], minlength=n) for ch in range(3)], 1)
+    pi, fi = np.flatnonzero(~full), np.flatnonzero(full)
+    lp, lf = lab.take(pi), lab.take(fi)
+
+    def per_region(lab_sub: np.ndarray, v: np.ndarray) -> np.ndarray:  # (M, 3) -> (n, 3) sums
+        return np.stack([np.bincount(lab_sub, v[:, ch], minlength=n) for ch in range(3)], 1)
+
+    Wp, gp = Wt.take(pi, axis=0), gain.take(pi, axis=0)
+    capped = np.minimum(gp, partial_max_gain)
+    gain[pi] = capped
+    short = np.maximum(per_region(lp, Wp * (gp - capped)), 0.0)  # (n, 3) what the cap took off each region
+    Wf, gf = Wt.take(fi, axis=0), gain.take(fi, axis=0)
+    cap_full, plain_full = per_region(lf, Wf * gf), per_region(lf, Wf)
     more = np.where(cap_full > 1e-12, short / np.maximum(cap_full, 1e-12), 0.0)  # (n, 3)
     flat = np.where((cap_full <= 1e-12) & (plain_full > 1e-12), short / np.maximum(plain_full, 1e-12), 0.0)
     # regions with no fully clipped texel: theirs goes to all fully clipped texels
     orphan = np.where(plain_full > 1e-12, 0.0, short).sum(0)  # (3,)
-    gf, lf = gain[full], lab[full]
     gf = gf * (1.0 + more[lf]) + flat[lf]
     if np.any(orphan > 0):
-        Wf = Wt[full]
         cap_all, plain_all = (Wf * gf).sum(0), Wf.sum(0)
         gf = gf * (1.0 + np.where(cap_all > 1e-12, orphan / np.maximum(cap_all, 1e-12), 0.0))[None] + \
             np.where((cap_all <= 1e-12) & (plain_all > 1e-12), orphan / np.maximum(plain_all, 1e-12), 0.0)[None]
-    gain[full] = np.minimum(gf, max_scale - 1.0)
+    gain[fi] = np.minimum(gf, max_scale - 1.0)
     return gain
+
+
+def _region_parts(idx: np.ndarray, width: int, dirs: np.ndarray, weight: np.ndarray, lab: np.ndarray,
+                  looks: np.ndarray, cell: int = 8) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The looked-up regions as point parts for :func:`ball_shadow_shares`: their texels
+    (flat indices ``idx`` (N,) of a map ``width`` wide, directions (N, 3), weights (N,), region
+    ``lab`` (N,)) gathered into ``cell`` x ``cell`` texel cells. Returns (P, 3) unit
+    weighted-mean directions, (P,) summed weights and (P,) the index into ``looks`` of each."""
+    slot = np.full(int(lab.max()) + 1, -1, np.int64)
+    slot[looks] = np.arange(len(looks))
+    j = slot[lab]
+    sel = np.flatnonzero(j >= 0)
+    cw = width // cell
+    J = len(looks)
+    key = ((idx[sel] // width) // cell * cw + (idx[sel] % width) // cell) * J + j[sel]
+    wt = np.maximum(weight[sel].astype(np.float64), 1e-12)
+    bins = int(key.max()) + 1  # (cells x looks: a bincount over them is cheaper than np.unique)
+    wsum = np.bincount(key, wt, minlength=bins)
+    used = np.flatnonzero(wsum > 0)
+    sums = np.stack([np.bincount(key, wt * dirs[sel, i], minlength=bins)[used] for i in range(3)], 1)
+    return (sums / np.maximum(np.linalg.norm(sums, axis=1, keepdims=True), 1e-12), wsum[used], used % J)
+
+
+def _depth(mask: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """(N,) float32 distance (texels, cv2.distanceTransform L2) of each texel of a bool mask
+    (h, W), given by its flat indices ``idx`` (N,, ascending), from the nearest texel outside
+    it; computed on the band of rows that holds the mask (a row either side)."""
+    w = mask.shape[1]
+    r0, r1 = max(int(idx[0]) // w - 1, 0), min(int(idx[-1]) // w + 2, mask.shape[0])
+    band = cv2.distanceTransform(mask[r0:r1].view(np.uint8), cv2.DIST_L2, 3)
+    return band.reshape(-1).take(idx - r0 * w)
+
+
+def split_at_cores(n: int, labels: np.ndarray, dt_s: np.ndarray, idx: np.ndarray, *, core_fraction: float = 0.5,
+                   min_core: float = 1.5) -> tuple[int, np.ndarray]:
+    """Split clipped regions that have several cores: a lamp whose glow runs into the sun's is
+    one connected region on the map but two blobs joined by a thin neck.
+
+    ``labels`` (h, W) int32 the n regions of a clipped mask (0 = none,
+    :func:`clipped_components`), ``idx`` (N,) the clipped texels' flat indices (ascending),
+    ``dt_s`` (N,) their distances (texels) to the nearest unclipped texel (:func:`_depth`).
+    A region's cores are its connected parts at least ``core_fraction`` of its largest
+    distance to the unclipped (and ``min_core`` texels) away from it; a region with two or more
+    is split, each texel going to its nearest core. Returns the new (count, labels),
+    regions numbered 1..count (the input itself when nothing splits, most frames).
+    """
+    lab_s = labels.reshape(-1).take(idx)
+    reach = np.zeros(n + 1, np.float32)
+    np.maximum.at(reach, lab_s, dt_s)  # (n + 1,) each region's depth
+    is_core = dt_s >= np.maximum(core_fraction * reach[lab_s], min_core)
+    core_idx = idx[is_core]
+    if len(core_idx) < 2:
+        return n, labels
+    core = np.zeros(labels.shape, bool)
+    core.reshape(-1)[core_idx] = True
+    nc, cl = clipped_components(core)  # joined across the seam, as the regions are
+    if nc < 2:
+        return n, labels
+    region_of_core = np.zeros(nc + 1, np.int64)
+    region_of_core[cl.reshape(-1).take(core_idx)] = lab_s[is_core]
+    split = np.bincount(region_of_core[1:], minlength=n + 1) >= 2  # (n + 1,) regions with 2+ cores
+    if not split[1:].any():
+        return n, labels
+    # each texel of a split region goes to its nearest core, found on the band of rows that
+    # holds the split regions (cv2 numbers the cores its own way: map its labels to ours)
+    h, width = labels.shape
+    mv = np.flatnonzero(split[lab_s])
+    rows, cols = idx[mv] // width, idx[mv] % width
+    r0, r1 = max(int(rows.min()) - 1, 0), min(int(rows.max()) + 2, h)
+    c0, c1 = max(int(cols.min()) - 1, 0), min(int(cols.max()) + 2, width)  # (the whole width across the seam)
+    _, near = cv2.distanceTransformWithLabels((~core[r0:r1, c0:c1]).view(np.uint8), cv2.DIST_L2, 3,
+                                              labelType=cv2.DIST_LABEL_CCOMP)
+    cr, cc = core_idx // width, core_idx % width
+    inside = (cr >= r0) & (cr < r1) & (cc >= c0) & (cc < c1)
+    ours = np.zeros(int(near.max()) + 1, np.int64)
+    ours[near[cr[inside] - r0, cc[inside] - c0]] = cl.reshape(-1).take(core_idx[inside])
+    nearest = ours[near[rows - r0, cols - c0]]  # (M,) core id 1..nc
+    new = lab_s.copy()
+    ok = region_of_core[nearest] == lab_s[mv]  # (a core of its own region)
+    new[mv[ok]] = n + nearest[ok]
+    lut = np.zeros(n + nc + 1, np.int32)
+    used = np.flatnonzero(np.bincount(new, minlength=n + nc + 1))
+    lut[used] = np.arange(1, len(used) + 1)
+    out = np.zeros_like(labels)
+    out.reshape(-1)[idx] = lut[new]
+    return len(used), out
 
 
 def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np.ndarray, *,
                            clipped_any: np.ndarray | None = None, size_prior: float = 2.0,
                            min_region_sr: float = 0.01, shadow_shares=None,
                            max_scale: float = 1e5, partial_max_gain: float = 1.0,
-                           pixel_density: np.ndarray | None = None
+                           pixel_density: np.ndarray | None = None, split_cores: bool = True
                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Put the energy that clipping took back into the clipped texels of ``env`` (H, W, 3), so
     that its +Z irradiance equals ``paper_E`` (3,).
@@ -306,12 +439,18 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     Only texels above the horizon change, and a texel is never lowered.
 
     The paper gives the total that is missing, one number per channel; how it splits between
-    several clipped regions (a lamp, a window, the sky) is decided per connected region c:
-    - measured, where ``shadow_shares(directions (K, 3)) -> K shares or None`` (e.g. the
-      ball's shadow on the paper, :func:`ball_shadow_shares`) says what share of the floor's
-      irradiance the light in each looked-up region's direction gives (ignored when together
-      they explain less than a tenth of what is missing: then the shadows were not seen);
-      what the measured regions leave goes to the others;
+    several clipped regions (a lamp, a window, the sky) is decided per region c, per channel.
+    Regions are the connected clipped parts of the map, split where one has several cores
+    (``split_cores``, :func:`split_at_cores`: a lamp whose glow runs into the sun's);
+    - measured, where ``shadow_shares(directions (K, 3), parts) -> K shares ((3,) or scalar)
+      or None`` (e.g. the ball's shadow on the paper, :func:`ball_shadow_shares`; ``parts``
+      describes each looked-up region as coarse point parts, see its ``sources``) says what
+      share of the floor's irradiance the light in each looked-up region gives; what the
+      measured regions leave goes to the others. (Ignored when every region was looked up and
+      together they explain less than a tenth of what is missing: then the shadows were not
+      where they should be.) ``pixel_density`` (H, W) frame pixels per steradian, where given,
+      places each region's light at its core for that shadow model (deeper than a frame pixel
+      from the unclipped: the blur widens a clipped blob by about a pixel all round);
     - otherwise by a size prior: small regions are lamps or the sun, far over the clip level,
       large ones windows or sky, a little over it. Region c is raised in proportion to
       (omega_ref / omega_c) ** ``size_prior`` (regions under ``min_region_sr`` count as that
@@ -344,18 +483,28 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
         return env, scale, E_pred
     n, labels = clipped_components(upper)
     idx = np.flatnonzero(upper)  # (N,) flat texel indices (np.take below: cheaper than [idx])
+    depth = _depth(upper, idx)  # (N,) texels to the unclipped
+    if split_cores:
+        n, labels = split_at_cores(n, labels, depth, idx)
     lab = labels.reshape(-1).take(idx) - 1
     grid_dirs, grid_sa = _map_grid(w, h)
     sa = grid_sa.take(idx)
     wflat = wts.reshape(-1).take(idx).astype(np.float64)
-    # frame pixels per steradian (relative) of each clipped texel: the blur that spreads a lamp
-    # into its clipped blob is even in the frame, not on the map (where the ball's rim stretches it)
-    px_w = np.ones(len(idx)) if pixel_density is None else \
-        np.maximum(np.asarray(pixel_density, np.float64).reshape(-1).take(idx), 1e-3)
+    # Where in its region a texel's light is, for the shadow model: the frame's blur (about a
+    # pixel) widens a clipped blob by a pixel all round, so a lamp's light sits at its blob's
+    # core, deeper than a pixel from the unclipped; a window's fills its interior evenly.
+    # Profile: depth (texels from the unclipped) in frame pixels, at most 1.
+    if pixel_density is not None:
+        px_sr = np.maximum(np.asarray(pixel_density, np.float64).reshape(-1).take(idx), 1e-3)
+        pixel_texels = 1.0 / np.sqrt(px_sr) / (np.pi / h)  # one frame pixel's width, in map texels
+        profile = np.clip((depth - 0.5) / pixel_texels, 1e-3, 1.0)
+    else:
+        profile = np.ones(len(idx))
     # (N, 3) the clipped channels of the clipped texels (0 in the channels that did not clip)
     part = (env.reshape(-1, 3).take(idx, axis=0) * clipped_rgb.reshape(-1, 3).take(idx, axis=0)).astype(np.float64)
     # (n, 3) +Z irradiance of each region's clipped channels as observed, and its luminance
-    part_irr3 = np.stack([np.bincount(lab, wflat * part[:, ch], minlength=n) for ch in range(3)], 1)
+    lab3 = (lab[:, None] * 3 + np.arange(3)).reshape(-1)  # (N * 3,) region and channel, for one bincount
+    part_irr3 = np.bincount(lab3, (wflat[:, None] * part).reshape(-1), minlength=3 * n).reshape(n, 3)
     part_irr = luminance(part_irr3.astype(np.float32)).astype(np.float64)
     omega = np.bincount(lab, sa, minlength=n)
     prior = (max(omega.min(), min_region_sr) / np.maximum(omega, min_region_sr)) ** float(size_prior)
@@ -370,19 +519,26 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     # extra: the +Z irradiance each region is to add, per channel (a region's own colour: a warm
     # sun and a white lamp clip alike, but their shadows and the paper tell them apart)
     extra = np.full((n, 3), np.nan)
+    seen: list[bool] = []
     if shadow_shares is not None:
         looks = np.argsort(-omega)[:8]  # the largest regions, at most 8 looks
-        dvecs = _region_directions(grid_dirs.take(idx, axis=0), sa * px_w, lab, n)[looks]  # (<= 8, 3)
-        shares = shadow_shares(dvecs)
+        tex_dirs = grid_dirs.take(idx, axis=0)
+        dvecs = _region_directions(tex_dirs, sa, lab, n)[looks]  # (<= 8, 3)
+        shares = shadow_shares(dvecs, _region_parts(idx, w, tex_dirs, wflat * profile, lab, looks))
         for c, share in zip(looks.tolist(), shares):
-            if share is not None:
-                share3 = np.broadcast_to(np.asarray(share, np.float64), (3,))
-                extra[c] = np.maximum(share3 * paper3 - part_irr3[c], 0.0)
+            if share is None:
+                continue
+            share3 = np.broadcast_to(np.asarray(share, np.float64), (3,))
+            extra[c] = np.maximum(share3 * paper3 - part_irr3[c], 0.0)
+            seen.append(float(luminance((share3 * paper3).astype(np.float32))) >= 0.5 * part_irr[c])
     measured = np.isfinite(extra[:, 0])
-    if measured.all() and float(luminance(extra.sum(0).astype(np.float32))) < 0.1 * missing_lum:
-        # every region was looked up and together they explain next to nothing: the shadows
-        # were not where they should be (the pose, the ball); use the prior. (With a region
-        # left unmeasured, weak shadows say that it is the one that carries the missing light.)
+    if measured.any() and (not any(seen) or (
+            measured.all() and float(luminance(extra.sum(0).astype(np.float32))) < 0.1 * missing_lum)):
+        # A region gives the floor at least what its clipped texels show: when no looked-up
+        # shadow is even half that dark, or every region was looked up and together they
+        # explain next to nothing, the shadows were not where they should be (off the paper,
+        # the pose, the ball): use the prior. (Otherwise a faint shadow is a measurement: with
+        # a region left unmeasured, it says that one carries the missing light.)
         extra[:] = np.nan
         measured[:] = False
     rest = np.maximum(missing3 - extra[measured].sum(0), 0.0)  # (3,) what the others share
