@@ -290,3 +290,109 @@ def test_a_region_clipped_in_one_channel_does_not_become_a_coloured_lamp():
     assert out[patch, 2].max() <= 2.0 + 1e-5 and np.array_equal(out[patch, :2], env[patch, :2])
     lamp_rgb = out[lamp].mean(0)
     assert lamp_rgb.max() / lamp_rgb.min() < 1.1  # white, not yellow
+
+
+def test_a_warm_sun_and_a_white_lamp_keep_their_colours():
+    """A white lamp high up and a warm low sun both clip in one 8-bit frame: the ball's shadow
+    on the paper, read per channel, gives each its own colour, so each gets back its own
+    irradiance per channel (a common factor per channel made the lamp yellow and the sun
+    white: its blue came out 1.8 x too bright, its red 0.7 x)."""
+    from probelit.probe.paper import upward_weights
+
+    room = synth.procedural_room_env(256, 128, seed=2)
+    E0 = synth.floor_irradiance(room)
+    d_lamp = np.array([0.45, -0.35, 0.82]) / np.linalg.norm([0.45, -0.35, 0.82])
+    d_sun = np.array([-0.7, -0.5, 0.3]) / np.linalg.norm([-0.7, -0.5, 0.3])
+    env = synth.add_lamps(room, [synth.Lamp(d_lamp, 3.0 * E0, np.radians(3)),
+                                 synth.Lamp(d_sun, np.array([1.0, 0.6, 0.25]) * E0.mean(), np.radians(3))])
+    exp = synth.auto_exposure(env)
+    pose = synth.orbit_pose(0.45, 50, -110, (0, 0.05, 0))
+    fr = synth.render_frame(CAM, RIG, pose, env, exposure=exp, seed=3, ball_shadow=True, blur_px=0.5,
+                            noise_std=0.002, supersample=2)
+    E = capture_environment(decode_8bit(fr.image_bgr), CAM, RIG, pose)
+    d = equirect_directions(256, 128)
+    w = upward_weights(256, 128)[..., None]
+    truth = resize_equirect(env, 256, 128) * exp
+    for direction, rtol in ((d_lamp, 0.05), (d_sun, 0.15)):
+        m = d @ direction > np.cos(np.radians(12))
+        np.testing.assert_allclose((w[m] * E.equirect[m]).sum(0), (w[m] * truth[m]).sum(0), rtol=rtol)
+
+
+def _disc(d: np.ndarray, centre, radius_deg: float) -> np.ndarray:
+    c = np.asarray(centre, np.float64)
+    return d @ (c / np.linalg.norm(c)) > np.cos(np.radians(radius_deg))
+
+
+def test_split_at_cores_parts_two_blobs_joined_by_a_neck():
+    import cv2
+
+    from probelit.probe.paper import _depth, clipped_components, split_at_cores
+
+    m = np.zeros((64, 256), np.uint8)
+    cv2.circle(m, (100, 30), 6, 1, -1)
+    cv2.circle(m, (122, 30), 6, 1, -1)
+    cv2.line(m, (100, 30), (122, 30), 1, 1)  # a neck one texel wide
+    cv2.circle(m, (200, 20), 6, 1, -1)  # and a lone disc
+    mask = m.astype(bool)
+    n, labels = clipped_components(mask)
+    assert n == 2
+    idx = np.flatnonzero(mask)
+    n2, l2 = split_at_cores(n, labels, _depth(mask, idx), idx)
+    assert n2 == 3
+    assert l2[30, 100] != l2[30, 122] and l2[30, 100] > 0 and l2[30, 122] > 0
+    # each blob's texels are in its own part, and the lone disc stays whole
+    assert len(np.unique(l2[25:36, 94:107])) <= 2 and len(np.unique(l2[25:36, 116:129])) <= 2
+    assert len(np.unique(l2[14:27, 194:207][mask[14:27, 194:207]])) == 1
+
+
+def test_a_lamp_merged_with_the_sun_gets_its_own_energy():
+    """A strong lamp and a weaker sun 15 degrees apart, both clipped, one connected clipped
+    region through a thin neck of glow: it is split at its cores, each part's light looked up
+    in the (here ideal) ball shadow, so the lamp gets its own energy and is the strongest light
+    found, where it is (as one region both shared one look between them and the light found
+    sat between them)."""
+    from probelit.lighting.estimate import lighting_from_env
+    from probelit.probe.paper import recover_clipped_energy, upward_weights
+
+    h, w = 128, 256
+    d = equirect_directions(w, h)
+    el, az = np.radians(55.0), np.radians(30.0)
+    d_lamp = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    el2 = el - np.radians(15.0)
+    d_sun = np.array([np.cos(el2) * np.cos(az), np.cos(el2) * np.sin(az), np.sin(el2)])
+    lamp, sun = _disc(d, d_lamp, 5.0), _disc(d, d_sun, 5.0)
+    # a neck of glow along the great circle between them, a texel or two wide
+    t = np.linspace(0, 1, 60)[:, None]
+    path = d_lamp[None] * (1 - t) + d_sun[None] * t
+    path /= np.linalg.norm(path, axis=1, keepdims=True)
+    neck = np.zeros((h, w), bool)
+    rows = np.clip((np.arccos(path[:, 2]) / np.pi * h).astype(int), 0, h - 1)
+    cols = ((np.arctan2(path[:, 1], path[:, 0]) + np.pi) / (2 * np.pi) * w).astype(int) % w
+    neck[rows, cols] = True
+    clipped = lamp | sun | neck
+    env = np.full((h, w, 3), 0.05, np.float32)
+    env[clipped] = 1.0
+    true = env.copy()
+    true[lamp] = 40.0
+    true[sun] = 6.0
+    wts = upward_weights(w, h)
+    paper = (wts[..., None] * true).sum((0, 1))
+    E_lamp = (wts[lamp][:, None] * true[lamp]).sum(0)
+    E_sun = (wts[sun][:, None] * true[sun]).sum(0)
+
+    def shadow_shares(dirs, parts=None):  # an ideal ball shadow: the lights within 4 degrees
+        out = []
+        for v in dirs:
+            s = np.zeros(3)
+            for c, e in ((d_lamp, E_lamp), (d_sun, E_sun)):
+                if v @ c > np.cos(np.radians(4.0)):
+                    s = s + e / paper
+            out.append(s)
+        return out
+
+    out, _, _ = recover_clipped_energy(env, np.repeat(clipped[..., None], 3, axis=2), paper,
+                                       shadow_shares=shadow_shares)
+    got_lamp = (wts[lamp][:, None] * out[lamp]).sum(0)
+    np.testing.assert_allclose(got_lamp, E_lamp, rtol=0.15)
+    lights = lighting_from_env(out).lights
+    assert angle_deg(lights[0].direction, d_lamp) < 2.0
