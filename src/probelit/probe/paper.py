@@ -7,8 +7,10 @@ irradiance ``E_obs = pi L_paper / albedo`` on +Z. The clipped environment predic
 ``E_pred = sum L max(d.z, 0) d_omega``; the difference is put back into the clipped texels of
 the upper hemisphere. How it splits between several clipped regions (a lamp, a window, the
 sky) is read off the ball's own shadow on the paper where it can be seen (a light's share of the
-floor's irradiance is how dark the ball's shadow from it is), else from a size prior (small
-regions are lamps, far over the clip level; large ones windows or sky, a little over it).
+floor's irradiance is how dark the ball's shadow from it is, per channel, less the known sky the
+ball hides along with it), else from a size prior (small regions are lamps, far over the clip
+level; large ones windows or sky, a little over it). A clipped region with several cores (a
+lamp whose glow runs into the sun's) is split into one region per core first.
 """
 
 from __future__ import annotations
@@ -226,9 +228,9 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     A clipped region is not a point: a window or an overcast sky spreads over tens of degrees
     and the ball hides only part of it from a point of the paper. ``sources`` = (directions
     (P, 3), weights (P,), look (P,) int in 0..K-1) describes each looked-up light as P point
-    parts (e.g. its clipped texels, gathered into coarse cells, weighted by their observed
-    irradiance); a sample's darkness then counts the hidden fraction of each light's weight
-    (without it, each light is a point along its direction).
+    parts (e.g. its clipped texels gathered into coarse cells, weighted by the share of its
+    floor light each is thought to hold); a sample's darkness then counts the hidden fraction
+    of each light's weight (without it, each light is a point along its direction).
 
     All K shadow discs' samples (K, S) are transformed and projected in one call each (a
     frame's clipped regions are looked up together: per-call overhead dominates the work), and
@@ -446,9 +448,10 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
       or None`` (e.g. the ball's shadow on the paper, :func:`ball_shadow_shares`; ``parts``
       describes each looked-up region as coarse point parts, see its ``sources``) says what
       share of the floor's irradiance the light in each looked-up region gives; what the
-      measured regions leave goes to the others. (Ignored when every region was looked up and
-      together they explain less than a tenth of what is missing: then the shadows were not
-      where they should be.) ``pixel_density`` (H, W) frame pixels per steradian, where given,
+      measured regions leave goes to the others. (Ignored when no looked-up shadow is even
+      half as dark as its region's clipped texels alone make it, or every region was looked
+      up and together they explain less than a tenth of what is missing: then the shadows were
+      not where they should be.) ``pixel_density`` (H, W) frame pixels per steradian, where given,
       places each region's light at its core for that shadow model (deeper than a frame pixel
       from the unclipped: the blur widens a clipped blob by about a pixel all round);
     - otherwise by a size prior: small regions are lamps or the sun, far over the clip level,
