@@ -142,13 +142,16 @@ def timing(frames640, n_iter: int) -> None:
     lighting_kernels.warm_up()
     filt = LightingFilter()
     t_probe, t_stage, t_filter, t_sh, t_find = [], [], [], [], []
+    parts: list[dict] = []  # capture_environment's own split of the probe time, per frame
     inputs = [(decode_8bit(fr.image_bgr), fr.truth) for fr in frames640]
     clock = time.thread_time  # CPU time of this (the only working) thread: see the module notes
     for i in range(n_iter):
         img, truth = inputs[i % len(inputs)]
         t0 = clock()
-        env = capture_environment(img, truth.camera, truth.rig, truth.pose)
+        split: dict = {}
+        env = capture_environment(img, truth.camera, truth.rig, truth.pose, timings=split)
         t1 = clock()
+        parts.append(split)
         L = lighting_from_env(env, work_width=128)  # as estimate_lighting does
         t2 = clock()
         filt.update(L)
@@ -167,6 +170,7 @@ def timing(frames640, n_iter: int) -> None:
     total = ms(t_probe) + ms(t_stage) + ms(t_filter)
     print(f"\none lighting update at 640x480, pose given, 1 thread, CPU time, median over {n_iter} frames:")
     print(f"  probe unwrap (capture_environment)         {ms(t_probe):6.2f} ms")
+    print("    " + ", ".join(f"{k} {ms([p[k] for p in parts]):.2f}" for k in parts[0]) + " (medians, ms)")
     print(f"  lighting_from_env (SH, lights, ambient)    {ms(t_stage):6.2f} ms"
           f"   (SH projection {ms(t_sh):.2f} ms, median cut + merge {ms(t_find):.2f} ms)")
     print(f"  LightingFilter.update                      {ms(t_filter):6.2f} ms")

@@ -150,3 +150,47 @@ def test_threaded_remap_equals_the_single_thread_kernel_to_the_bit():
     one = kernels.remap_rgb_kernel(src, idx, fx, fy, np.empty((n, 1, 3), np.float32))
     many = kernels.remap_rgb_kernel_threads(src, idx, fx, fy, np.empty((n, 1, 3), np.float32))
     assert np.array_equal(one, many) and np.all(one[idx < 0] == 0)
+
+
+def test_compiled_clipped_energy_recovery_matches_numpy(frames):
+    """The recovery's per-texel sums and gains (kernels) against NumPy, on the frames' own
+    maps with clipped lamps and partly clipped rims: the same map and factors to rounding."""
+    from probelit.probe.paper import recover_clipped_energy, upward_weights
+
+    cam, rig, fr = frames
+    for lin, pose in fr:
+        env = capture_environment(lin, cam, rig, pose, recover_clipped=False, reuse_maps=False)
+        clipped_rgb = np.zeros(env.equirect.shape, bool)
+        clipped_rgb[env.clipped] = True
+        clipped_rgb[..., 2] &= ~np.roll(env.clipped, 3, axis=1)  # some texels clipped in red and green only
+        E_map = np.einsum("hw,hwc->c", upward_weights(256, 128), env.equirect)  # +Z irradiance
+        E = np.array([3.0, 2.8, 2.5]) * E_map  # most of the light is missing
+        a, sa, pa = recover_clipped_energy(env.equirect, clipped_rgb, E, compiled=False)
+        b, sb, pb = recover_clipped_energy(env.equirect, clipped_rgb, E)
+        assert np.array_equal(pa, pb)
+        assert np.allclose(sa, sb, rtol=1e-9)
+        assert np.abs(a - b).max() <= 1e-5 * np.abs(a).max()
+        assert (~clipped_rgb.all(-1) & clipped_rgb.any(-1)).any() and np.abs(a - env.equirect).max() > 0
+
+
+def test_compiled_shadow_samples_give_the_reference_shares(frames):
+    """The ball-shadow samples (kernel) against NumPy's: the same shares, for directions that
+    cast a shadow on the paper and for some that do not."""
+    from probelit.probe.paper import ball_shadow_shares
+
+    cam, rig, fr = frames
+    dirs = np.array([[0.3, 0.2, 0.93], [-0.5, 0.1, 0.86], [0.1, -0.6, 0.79], [0.9, 0.0, 0.1]])
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    n_seen = 0
+    for lin, pose in fr:
+        obs = locate_probe(lin, cam, rig, pose)
+        kw = dict(ball_center_px=obs.center_px, ball_radius_px=obs.radius_px)
+        open_L = np.full(3, float(np.percentile(lin, 90)))
+        ref = ball_shadow_shares(lin, cam, rig, pose, dirs, open_L, compiled=False, **kw)
+        fast = ball_shadow_shares(lin, cam, rig, pose, dirs, open_L, **kw)
+        for a, b in zip(ref, fast):
+            assert (a is None) == (b is None)
+            if a is not None:
+                n_seen += 1
+                assert np.allclose(a, b, atol=1e-9)
+    assert n_seen > 0

@@ -271,11 +271,12 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
             def shadow_shares(d_m, sources=None):  # the lights' shares of the floor's light, from the ball's shadow
                 return ball_shadow_shares(frame_linear_rgb, camera, rig, pose, d_m, open_L,
                                           ball_center_px=obs.center_px, ball_radius_px=obs.radius_px,
-                                          known_upper=known, sources=sources)
+                                          known_upper=known, sources=sources, compiled=compiled)
 
             env, scale, E_pred = recover_clipped_energy(env, clipped_rgb, E_obs, clipped_any=clipped,
                                                         shadow_shares=shadow_shares,
-                                                        pixel_density=maps.confidence * maps.density_ref)
+                                                        pixel_density=maps.confidence * maps.density_ref,
+                                                        compiled=compiled)
             meta.update(energy_scale=scale, paper_irradiance=E_obs, predicted_irradiance=E_pred)
     clock("recover")
     meta["cube_faces"] = equirect_to_cube(env, cube_size)

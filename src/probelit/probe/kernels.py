@@ -277,6 +277,198 @@ def remap_rgb_kernel_threads(src, idx, fx, fy, out):
     return out
 
 
+# --- clipped-energy recovery: per-texel sums and gains ---------------------------------------
+
+
+@njit(**_JIT)
+def clipped_texel_stats(env, clipped_rgb, idx, lab, n, wts, sa_grid, dirs_grid):
+    """Per clipped texel and per region sums of :func:`probelit.probe.paper.recover_clipped_energy`.
+
+    ``env`` (H*W, 3) float32, ``clipped_rgb`` (H*W, 3) bool, ``idx`` (N,) the clipped texels'
+    flat indices, ``lab`` (N,) their regions 0..n-1, ``wts`` (H*W,) float32 max(d.z, 0) dω,
+    ``sa_grid`` (H*W,) float64 solid angles, ``dirs_grid`` (H*W, 3) float32 directions.
+    Returns ``part`` (N, 3) float64 (the clipped channels' radiance, 0 in the others),
+    ``wflat`` (N,) float64 weights, ``sa`` (N,), ``full`` (N,) bool (clipped in all three),
+    ``tex_dirs`` (N, 3) float32, and per region ``part_irr3`` (n, 3) (+Z irradiance of the
+    clipped channels), ``omega`` (n,) solid angle, ``cos_sum`` (n,) summed weights and
+    ``dir_sums`` (n, 3) solid-angle-weighted direction sums."""
+    N = idx.shape[0]
+    part = np.zeros((N, 3))
+    wflat = np.empty(N)
+    sa = np.empty(N)
+    full = np.empty(N, np.bool_)
+    tex_dirs = np.empty((N, 3), np.float32)
+    part_irr3 = np.zeros((n, 3))
+    omega = np.zeros(n)
+    cos_sum = np.zeros(n)
+    dir_sums = np.zeros((n, 3))
+    for t in range(N):
+        i, c = idx[t], lab[t]
+        wt = float(wts[i])
+        s_a = sa_grid[i]
+        wflat[t], sa[t] = wt, s_a
+        f = True
+        for ch in range(3):
+            if clipped_rgb[i, ch]:
+                v = float(env[i, ch])
+                part[t, ch] = v
+                part_irr3[c, ch] += wt * v
+            else:
+                f = False
+            tex_dirs[t, ch] = dirs_grid[i, ch]
+            dir_sums[c, ch] += dirs_grid[i, ch] * s_a
+        full[t] = f
+        omega[c] += s_a
+        cos_sum[c] += wt
+    return part, wflat, sa, full, tex_dirs, part_irr3, omega, cos_sum, dir_sums
+
+
+@njit(**_JIT)
+def apply_clipped_gains(out, idx, lab, part, wflat, full, g, missing, max_scale, partial_max_gain):
+    """The last step of :func:`probelit.probe.paper.recover_clipped_energy`, in place on
+    ``out`` (H*W, 3) float32: per texel the gain g[lab] (``g`` (n, 3) per-region factors) times
+    one factor per channel that makes the added +Z irradiance equal ``missing`` (3,); gains
+    capped at ``max_scale`` - 1; texels clipped in one or two channels only (``full`` False)
+    capped at ``partial_max_gain``, what that takes off each region going, per channel, to the
+    region's texels clipped in all three (by a common factor; evenly where their gains are 0),
+    or to every fully clipped texel where a region has none. Returns the mean factor on the
+    clipped texels per channel (3,)."""
+    N = idx.shape[0]
+    n = g.shape[0]
+    top = max_scale - 1.0
+    C = np.zeros(3)
+    C_plain = np.zeros(3)
+    for t in range(N):
+        for ch in range(3):
+            wp = wflat[t] * part[t, ch]
+            C[ch] += wp * g[lab[t], ch]
+            C_plain[ch] += wp
+    k = np.zeros(3)
+    for ch in range(3):
+        if C[ch] > 1e-12 and missing[ch] > 0:
+            k[ch] = missing[ch] / C[ch]
+    gain = np.empty((N, 3))
+    for t in range(N):
+        for ch in range(3):
+            gain[t, ch] = min(g[lab[t], ch] * k[ch], top)
+    n_full = 0
+    for t in range(N):
+        n_full += full[t]
+    if n_full > 0 and n_full < N:
+        short = np.zeros((n, 3))
+        cap_full = np.zeros((n, 3))
+        plain_full = np.zeros((n, 3))
+        for t in range(N):
+            c = lab[t]
+            for ch in range(3):
+                wt = wflat[t] * part[t, ch]
+                if full[t]:
+                    cap_full[c, ch] += wt * gain[t, ch]
+                    plain_full[c, ch] += wt
+                else:
+                    capped = min(gain[t, ch], partial_max_gain)
+                    short[c, ch] += wt * (gain[t, ch] - capped)
+                    gain[t, ch] = capped
+        more = np.zeros((n, 3))
+        flat = np.zeros((n, 3))
+        orphan = np.zeros(3)
+        for c in range(n):
+            for ch in range(3):
+                sh = max(short[c, ch], 0.0)
+                if cap_full[c, ch] > 1e-12:
+                    more[c, ch] = sh / cap_full[c, ch]
+                elif plain_full[c, ch] > 1e-12:
+                    flat[c, ch] = sh / plain_full[c, ch]
+                if not plain_full[c, ch] > 1e-12:
+                    orphan[ch] += sh
+        cap_all = np.zeros(3)
+        plain_all = np.zeros(3)
+        for t in range(N):
+            if full[t]:
+                c = lab[t]
+                for ch in range(3):
+                    gain[t, ch] = gain[t, ch] * (1.0 + more[c, ch]) + flat[c, ch]
+                    wt = wflat[t] * part[t, ch]
+                    cap_all[ch] += wt * gain[t, ch]
+                    plain_all[ch] += wt
+        o_more = np.zeros(3)
+        o_flat = np.zeros(3)
+        for ch in range(3):
+            if orphan[ch] > 0:
+                if cap_all[ch] > 1e-12:
+                    o_more[ch] = orphan[ch] / cap_all[ch]
+                elif plain_all[ch] > 1e-12:
+                    o_flat[ch] = orphan[ch] / plain_all[ch]
+        C[:] = 0.0
+        for t in range(N):
+            for ch in range(3):
+                if full[t]:
+                    gain[t, ch] = min(gain[t, ch] * (1.0 + o_more[ch]) + o_flat[ch], top)
+                C[ch] += wflat[t] * part[t, ch] * gain[t, ch]
+        k[:] = 1.0  # C now holds what the gains add
+    for t in range(N):
+        i = idx[t]
+        for ch in range(3):
+            out[i, ch] += np.float32(part[t, ch] * gain[t, ch])
+    scale = np.ones(3)
+    for ch in range(3):
+        if C_plain[ch] > 1e-12:
+            scale[ch] = 1.0 + k[ch] * C[ch] / C_plain[ch]
+    return scale
+
+
+@njit(**_JIT)
+def shadow_disc_samples(d, c, r, uv, half, reach_m, R, t, K, width, height, ball_cx, ball_cy, ball_min_px, frame):
+    """The paper samples inside the ball's shadow ellipse of each unit light direction ``d``
+    (J, 3) in M, as :func:`probelit.probe.paper.ball_shadow_shares` takes them (undistorted
+    camera): offsets ``uv`` (S, 2) in ball radii (stretched by 1 / d.z along the shadow's
+    length) round each shadow's centre on z = 0, kept when off the marker's black square
+    (|x|, |y| < ``half``), within ``reach_m`` of the ball's foot, in front of the camera, in the
+    frame and more than ``ball_min_px`` from the ball's image centre (``ball_cx``, ``ball_cy``;
+    ``ball_min_px`` < 0: no such test). ``c`` (3,) ball centre in M, ``r`` radius (m); pose
+    ``R`` (3, 3), ``t`` (3,); ``K`` (3, 3); ``frame`` (H, W, 3) float32.
+
+    Returns the kept samples direction by direction: points (N, 3) in M, the frame's RGB at
+    their nearest pixel (N, 3) float64, and the count per direction (J,)."""
+    J, S = d.shape[0], uv.shape[0]
+    pts = np.empty((J * S, 3))
+    rgb = np.empty((J * S, 3))
+    counts = np.zeros(J, np.int64)
+    n = 0
+    for j in range(J):
+        dz = d[j, 2]
+        reach = c[2] / dz
+        cx, cy = c[0] - d[j, 0] * reach, c[1] - d[j, 1] * reach
+        hn = max(math.sqrt(d[j, 0] ** 2 + d[j, 1] ** 2), 1e-9)
+        ax, ay = d[j, 0] / hn, d[j, 1] / hn  # along the shadow (b = (-ay, ax) across it)
+        for s_ in range(S):
+            u, v = uv[s_, 0] / dz, uv[s_, 1]
+            x = cx + r * (u * ax - v * ay)
+            y = cy + r * (u * ay + v * ax)
+            if abs(x) < half and abs(y) < half:
+                continue  # on the black square
+            if math.sqrt((x - c[0]) ** 2 + (y - c[1]) ** 2) >= reach_m:
+                continue
+            X = R[0, 0] * x + R[0, 1] * y + t[0]
+            Y = R[1, 0] * x + R[1, 1] * y + t[1]
+            Z = R[2, 0] * x + R[2, 1] * y + t[2]
+            if Z <= 1e-6:
+                continue
+            px = (K[0, 0] * X + K[0, 1] * Y) / Z + K[0, 2]
+            py = K[1, 1] * Y / Z + K[1, 2]
+            if not (px >= 0 and px <= width - 1 and py >= 0 and py <= height - 1):
+                continue
+            if ball_min_px >= 0 and math.sqrt((px - ball_cx) ** 2 + (py - ball_cy) ** 2) <= ball_min_px:
+                continue
+            ix, iy = int(np.rint(px)), int(np.rint(py))
+            pts[n, 0], pts[n, 1], pts[n, 2] = x, y, 0.0
+            for ch in range(3):
+                rgb[n, ch] = frame[iy, ix, ch]
+            counts[j] += 1
+            n += 1
+    return pts[:n].copy(), rgb[:n].copy(), counts
+
+
 # --- ball outline: edge search and sharpness ------------------------------------------------
 
 

@@ -207,7 +207,7 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
                        ball_center_px: np.ndarray | None = None, ball_radius_px: float | None = None,
                        known_upper: np.ndarray | None = None, sources: tuple | None = None,
                        min_elevation_deg: float = 12.0, reach_m: float = 0.08,
-                       min_samples: int = 4) -> list[np.ndarray | None]:
+                       min_samples: int = 4, compiled: bool = True) -> list[np.ndarray | None]:
     """Shares of the floor's irradiance, per channel, from lights along K unit directions
     (K, 3) in M, read off the mirror ball's own shadow on the paper: a list of K (3,) shares,
     None where not seen.
@@ -235,6 +235,8 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     All K shadow discs' samples (K, S) are transformed and projected in one call each (a
     frame's clipped regions are looked up together: per-call overhead dominates the work), and
     the shares are fitted jointly, so that overlapping shadows are not counted twice.
+    ``compiled``: the samples by :func:`probelit.probe.kernels.shadow_disc_samples` where the
+    camera has no distortion (the same samples).
     """
     K = len(directions_m)
     out: list[np.ndarray | None] = [None] * K
@@ -246,27 +248,23 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     d = d[look]  # (J, 3) directions high enough to cast a shadow near the ball
     c, r = rig.probe.center_m, float(rig.probe.radius_m)
     reach = c[2] / d[:, 2]  # (J,) from each shadow's centre to the ball's centre, metres
-    centre = c[None] - d * reach[:, None]  # (J, 3) shadow centres on z = 0
-    horiz = d[:, :2] / np.maximum(np.linalg.norm(d[:, :2], axis=1, keepdims=True), 1e-9)
-    a = np.stack([horiz[:, 0], horiz[:, 1], np.zeros(len(d))], 1)  # (J, 3) along the shadow's long axis
-    b = np.stack([-horiz[:, 1], horiz[:, 0], np.zeros(len(d))], 1)  # (J, 3) across it
-    # (J, S, 3) samples inside each shadow ellipse (stretched by 1 / d.z along a)
-    u, v = _DISC_UV[None, :, :1], _DISC_UV[None, :, 1:]  # (1, S, 1) offsets in radii
-    pts = centre[:, None] + r * (u * a[:, None] / d[:, None, 2:3] + v * b[:, None])
     half = rig.marker.size_m / 2 + 0.004
-    keep = ~((np.abs(pts[..., 0]) < half) & (np.abs(pts[..., 1]) < half))  # off the black square
-    keep &= np.linalg.norm(pts[..., :2] - c[:2], axis=-1) < reach_m
-    pc = pose.to_camera(pts)
-    keep &= pc[..., 2] > 1e-6
-    px = project_c(camera, np.where(keep[..., None], pc, 1.0))  # (J, S, 2)
-    keep &= (px[..., 0] >= 0) & (px[..., 0] <= camera.width - 1) & (px[..., 1] >= 0) & (px[..., 1] <= camera.height - 1)
-    if ball_center_px is not None and ball_radius_px is not None:
-        keep &= np.linalg.norm(px - np.asarray(ball_center_px), axis=-1) > 1.15 * ball_radius_px + 1.0
-    counts = keep.sum(1)
-    if not (counts >= min_samples).any():
-        return out
-    ij = np.rint(px[keep]).astype(np.int64)  # (N, 2) kept samples, direction by direction
-    rgb = np.asarray(frame_linear_rgb)[ij[:, 1], ij[:, 0]].astype(np.float64)  # (N, 3)
+    if compiled and not camera.has_distortion:
+        from probelit.probe.kernels import shadow_disc_samples
+
+        ball_min = -1.0 if ball_center_px is None or ball_radius_px is None else 1.15 * ball_radius_px + 1.0
+        bc = (0.0, 0.0) if ball_center_px is None else ball_center_px
+        kept, rgb, counts = shadow_disc_samples(d, np.asarray(c, np.float64), r, _DISC_UV, half, reach_m, pose.R,
+                                                pose.t, camera.K, camera.width, camera.height, float(bc[0]),
+                                                float(bc[1]), float(ball_min),
+                                                np.asarray(frame_linear_rgb, np.float32))
+        if not (counts >= min_samples).any():
+            return out
+    else:
+        kept, rgb, counts = _shadow_disc_samples(frame_linear_rgb, camera, pose, d, c, r, reach, half, reach_m,
+                                                 ball_center_px, ball_radius_px)
+        if not (counts >= min_samples).any():
+            return out
     darkness = 1.0 - rgb / L_open  # (N, 3) the share of the floor's light the ball hides there
     if known_upper is not None:
         hidden = hidden_irradiance(known_upper, d, reach, r)  # (J, 3) of it, from the known map
@@ -277,7 +275,7 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     # darkness is the sum of the shares of the lights the ball hides from it, so the shares
     # come from one non-negative least-squares fit over all samples (A[s, j]: sample s lies in
     # the shadow of direction j), per channel.
-    rel = c[None] - pts[keep]  # (N, 3) from each sample to the ball's centre
+    rel = c[None] - kept  # (N, 3) from each sample to the ball's centre
     if sources is None:
         A = _hidden_by_ball(rel, d, r)  # (N, J)
     else:
@@ -297,6 +295,31 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
         if counts[j] >= min_samples:
             out[k] = np.clip(shares[j], 0.0, 1.0)
     return out
+
+
+def _shadow_disc_samples(frame_linear_rgb, camera: Camera, pose: Pose, d: np.ndarray, c: np.ndarray, r: float,
+                         reach: np.ndarray, half: float, reach_m: float, ball_center_px, ball_radius_px):
+    """NumPy :func:`probelit.probe.kernels.shadow_disc_samples` (any camera): kept sample
+    points (N, 3) in M, their frame RGB (N, 3) float64 and the count per direction (J,)."""
+    centre = c[None] - d * reach[:, None]  # (J, 3) shadow centres on z = 0
+    horiz = d[:, :2] / np.maximum(np.linalg.norm(d[:, :2], axis=1, keepdims=True), 1e-9)
+    a = np.stack([horiz[:, 0], horiz[:, 1], np.zeros(len(d))], 1)  # (J, 3) along the shadow's long axis
+    b = np.stack([-horiz[:, 1], horiz[:, 0], np.zeros(len(d))], 1)  # (J, 3) across it
+    # (J, S, 3) samples inside each shadow ellipse (stretched by 1 / d.z along a)
+    u, v = _DISC_UV[None, :, :1], _DISC_UV[None, :, 1:]  # (1, S, 1) offsets in radii
+    pts = centre[:, None] + r * (u * a[:, None] / d[:, None, 2:3] + v * b[:, None])
+    keep = ~((np.abs(pts[..., 0]) < half) & (np.abs(pts[..., 1]) < half))  # off the black square
+    keep &= np.linalg.norm(pts[..., :2] - c[:2], axis=-1) < reach_m
+    pc = pose.to_camera(pts)
+    keep &= pc[..., 2] > 1e-6
+    px = project_c(camera, np.where(keep[..., None], pc, 1.0))  # (J, S, 2)
+    keep &= (px[..., 0] >= 0) & (px[..., 0] <= camera.width - 1) & (px[..., 1] >= 0) & (px[..., 1] <= camera.height - 1)
+    if ball_center_px is not None and ball_radius_px is not None:
+        keep &= np.linalg.norm(px - np.asarray(ball_center_px), axis=-1) > 1.15 * ball_radius_px + 1.0
+    counts = keep.sum(1)
+    ij = np.rint(px[keep]).astype(np.int64)  # (N, 2) kept samples, direction by direction
+    rgb = np.asarray(frame_linear_rgb)[ij[:, 1], ij[:, 0]].astype(np.float64)  # (N, 3)
+    return pts[keep], rgb, counts
 
 
 def _region_directions(dirs: np.ndarray, sa: np.ndarray, lab: np.ndarray, n: int) -> np.ndarray:
@@ -431,8 +454,8 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
                            clipped_any: np.ndarray | None = None, size_prior: float = 2.0,
                            min_region_sr: float = 0.01, shadow_shares=None,
                            max_scale: float = 1e5, partial_max_gain: float = 1.0,
-                           pixel_density: np.ndarray | None = None, split_cores: bool = True
-                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                           pixel_density: np.ndarray | None = None, split_cores: bool = True,
+                           compiled: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Put the energy that clipping took back into the clipped texels of ``env`` (H, W, 3), so
     that its +Z irradiance equals ``paper_E`` (3,).
 
@@ -468,7 +491,9 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
 
     Returns the new map, the mean factor applied to the clipped texels per channel (1 where
     nothing is missing or nothing is clipped in the upper hemisphere), and the irradiance the
-    map predicted before.
+    map predicted before. ``compiled``: the per-texel sums and gains by the kernels
+    :func:`probelit.probe.kernels.clipped_texel_stats` and ``apply_clipped_gains`` (the same
+    result to rounding; False: NumPy).
     """
     h, w = env.shape[:2]
     env = np.ascontiguousarray(env, np.float32)
@@ -491,8 +516,14 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
         n, labels = split_at_cores(n, labels, depth, idx)
     lab = labels.reshape(-1).take(idx) - 1
     grid_dirs, grid_sa = _map_grid(w, h)
-    sa = grid_sa.take(idx)
-    wflat = wts.reshape(-1).take(idx).astype(np.float64)
+    if compiled:
+        from probelit.probe import kernels
+
+        part, wflat, sa, full, tex_dirs, part_irr3, omega, cos_sum, dir_sums = kernels.clipped_texel_stats(
+            env.reshape(-1, 3), clipped_rgb.reshape(-1, 3), idx, lab, n, wts.reshape(-1), grid_sa, grid_dirs)
+    else:
+        sa = grid_sa.take(idx)
+        wflat = wts.reshape(-1).take(idx).astype(np.float64)
     # Where in its region a texel's light is, for the shadow model: the frame's blur (about a
     # pixel) widens a clipped blob by a pixel all round, so a lamp's light sits at its blob's
     # core, deeper than a pixel from the unclipped; a window's fills its interior evenly.
@@ -503,17 +534,19 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
         profile = np.clip((depth - 0.5) / pixel_texels, 1e-3, 1.0)
     else:
         profile = np.ones(len(idx))
-    # (N, 3) the clipped channels of the clipped texels (0 in the channels that did not clip)
-    part = (env.reshape(-1, 3).take(idx, axis=0) * clipped_rgb.reshape(-1, 3).take(idx, axis=0)).astype(np.float64)
-    # (n, 3) +Z irradiance of each region's clipped channels as observed, and its luminance
-    lab3 = (lab[:, None] * 3 + np.arange(3)).reshape(-1)  # (N * 3,) region and channel, for one bincount
-    part_irr3 = np.bincount(lab3, (wflat[:, None] * part).reshape(-1), minlength=3 * n).reshape(n, 3)
+    if not compiled:
+        # (N, 3) the clipped channels of the clipped texels (0 in the channels that did not clip)
+        part = (env.reshape(-1, 3).take(idx, axis=0) * clipped_rgb.reshape(-1, 3).take(idx, axis=0)).astype(np.float64)
+        # (n, 3) +Z irradiance of each region's clipped channels as observed
+        lab3 = (lab[:, None] * 3 + np.arange(3)).reshape(-1)  # (N * 3,) region and channel, for one bincount
+        part_irr3 = np.bincount(lab3, (wflat[:, None] * part).reshape(-1), minlength=3 * n).reshape(n, 3)
+        omega = np.bincount(lab, sa, minlength=n)
+        cos_sum = np.bincount(lab, wflat, minlength=n)
     part_irr = luminance(part_irr3.astype(np.float32)).astype(np.float64)
-    omega = np.bincount(lab, sa, minlength=n)
     prior = (max(omega.min(), min_region_sr) / np.maximum(omega, min_region_sr)) ** float(size_prior)
     # ...and high regions over low ones: light near the horizon gives the floor little, so a
     # horizon region made to carry the missing floor light would need an absurd radiance.
-    mean_cos = np.bincount(lab, wflat, minlength=n) / np.maximum(omega, 1e-12)
+    mean_cos = cos_sum / np.maximum(omega, 1e-12)
     prior = prior * mean_cos ** 2
     prior_irr = prior * part_irr
     paper3 = np.asarray(paper_E, np.float64).reshape(3)
@@ -525,8 +558,11 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     seen: list[bool] = []
     if shadow_shares is not None:
         looks = np.argsort(-omega)[:8]  # the largest regions, at most 8 looks
-        tex_dirs = grid_dirs.take(idx, axis=0)
-        dvecs = _region_directions(tex_dirs, sa, lab, n)[looks]  # (<= 8, 3)
+        if compiled:
+            dvecs = (dir_sums / np.maximum(np.linalg.norm(dir_sums, axis=1, keepdims=True), 1e-12))[looks]
+        else:
+            tex_dirs = grid_dirs.take(idx, axis=0)
+            dvecs = _region_directions(tex_dirs, sa, lab, n)[looks]  # (<= 8, 3)
         shares = shadow_shares(dvecs, _region_parts(idx, w, tex_dirs, wflat * profile, lab, looks))
         for c, share in zip(looks.tolist(), shares):
             if share is None:
@@ -549,6 +585,11 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
         p = prior_irr[~measured]
         extra[~measured] = rest[None] * (p / max(p.sum(), 1e-12))[:, None]
     g = extra / np.maximum(part_irr3, 1e-12)  # (n, 3) per-region factor on its clipped texels (minus one)
+    if compiled:
+        out = env.copy()
+        scale = kernels.apply_clipped_gains(out.reshape(-1, 3), idx, lab, part, wflat, full, np.ascontiguousarray(g),
+                                            np.asarray(missing, np.float64), float(max_scale), float(partial_max_gain))
+        return out, scale, E_pred
     g_t = g[lab]  # (N, 3) per texel
     C = np.einsum("t,tc,tc->c", wflat, g_t, part)  # irradiance a unit k adds, per channel
     C_plain = wflat @ part
