@@ -194,3 +194,74 @@ def test_compiled_shadow_samples_give_the_reference_shares(frames):
                 n_seen += 1
                 assert np.allclose(a, b, atol=1e-9)
     assert n_seen > 0
+
+
+def test_compiled_region_parts_match_numpy():
+    from probelit.probe.paper import _region_parts
+
+    rng = np.random.default_rng(3)
+    w = 256
+    idx = np.sort(rng.choice(64 * w, 900, replace=False))
+    dirs = rng.normal(size=(900, 3)).astype(np.float32)
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    weight = rng.random(900)
+    lab = rng.integers(0, 6, 900).astype(np.int32)
+    looks = np.array([4, 1, 2])
+    ref = _region_parts(idx, w, dirs, weight, lab, looks, compiled=False)
+    fast = _region_parts(idx, w, dirs, weight, lab, looks)
+    assert len(ref[0]) == len(fast[0]) > 10
+    for a, b in zip(ref, fast):
+        assert np.allclose(a, b, rtol=1e-9, atol=1e-12)
+
+
+def test_compiled_light_directions_match_opencv():
+    """Clipped blobs (kernel flood fill) against cv2's area resize and connected components:
+    blobs of distinct sizes (one across a cell edge, one touching another diagonally) in
+    noise, more blobs than lights kept; on dense random masks the largest blobs agree (the
+    numbering of equal-sized ones is each labeller's own)."""
+    from probelit.probe.capture import light_directions
+
+    rng = np.random.default_rng(5)
+    mask = rng.random((128, 256)) < 0.01
+    for i, (y, x) in enumerate([(4, 8), (8, 60), (20, 100), (6, 150), (30, 200), (40, 20), (44, 120), (12, 230),
+                                (50, 70), (36, 170)]):
+        mask[y:y + 4 + 2 * i, x:x + 6 + 3 * i] = True
+    ref = light_directions(mask, compiled=False)
+    fast = light_directions(mask)
+    assert ref.shape == fast.shape == (8, 3)
+    assert np.allclose(ref, fast, atol=1e-9)
+    for p in (0.3, 0.5):
+        mask = rng.random((128, 256)) < p
+        mask[10:30, 40:70] = True
+        assert np.allclose(light_directions(mask, compiled=False)[:1], light_directions(mask)[:1], atol=1e-9)
+    assert light_directions(np.zeros((128, 256), bool)).shape == (0, 3)
+
+
+def test_compiled_paper_samples_give_the_reference_irradiance(frames):
+    """The paper's irradiance from the kernel's samples against NumPy's, with and without the
+    ball's shadows to avoid and with a clip level that drops some samples."""
+    from probelit.probe.paper import paper_irradiance
+
+    cam, rig, fr = frames
+    dirs = np.array([[0.3, 0.2, 0.93], [-0.5, 0.1, 0.86]])
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    for lin, pose in fr:
+        obs = locate_probe(lin, cam, rig, pose)
+        for kw in (dict(), dict(light_dirs_m=dirs, ball_center_px=obs.center_px, ball_radius_px=obs.radius_px),
+                   dict(light_dirs_m=dirs, clip_level=float(np.percentile(lin, 60)))):
+            E_ref, n_ref = paper_irradiance(lin, cam, rig, pose, compiled=False, **kw)
+            E, n = paper_irradiance(lin, cam, rig, pose, **kw)
+            assert n == n_ref
+            assert (E is None) == (E_ref is None)
+            if E is not None:
+                assert np.allclose(E, E_ref, rtol=1e-12)
+
+
+def test_unclipped_block_means_match_an_area_resize():
+    rng = np.random.default_rng(2)
+    env = rng.random((128, 256, 3)).astype(np.float32)
+    clipped = rng.random((128, 256)) < 0.2
+    known = env[:64].copy()
+    known[clipped[:64]] = 0.0
+    ref = cv2.resize(known, (64, 16), interpolation=cv2.INTER_AREA)
+    assert np.allclose(kernels.unclipped_block_means(env, clipped, 64, 4), ref, atol=1e-6)

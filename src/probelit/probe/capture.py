@@ -175,11 +175,16 @@ def _low_dirs(width: int, height: int, k: int) -> np.ndarray:
     return equirect_directions(width // k, height // k)
 
 
-def light_directions(clipped: np.ndarray, max_lights: int = 8, lowres: int = 4) -> np.ndarray:
+def light_directions(clipped: np.ndarray, max_lights: int = 8, lowres: int = 4, compiled: bool = True) -> np.ndarray:
     """(<= max_lights, 3) mean directions (M) of the largest clipped regions above the horizon
-    of an equirect mask (H, W), found on a grid ``lowres`` times coarser."""
+    of an equirect mask (H, W), found on a grid ``lowres`` times coarser (largest first, ties in
+    raster order). ``compiled``: :func:`probelit.probe.kernels.clipped_blob_directions`."""
     h, w = clipped.shape
     k = lowres if (h % lowres == 0 and w % lowres == 0) else 1
+    if compiled:
+        from probelit.probe.kernels import clipped_blob_directions
+
+        return clipped_blob_directions(np.ascontiguousarray(clipped, bool), k, _low_dirs(w, h, k), max_lights)
     low = cv2.resize(np.ascontiguousarray(clipped).view(np.uint8), (w // k, h // k), interpolation=cv2.INTER_AREA) > 0
     dirs = _low_dirs(w, h, k)
     low &= dirs[..., 2] > 0
@@ -191,7 +196,7 @@ def light_directions(clipped: np.ndarray, max_lights: int = 8, lowres: int = 4) 
     d = dirs.reshape(-1, 3)[cells]  # (M, 3)
     area = np.bincount(flat, minlength=n - 1)
     sums = np.stack([np.bincount(flat, weights=d[:, i], minlength=n - 1) for i in range(3)], -1)
-    sums = sums[np.argsort(-area)[:max_lights]]
+    sums = sums[np.argsort(-area, kind="stable")[:max_lights]]
     return sums / np.maximum(np.linalg.norm(sums, axis=1, keepdims=True), 1e-12)
 
 
@@ -255,18 +260,23 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
                   "density_px_per_sr": maps.density_ref, "energy_scale": np.ones(3), "paper_irradiance": None,
                   "predicted_irradiance": None, "paper_samples": 0}
     if recover_clipped:
-        lights = light_directions(clipped, lowres=lowres)
+        lights = light_directions(clipped, lowres=lowres, compiled=compiled)
         E_obs, n_used = paper_irradiance(frame_linear_rgb, camera, rig, pose, ball_center_px=obs.center_px,
                                          ball_radius_px=obs.radius_px, light_dirs_m=lights, clip_level=clip_level,
-                                         inner=paper_ring[0], outer=paper_ring[1])
+                                         inner=paper_ring[0], outer=paper_ring[1], compiled=compiled)
         meta["paper_samples"] = n_used
         if E_obs is not None:
             open_L = E_obs * float(rig.paper_albedo) / np.pi  # the unshadowed paper's radiance
             # the upper hemisphere's light outside the clipped regions, coarse (64 x 32 map):
             # the ball hides some of it from its shadows as well
-            known = env[: height // 2].copy()
-            known[clipped[: height // 2]] = 0.0
-            known = cv2.resize(known, (64, 16), interpolation=cv2.INTER_AREA)
+            if compiled and width % 64 == 0 and (height // 2) % 16 == 0 and width // 64 == (height // 2) // 16:
+                from probelit.probe.kernels import unclipped_block_means
+
+                known = unclipped_block_means(env, clipped, height // 2, width // 64)
+            else:
+                known = env[: height // 2].copy()
+                known[clipped[: height // 2]] = 0.0
+                known = cv2.resize(known, (64, 16), interpolation=cv2.INTER_AREA)
 
             def shadow_shares(d_m, sources=None):  # the lights' shares of the floor's light, from the ball's shadow
                 return ball_shadow_shares(frame_linear_rgb, camera, rig, pose, d_m, open_L,
@@ -276,7 +286,7 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
             env, scale, E_pred = recover_clipped_energy(env, clipped_rgb, E_obs, clipped_any=clipped,
                                                         shadow_shares=shadow_shares,
                                                         pixel_density=maps.confidence * maps.density_ref,
-                                                        compiled=compiled)
+                                                        compiled=compiled, in_place=True)
             meta.update(energy_scale=scale, paper_irradiance=E_obs, predicted_irradiance=E_pred)
     clock("recover")
     meta["cube_faces"] = equirect_to_cube(env, cube_size)

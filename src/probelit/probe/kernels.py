@@ -469,6 +469,176 @@ def shadow_disc_samples(d, c, r, uv, half, reach_m, R, t, K, width, height, ball
     return pts[:n].copy(), rgb[:n].copy(), counts
 
 
+@njit(**_JIT)
+def region_cell_parts(idx, width, dirs, weight, lab, slot, n_looks, cell):
+    """:func:`probelit.probe.paper._region_parts`: the texels (flat indices ``idx`` (N,) of a map
+    ``width`` wide, directions ``dirs`` (N, 3), weights (N,), regions ``lab`` (N,)) of the
+    looked-up regions (``slot`` (n,) int: each region's look, -1 for none; ``n_looks`` looks)
+    gathered per ``cell`` x ``cell`` texel cell and look. Returns (P, 3) unit weighted-mean
+    directions, (P,) summed weights and (P,) looks, in order of cell, then look."""
+    N = idx.shape[0]
+    cw = width // cell
+    bins = 0
+    for t in range(N):
+        j = slot[lab[t]]
+        if j >= 0:
+            i = idx[t]
+            key = ((i // width) // cell * cw + (i % width) // cell) * n_looks + j
+            bins = max(bins, key + 1)
+    wsum = np.zeros(bins)
+    dsum = np.zeros((bins, 3))
+    for t in range(N):
+        j = slot[lab[t]]
+        if j < 0:
+            continue
+        i = idx[t]
+        key = ((i // width) // cell * cw + (i % width) // cell) * n_looks + j
+        wt = max(float(weight[t]), 1e-12)
+        wsum[key] += wt
+        for a in range(3):
+            dsum[key, a] += wt * dirs[t, a]
+    P = 0
+    for k in range(bins):
+        P += wsum[k] > 0
+    out_d = np.empty((P, 3))
+    out_w = np.empty(P)
+    out_j = np.empty(P, np.int64)
+    p = 0
+    for k in range(bins):
+        if wsum[k] > 0:
+            norm = max(math.sqrt(dsum[k, 0] ** 2 + dsum[k, 1] ** 2 + dsum[k, 2] ** 2), 1e-12)
+            for a in range(3):
+                out_d[p, a] = dsum[k, a] / norm
+            out_w[p] = wsum[k]
+            out_j[p] = k % n_looks
+            p += 1
+    return out_d, out_w, out_j
+
+
+@njit(**_JIT)
+def clipped_blob_directions(clipped, k, dirs_low, max_lights):
+    """:func:`probelit.probe.capture.light_directions`: (<= max_lights, 3) unit mean directions
+    of the largest 8-connected clipped regions above the horizon of ``clipped`` (H, W) bool, on
+    the grid ``k`` times coarser whose cell counts as clipped when more than half its texels are
+    (what cv2's area resize of the 0/1 mask rounds to 1); ``dirs_low`` (H/k, W/k, 3) the cells'
+    directions. Regions are numbered in raster order (as cv2.connectedComponents) and ranked
+    by cell count, ties in that order."""
+    H, W = clipped.shape
+    h, w = H // k, W // k
+    low = np.zeros((h, w), np.bool_)
+    half = (k * k) // 2
+    for i in range(h):
+        for j in range(w):
+            if dirs_low[i, j, 2] <= 0:
+                continue
+            cnt = 0
+            for y in range(i * k, i * k + k):
+                for x in range(j * k, j * k + k):
+                    cnt += clipped[y, x]
+            low[i, j] = cnt > half
+    label = np.zeros((h, w), np.int64)
+    stack = np.empty((h * w, 2), np.int64)
+    area = np.zeros(h * w, np.int64)
+    sums = np.zeros((h * w, 3))
+    n = 0
+    for i in range(h):
+        for j in range(w):
+            if not low[i, j] or label[i, j]:
+                continue
+            n += 1
+            label[i, j] = n
+            top = 0
+            stack[0, 0], stack[0, 1] = i, j
+            top = 1
+            while top > 0:
+                top -= 1
+                y, x = stack[top, 0], stack[top, 1]
+                area[n - 1] += 1
+                for a in range(3):
+                    sums[n - 1, a] += dirs_low[y, x, a]
+                for yy in range(max(y - 1, 0), min(y + 2, h)):
+                    for xx in range(max(x - 1, 0), min(x + 2, w)):
+                        if low[yy, xx] and not label[yy, xx]:
+                            label[yy, xx] = n
+                            stack[top, 0], stack[top, 1] = yy, xx
+                            top += 1
+    order = np.argsort(-area[:n], kind="mergesort")[:max_lights]
+    out = np.empty((order.shape[0], 3))
+    for r in range(order.shape[0]):
+        q = order[r]
+        norm = max(math.sqrt(sums[q, 0] ** 2 + sums[q, 1] ** 2 + sums[q, 2] ** 2), 1e-12)
+        for a in range(3):
+            out[r, a] = sums[q, a] / norm
+    return out
+
+
+@njit(**_JIT)
+def paper_samples(pts, ball_c, ball_r, margin, light_dirs, R, t, K, width, height, ball_cx, ball_cy, ball_min_px,
+                  frame, clip_level):
+    """:func:`probelit.probe.paper.paper_irradiance`'s samples (undistorted camera): the frame's
+    RGB (M, 3) float64 at the nearest pixel of each paper point ``pts`` (N, 3) in M that is in
+    front of the camera, in the frame, more than ``ball_min_px`` from the ball's image centre
+    (< 0: no such test), not in the ball's shadow (the ball, ``ball_c`` (3,), radius ``ball_r``
+    grown by ``margin``, off every ray along ``light_dirs`` (L, 3)) and not clipped in any
+    channel (all below ``clip_level``). Also the count before the clip test."""
+    N, L = pts.shape[0], light_dirs.shape[0]
+    vals = np.empty((N, 3))
+    rr = (margin * ball_r) ** 2
+    m = 0
+    n_in = 0
+    for i in range(N):
+        x, y, z = pts[i, 0], pts[i, 1], pts[i, 2]
+        X = R[0, 0] * x + R[0, 1] * y + R[0, 2] * z + t[0]
+        Y = R[1, 0] * x + R[1, 1] * y + R[1, 2] * z + t[1]
+        Z = R[2, 0] * x + R[2, 1] * y + R[2, 2] * z + t[2]
+        if Z <= 1e-6:
+            continue
+        rx, ry, rz = ball_c[0] - x, ball_c[1] - y, ball_c[2] - z
+        shadowed = False
+        for k in range(L):
+            tt = rx * light_dirs[k, 0] + ry * light_dirs[k, 1] + rz * light_dirs[k, 2]
+            if tt > 0 and rx * rx + ry * ry + rz * rz - tt * tt < rr:
+                shadowed = True
+                break
+        if shadowed:
+            continue
+        px = (K[0, 0] * X + K[0, 1] * Y) / Z + K[0, 2]
+        py = K[1, 1] * Y / Z + K[1, 2]
+        if not (px >= 0 and px <= width - 1 and py >= 0 and py <= height - 1):
+            continue
+        if ball_min_px >= 0 and math.sqrt((px - ball_cx) ** 2 + (py - ball_cy) ** 2) <= ball_min_px:
+            continue
+        n_in += 1
+        ix, iy = int(np.rint(px)), int(np.rint(py))
+        r, g, b = frame[iy, ix, 0], frame[iy, ix, 1], frame[iy, ix, 2]
+        if r < clip_level and g < clip_level and b < clip_level:
+            vals[m, 0], vals[m, 1], vals[m, 2] = r, g, b
+            m += 1
+    return vals[:m].copy(), n_in
+
+
+@njit(**_JIT)
+def unclipped_block_means(env, clipped, rows, k):
+    """(rows / k, W / k, 3) float32 means over k x k texel blocks of the first ``rows`` rows of
+    ``env`` (H, W, 3) float32 with the ``clipped`` (H, W) texels counted as 0 (what an area
+    resize of the masked map gives)."""
+    W = env.shape[1]
+    h, w = rows // k, W // k
+    out = np.zeros((h, w, 3), np.float32)
+    inv = np.float32(1.0 / (k * k))
+    for i in range(h):
+        for j in range(w):
+            r = g = b = np.float32(0.0)
+            for y in range(i * k, i * k + k):
+                for x in range(j * k, j * k + k):
+                    if not clipped[y, x]:
+                        r += env[y, x, 0]
+                        g += env[y, x, 1]
+                        b += env[y, x, 2]
+            out[i, j, 0], out[i, j, 1], out[i, j, 2] = r * inv, g * inv, b * inv
+    return out
+
+
 # --- ball outline: edge search and sharpness ------------------------------------------------
 
 
@@ -776,3 +946,23 @@ def warm_up() -> None:
     normals = (outline - (32, 24)) / 8.0
     refine_offset(frame[..., 0].copy(), outline, normals)
     edge_sharpness(frame[..., 0].copy(), outline, normals, 8.0)
+    # the clipped-energy recovery's kernels, with the argument types capture_environment gives
+    from probelit.probe.capture import light_directions
+    from probelit.probe.paper import ball_shadow_shares, recover_clipped_energy
+    from probelit.synth import default_rig
+
+    env = np.full((16, 32, 3), 0.5, np.float32)
+    env[2:4, 5:9] = 1.0
+    clipped_rgb = np.zeros(env.shape, bool)
+    clipped_rgb[2:4, 5:9] = True
+    clipped_rgb[2, 5, 2] = False
+    clipped = clipped_rgb.any(-1)
+    light_directions(clipped)
+    unclipped_block_means(env, clipped, 8, 2)
+    dirs = np.array([[0.3, 0.2, 0.93], [0.0, 0.6, 0.8]])
+    parts = (dirs, np.ones(2), np.array([0, 1]))
+    ball_shadow_shares(frame, cam, default_rig(), pose, dirs, np.ones(3), ball_center_px=np.array([32.0, 24.0]),
+                       ball_radius_px=4.0, known_upper=np.ones((8, 32, 3), np.float32), sources=parts)
+    recover_clipped_energy(env, clipped_rgb, np.full(3, 10.0), clipped_any=clipped,
+                           shadow_shares=lambda d, parts=None: [None] * len(d),
+                           pixel_density=np.ones((16, 32), np.float32))

@@ -57,19 +57,36 @@ def _shadowed(points_m: np.ndarray, center_m: np.ndarray, radius_m: float, light
 def paper_irradiance(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: Pose, *,
                      ball_center_px: np.ndarray | None = None, ball_radius_px: float | None = None,
                      light_dirs_m: np.ndarray | None = None, clip_level: float = 0.999,
-                     inner: float = 0.08, outer: float = 0.30, min_samples: int = 12) -> tuple[np.ndarray | None, int]:
+                     inner: float = 0.08, outer: float = 0.30, min_samples: int = 12,
+                     compiled: bool = True) -> tuple[np.ndarray | None, int]:
     """Irradiance (3,) on the floor's +Z from the paper's radiance, in linear camera units, and
     the number of paper samples used; (None, n) when fewer than ``min_samples`` are usable.
 
     Samples avoid the ball's image (``ball_center_px``/``ball_radius_px``), the ball's shadow
     from ``light_dirs_m`` (K, 3), points outside the frame or facing away, and clipped pixels;
-    the robust median of the rest is the paper's radiance.
+    the robust median of the rest is the paper's radiance. ``compiled``: the samples by
+    :func:`probelit.probe.kernels.paper_samples` where the camera has no distortion.
     """
     pts = paper_ring_points_m(float(rig.marker.size_m), float(inner), float(outer))
-    pc = pose.to_camera(pts)
     # The camera must see the paper's front (+Z of M faces the camera).
     if pose.camera_center_m[2] <= 0:
         return None, 0
+    if compiled and not camera.has_distortion:
+        from probelit.probe.kernels import paper_samples
+
+        dirs = np.zeros((0, 3)) if light_dirs_m is None else np.ascontiguousarray(light_dirs_m, np.float64).reshape(-1, 3)
+        ball_min = -1.0 if ball_center_px is None or ball_radius_px is None else 1.3 * ball_radius_px + 2.0
+        bc = (0.0, 0.0) if ball_center_px is None else ball_center_px
+        vals, n_in = paper_samples(pts, np.asarray(rig.probe.center_m, np.float64), float(rig.probe.radius_m), 1.3,
+                                   dirs, pose.R, pose.t, camera.K, camera.width, camera.height, float(bc[0]),
+                                   float(bc[1]), float(ball_min), np.asarray(frame_linear_rgb, np.float32),
+                                   float(clip_level))
+        if n_in < min_samples:
+            return None, int(n_in)
+        if len(vals) < min_samples:
+            return None, len(vals)
+        return np.pi * median0(vals) / float(rig.paper_albedo), len(vals)
+    pc = pose.to_camera(pts)
     keep = pc[:, 2] > 1e-6
     keep &= ~_shadowed(pts, rig.probe.center_m, rig.probe.radius_m, light_dirs_m)
     px = project_c(camera, np.where(keep[:, None], pc, 1.0))
@@ -365,13 +382,18 @@ def _move_partial_gain(gain: np.ndarray, full: np.ndarray, Wt: np.ndarray, lab: 
 
 
 def _region_parts(idx: np.ndarray, width: int, dirs: np.ndarray, weight: np.ndarray, lab: np.ndarray,
-                  looks: np.ndarray, cell: int = 8) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                  looks: np.ndarray, cell: int = 8, compiled: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The looked-up regions as point parts for :func:`ball_shadow_shares`: their texels
     (flat indices ``idx`` (N,) of a map ``width`` wide, directions (N, 3), weights (N,), region
     ``lab`` (N,)) gathered into ``cell`` x ``cell`` texel cells. Returns (P, 3) unit
-    weighted-mean directions, (P,) summed weights and (P,) the index into ``looks`` of each."""
+    weighted-mean directions, (P,) summed weights and (P,) the index into ``looks`` of each
+    (``compiled``: :func:`probelit.probe.kernels.region_cell_parts`, the same parts)."""
     slot = np.full(int(lab.max()) + 1, -1, np.int64)
     slot[looks] = np.arange(len(looks))
+    if compiled:
+        from probelit.probe.kernels import region_cell_parts
+
+        return region_cell_parts(idx, int(width), dirs, np.asarray(weight, np.float64), lab, slot, len(looks), int(cell))
     j = slot[lab]
     sel = np.flatnonzero(j >= 0)
     cw = width // cell
@@ -455,7 +477,7 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
                            min_region_sr: float = 0.01, shadow_shares=None,
                            max_scale: float = 1e5, partial_max_gain: float = 1.0,
                            pixel_density: np.ndarray | None = None, split_cores: bool = True,
-                           compiled: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                           compiled: bool = True, in_place: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Put the energy that clipping took back into the clipped texels of ``env`` (H, W, 3), so
     that its +Z irradiance equals ``paper_E`` (3,).
 
@@ -493,7 +515,8 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     nothing is missing or nothing is clipped in the upper hemisphere), and the irradiance the
     map predicted before. ``compiled``: the per-texel sums and gains by the kernels
     :func:`probelit.probe.kernels.clipped_texel_stats` and ``apply_clipped_gains`` (the same
-    result to rounding; False: NumPy).
+    result to rounding; False: NumPy). ``in_place``: raise the texels of ``env`` itself (a
+    contiguous float32 map the caller owns) instead of a copy.
     """
     h, w = env.shape[:2]
     env = np.ascontiguousarray(env, np.float32)
@@ -563,7 +586,7 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
         else:
             tex_dirs = grid_dirs.take(idx, axis=0)
             dvecs = _region_directions(tex_dirs, sa, lab, n)[looks]  # (<= 8, 3)
-        shares = shadow_shares(dvecs, _region_parts(idx, w, tex_dirs, wflat * profile, lab, looks))
+        shares = shadow_shares(dvecs, _region_parts(idx, w, tex_dirs, wflat * profile, lab, looks, compiled=compiled))
         for c, share in zip(looks.tolist(), shares):
             if share is None:
                 continue
@@ -586,7 +609,7 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
         extra[~measured] = rest[None] * (p / max(p.sum(), 1e-12))[:, None]
     g = extra / np.maximum(part_irr3, 1e-12)  # (n, 3) per-region factor on its clipped texels (minus one)
     if compiled:
-        out = env.copy()
+        out = env if in_place else env.copy()
         scale = kernels.apply_clipped_gains(out.reshape(-1, 3), idx, lab, part, wflat, full, np.ascontiguousarray(g),
                                             np.asarray(missing, np.float64), float(max_scale), float(partial_max_gain))
         return out, scale, E_pred
@@ -600,7 +623,7 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
         gain = _move_partial_gain(gain, full, wflat[:, None] * part, lab, n, partial_max_gain, max_scale)
         C = np.einsum("tc,tc->c", wflat[:, None] * part, gain)
         k = np.ones(3)  # C now holds what the gains add; the scale below reads it per channel
-    out = env.copy()
+    out = env if in_place else env.copy()
     out.reshape(-1, 3)[idx] += (part * gain).astype(np.float32)
     scale = np.where(C_plain > 1e-12, 1.0 + k * C / np.maximum(C_plain, 1e-12), 1.0)
     return out, scale, E_pred
