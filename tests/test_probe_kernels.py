@@ -265,3 +265,36 @@ def test_unclipped_block_means_match_an_area_resize():
     known[clipped[:64]] = 0.0
     ref = cv2.resize(known, (64, 16), interpolation=cv2.INTER_AREA)
     assert np.allclose(kernels.unclipped_block_means(env, clipped, 64, 4), ref, atol=1e-6)
+
+
+def test_compiled_clipped_regions_match_opencv():
+    """Regions, depths and the split decision (kernel) against clipped_components, cv2's
+    distance transform and split_at_cores: random blobs, one across the seam, and two blobs
+    joined by a neck (split) or not (one blob)."""
+    from probelit.probe.paper import _depth, clipped_components, split_at_cores
+
+    rng = np.random.default_rng(4)
+    masks = []
+    for p in (0.55, 0.65):
+        m = cv2.GaussianBlur(rng.random((64, 256)), (0, 0), 2.0) > p
+        m[20:30, :5] = m[20:30, -5:] = True  # across the seam
+        masks.append(m)
+    neck = np.zeros((64, 256), bool)
+    neck[10:22, 20:32] = neck[12:20, 50:62] = True
+    neck[15:17, 32:50] = True
+    masks += [neck, neck.copy()]
+    masks[-1][15:17, 32:50] = False
+    masks[-1][10:22, 20:62] = True  # one wide blob: no second core
+    for m in masks:
+        n_ref, lab_ref = clipped_components(m)
+        idx_ref = np.flatnonzero(m)
+        depth_ref = _depth(m, idx_ref)
+        n_split, _ = split_at_cores(n_ref, lab_ref, depth_ref, idx_ref)
+        n, lab, idx, depth, has_split = kernels.clipped_regions(m, 0.5, 1.5)
+        assert n == n_ref and np.array_equal(idx, idx_ref)
+        assert np.abs(depth - depth_ref).max() < 1e-5
+        # the same partition, whatever the numbering
+        pairs = set(zip(lab.reshape(-1)[idx].tolist(), lab_ref.reshape(-1)[idx].tolist()))
+        assert len(pairs) == n
+        assert has_split == (n_split > n_ref)
+    assert kernels.clipped_regions(neck, 0.5, 1.5)[4] and not kernels.clipped_regions(masks[-1], 0.5, 1.5)[4]

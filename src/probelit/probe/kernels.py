@@ -639,6 +639,146 @@ def unclipped_block_means(env, clipped, rows, k):
     return out
 
 
+_FLT_MAX = np.float32(3.4028235e38)
+
+
+@njit(**_JIT)
+def _flood_regions(mask, wrap):
+    """8-connected regions of ``mask`` (H, W) bool, numbered 1.. in raster order of their first
+    texel; with ``wrap`` the first and last columns are neighbours within a row (an equirect's
+    seam, as :func:`probelit.probe.paper.clipped_components` joins them). Returns (count,
+    labels (H, W) int32)."""
+    H, W = mask.shape
+    labels = np.zeros((H, W), np.int32)
+    stack = np.empty((H * W, 2), np.int64)
+    n = 0
+    for i in range(H):
+        for j in range(W):
+            if not mask[i, j] or labels[i, j]:
+                continue
+            n += 1
+            labels[i, j] = n
+            stack[0, 0], stack[0, 1] = i, j
+            top = 1
+            while top > 0:
+                top -= 1
+                y, x = stack[top, 0], stack[top, 1]
+                for yy in range(max(y - 1, 0), min(y + 2, H)):
+                    for xx in range(max(x - 1, 0), min(x + 2, W)):
+                        if mask[yy, xx] and not labels[yy, xx]:
+                            labels[yy, xx] = n
+                            stack[top, 0], stack[top, 1] = yy, xx
+                            top += 1
+                if wrap and (x == 0 or x == W - 1):
+                    xx = W - 1 if x == 0 else 0
+                    if mask[y, xx] and not labels[y, xx]:
+                        labels[y, xx] = n
+                        stack[top, 0], stack[top, 1] = y, xx
+                        top += 1
+    return n, labels
+
+
+@njit(**_JIT)
+def _chamfer_distance(mask, r0, r1):
+    """(r1 - r0, W) float32 distance of each texel of rows r0..r1 of ``mask`` (H, W) bool to the
+    nearest False texel of those rows: the two-pass 3 x 3 chamfer with OpenCV's DIST_L2 weights
+    (0.955, 1.3693), as cv2.distanceTransform(.., DIST_L2, 3) (FLT_MAX where none is reachable)."""
+    W = mask.shape[1]
+    H = r1 - r0
+    a, b = np.float32(0.955), np.float32(1.3693)
+    d = np.empty((H, W), np.float32)
+    for y in range(H):
+        for x in range(W):
+            if not mask[r0 + y, x]:
+                d[y, x] = 0.0
+                continue
+            v = _FLT_MAX
+            if y > 0:
+                v = min(v, d[y - 1, x] + a)
+                if x > 0:
+                    v = min(v, d[y - 1, x - 1] + b)
+                if x < W - 1:
+                    v = min(v, d[y - 1, x + 1] + b)
+            if x > 0:
+                v = min(v, d[y, x - 1] + a)
+            d[y, x] = v
+    for y in range(H - 1, -1, -1):
+        for x in range(W - 1, -1, -1):
+            v = d[y, x]
+            if v == 0:
+                continue
+            if y < H - 1:
+                v = min(v, d[y + 1, x] + a)
+                if x > 0:
+                    v = min(v, d[y + 1, x - 1] + b)
+                if x < W - 1:
+                    v = min(v, d[y + 1, x + 1] + b)
+            if x < W - 1:
+                v = min(v, d[y, x + 1] + a)
+            d[y, x] = v
+    return d
+
+
+@njit(**_JIT)
+def clipped_regions(upper, core_fraction, min_core):
+    """The clipped regions of :func:`probelit.probe.paper.recover_clipped_energy` in one pass:
+    regions of ``upper`` (h, W) bool (8-connected, joined across the seam), the clipped texels'
+    flat indices (N,) ascending, their distance (N,) float32 to the nearest unclipped texel
+    (:func:`_chamfer_distance` on the rows that hold them, a row either side, as
+    ``paper._depth``), and whether a region has two or more cores (its texels at least
+    ``core_fraction`` of its largest distance and ``min_core`` from the unclipped, in
+    separate connected parts: :func:`probelit.probe.paper.split_at_cores` then splits it).
+    Returns (count, labels (h, W) int32, idx, depth, has_split)."""
+    h, W = upper.shape
+    n, labels = _flood_regions(upper, True)
+    N = 0
+    first_row, last_row = h, -1
+    for y in range(h):
+        for x in range(W):
+            if upper[y, x]:
+                N += 1
+                first_row = min(first_row, y)
+                last_row = max(last_row, y)
+    idx = np.empty(N, np.int64)
+    depth = np.empty(N, np.float32)
+    if N == 0:
+        return n, labels, idx, depth, False
+    r0, r1 = max(first_row - 1, 0), min(last_row + 2, h)
+    dist = _chamfer_distance(upper, r0, r1)
+    reach = np.zeros(n + 1, np.float32)
+    t = 0
+    for y in range(h):
+        for x in range(W):
+            if upper[y, x]:
+                idx[t] = y * W + x
+                v = dist[y - r0, x]
+                depth[t] = v
+                reach[labels[y, x]] = max(reach[labels[y, x]], v)
+                t += 1
+    core = np.zeros((h, W), np.bool_)
+    n_core = 0
+    for y in range(h):
+        for x in range(W):
+            if upper[y, x]:
+                v = dist[y - r0, x]
+                if v >= max(np.float32(core_fraction) * reach[labels[y, x]], np.float32(min_core)):
+                    core[y, x] = True
+                    n_core += 1
+    if n_core < 2:
+        return n, labels, idx, depth, False
+    nc, core_labels = _flood_regions(core, True)
+    first_core = np.zeros(n + 1, np.int64)  # per region: its first core's label, -1 when it has two
+    for y in range(h):
+        for x in range(W):
+            if core[y, x]:
+                reg, cl = labels[y, x], core_labels[y, x]
+                if first_core[reg] == 0:
+                    first_core[reg] = cl
+                elif first_core[reg] != cl:
+                    return n, labels, idx, depth, True
+    return n, labels, idx, depth, False
+
+
 # --- ball outline: edge search and sharpness ------------------------------------------------
 
 
@@ -959,6 +1099,7 @@ def warm_up() -> None:
     clipped = clipped_rgb.any(-1)
     light_directions(clipped)
     unclipped_block_means(env, clipped, 8, 2)
+    clipped_regions(np.ascontiguousarray(clipped[:8]), 0.5, 1.5)
     dirs = np.array([[0.3, 0.2, 0.93], [0.0, 0.6, 0.8]])
     parts = (dirs, np.ones(2), np.array([0, 1]))
     ball_shadow_shares(frame, cam, default_rig(), pose, dirs, np.ones(3), ball_center_px=np.array([32.0, 24.0]),

@@ -532,16 +532,21 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     missing = np.asarray(paper_E, np.float64) - E_pred
     if not upper.any() or np.all(missing <= 0):
         return env, scale, E_pred
-    n, labels = clipped_components(upper)
-    idx = np.flatnonzero(upper)  # (N,) flat texel indices (np.take below: cheaper than [idx])
-    depth = _depth(upper, idx)  # (N,) texels to the unclipped
-    if split_cores:
-        n, labels = split_at_cores(n, labels, depth, idx)
-    lab = labels.reshape(-1).take(idx) - 1
-    grid_dirs, grid_sa = _map_grid(w, h)
     if compiled:
         from probelit.probe import kernels
 
+        n, labels, idx, depth, has_split = kernels.clipped_regions(upper, 0.5, 1.5)
+        if split_cores and has_split:
+            n, labels = split_at_cores(n, labels, depth, idx)
+    else:
+        n, labels = clipped_components(upper)
+        idx = np.flatnonzero(upper)  # (N,) flat texel indices (np.take below: cheaper than [idx])
+        depth = _depth(upper, idx)  # (N,) texels to the unclipped
+        if split_cores:
+            n, labels = split_at_cores(n, labels, depth, idx)
+    lab = labels.reshape(-1).take(idx) - 1
+    grid_dirs, grid_sa = _map_grid(w, h)
+    if compiled:
         part, wflat, sa, full, tex_dirs, part_irr3, omega, cos_sum, dir_sums = kernels.clipped_texel_stats(
             env.reshape(-1, 3), clipped_rgb.reshape(-1, 3), idx, lab, n, wts.reshape(-1), grid_sa, grid_dirs)
     else:
