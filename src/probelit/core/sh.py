@@ -18,17 +18,23 @@ def sh_basis(d: np.ndarray) -> np.ndarray:
     """(..., 9) basis values for unit directions ``d`` (..., 3)."""
     d = np.asarray(d, np.float32)
     x, y, z = d[..., 0], d[..., 1], d[..., 2]
-    return np.stack([
-        np.full_like(x, 0.282095),
-        0.488603 * y,
-        0.488603 * z,
-        0.488603 * x,
-        1.092548 * x * y,
-        1.092548 * y * z,
-        0.315392 * (3 * z * z - 1),
-        1.092548 * x * z,
-        0.546274 * (x * x - y * y),
-    ], axis=-1)
+    return np.stack([np.full_like(x, 0.282095), *_basis_terms(x, y, z)], axis=-1)
+
+
+def sh_basis_rows(directions) -> np.ndarray:
+    """(K, 9) float64 basis values of a few unit directions (a sequence of (3,)), by scalar
+    arithmetic: for a handful of lights, NumPy's per-call cost would be most of the work."""
+    out = np.empty((len(directions), 9))
+    for i, d in enumerate(directions):
+        x, y, z = (float(v) for v in np.asarray(d, np.float32).reshape(3))
+        out[i] = (0.282095, *_basis_terms(x, y, z))
+    return out
+
+
+def _basis_terms(x, y, z) -> tuple:
+    """Basis values 1..8 (all but the constant) of direction components (scalars or arrays)."""
+    return (0.488603 * y, 0.488603 * z, 0.488603 * x, 1.092548 * x * y, 1.092548 * y * z,
+            0.315392 * (3 * z * z - 1), 1.092548 * x * z, 0.546274 * (x * x - y * y))
 
 
 def project_sh(radiance: np.ndarray, directions: np.ndarray, solid_angles: np.ndarray) -> np.ndarray:

@@ -192,6 +192,103 @@ def core_solid_angles(env, d_rows, sa, directions, cos_window):
     return out
 
 
+@njit(**_JIT)
+def median_cut_regions(cells, block, levels, sin_c, dth, dph, rows_sa):
+    """:func:`probelit.lighting.lights.median_cut` after the cell moments, in one call: the
+    summed-area table of ``cells`` (h, w, 7) float32 in float64 (as cv2.integral: row sums
+    added to the row above) times block^2, the energy cut tables (``lights._cut_tables``), the
+    boxes (:func:`median_cut_boxes`), their sums and solid angles (``rows_sa`` (h + 1,)
+    cumulative solid angle of a cell column over the rows). Returns boxes (4, K) int64, sums
+    (K, 7) float64 and solid angles (K,)."""
+    h, w, nc = cells.shape
+    sat = np.zeros((h + 1, w + 1, nc))
+    for y in range(h):
+        for c in range(nc):
+            run = 0.0
+            for x in range(w):
+                run += cells[y, x, c]
+                sat[y + 1, x + 1, c] = sat[y, x + 1, c] + run
+    bb = float(block * block)
+    for y in range(h + 1):
+        for x in range(w + 1):
+            for c in range(nc):
+                sat[y, x, c] *= bb
+    h1, w1 = h + 1, w + 1
+    L = max(h1, w1)
+    cums = np.zeros((2, L, L))
+    for y in range(h1):
+        for x in range(L):
+            cums[0, y, x] = sat[y, min(x, w1 - 1), 6]
+    for x in range(w1):
+        for y in range(L):
+            cums[1, x, y] = sat[min(y, h1 - 1), x, 6]
+    B = median_cut_boxes(cums, sin_c, dth, dph, h, w, levels)
+    K = B.shape[1]
+    sums = np.empty((K, nc))
+    solid = np.empty(K)
+    for k in range(K):
+        r0, r1, c0, c1 = B[0, k], B[1, k], B[2, k], B[3, k]
+        for c in range(nc):
+            sums[k, c] = sat[r1, c1, c] - sat[r0, c1, c] - sat[r1, c0, c] + sat[r0, c0, c]
+        solid[k] = (rows_sa[r1] - rows_sa[r0]) * (c1 - c0)
+    return B, sums, solid
+
+
+@njit(**_JIT)
+def kept_light_sums(energy, solid, moment, energy_rgb, cos_merge, min_share, max_lights, min_contrast):
+    """The merging and selection of :func:`probelit.lighting.lights.median_cut_lights` on the
+    median-cut boxes (``energy`` (K,), ``solid`` (K,), ``moment`` (K, 3), ``energy_rgb``
+    (K, 3)): clusters by :func:`merge_boxes` of the boxes whose centroids are within
+    ``cos_merge``, strongest first (stable), kept as the reference keeps them. Returns the
+    kept lights' sums (n, 6) (RGB energy, then the direction moment) and whether the strongest
+    cluster is only sky (its seed's density under ``min_contrast`` x the mean radiance)."""
+    K = energy.shape[0]
+    total = 0.0
+    for k in range(K):
+        total += energy[k]
+    out = np.zeros((0, 6))
+    if total <= 0:
+        return out, False
+    density = np.empty(K)
+    cen = np.empty((K, 3))
+    for k in range(K):
+        density[k] = energy[k] / max(solid[k], 1e-12)
+        nrm = max(np.sqrt(moment[k, 0] ** 2 + moment[k, 1] ** 2 + moment[k, 2] ** 2), 1e-30)
+        for a in range(3):
+            cen[k, a] = moment[k, a] / nrm
+    close = np.empty((K, K), np.bool_)
+    for i in range(K):
+        for j in range(K):
+            close[i, j] = cen[i, 0] * cen[j, 0] + cen[i, 1] * cen[j, 1] + cen[i, 2] * cen[j, 2] >= cos_merge
+    label, e_c, d_c = merge_boxes(energy, density, moment, close, min_share * total, 3 * max_lights, cos_merge)
+    n = e_c.shape[0]
+    if n == 0:
+        return out, False
+    order = np.argsort(-e_c, kind="mergesort")
+    mean_radiance = total / (2 * np.pi)
+    kept = np.empty(n, np.int64)
+    n_kept = 0
+    for q in range(n):
+        c = order[q]
+        if n_kept > 0 and (e_c[c] < min_share * total or d_c[c] < min_contrast * mean_radiance):
+            continue
+        kept[n_kept] = c
+        n_kept += 1
+        if n_kept >= max_lights:
+            break
+    slot = np.full(n, -1, np.int64)
+    for q in range(n_kept):
+        slot[kept[q]] = q
+    out = np.zeros((n_kept, 6))
+    for k in range(K):
+        if label[k] >= 0 and slot[label[k]] >= 0:
+            q = slot[label[k]]
+            for a in range(3):
+                out[q, a] += energy_rgb[k, a]
+                out[q, 3 + a] += moment[k, a]
+    return out, d_c[order[0]] < min_contrast * mean_radiance
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) the kernels through the code that calls them, on a
     small map (the argument types of real calls)."""

@@ -203,6 +203,12 @@ def median_cut(env_equirect: np.ndarray, levels: int = 6, *, coarse_width: int =
     block = W // coarse_width
     cells = _upper_moments(env, block, compiled)
     h, w = cells.shape[:2]
+    if compiled:
+        from probelit.lighting.kernels import median_cut_regions
+
+        B, sums, solid = median_cut_regions(cells, block, levels, _cell_row_sines(h), (np.pi / 2) / h,
+                                            2 * np.pi / w, _cell_rows_solid_angle(W, H, block))
+        return MedianCutRegions(np.ascontiguousarray(B.T), sums[:, :3], sums[:, 6], sums[:, 3:6], solid, block)
     # Summed-area table of the cell sums (cv2.integral: ten times numpy's two cumsums here).
     sat = cv2.integral(cells, sdepth=cv2.CV_64F).reshape(h + 1, w + 1, 7) * float(block * block)
     cums = _cut_tables(np.ascontiguousarray(sat[..., 6]))
@@ -295,8 +301,8 @@ def median_cut_lights(env_equirect: np.ndarray, *, levels: int = 6, coarse_width
     is kept when it carries at least ``min_share`` of the upper hemisphere's energy and its core
     (the seed box) has a mean radiance at least ``min_contrast`` times the hemisphere's mean (a
     lamp, not sky); the strongest light is kept in any case so that there is always a shadow,
-    soft if it is wide. ``compiled``: the seeding and joining by the kernel
-    :func:`probelit.lighting.kernels.merge_boxes` (the same clusters); False: the Python loop.
+    soft if it is wide. ``compiled``: the seeding, joining and keeping by the kernel
+    :func:`probelit.lighting.kernels.kept_light_sums` (the same lights); False: Python loops.
     """
     env = _working_map(env_equirect, coarse_width)
     H, W = env.shape[:2]
@@ -304,40 +310,42 @@ def median_cut_lights(env_equirect: np.ndarray, *, levels: int = 6, coarse_width
     total = float(reg.energy.sum())
     if total <= 0:
         return []
+    cos_merge = np.cos(np.radians(merge_deg))
+    min_extent = 0.5 * np.pi / H  # half a pixel of the map
+    window = np.radians(min(2 * merge_deg, 30.0))  # an area light may be wider than the merge
+    if compiled:
+        from probelit.lighting.kernels import kept_light_sums
+
+        kept_sums, only_sky = kept_light_sums(reg.energy, reg.solid_angle, np.ascontiguousarray(reg.moment),
+                                              np.ascontiguousarray(reg.energy_rgb), cos_merge, min_share,
+                                              max_lights, min_contrast)
+        lights = _lights_from_sums(env, kept_sums, window, min_extent, compiled)
+        if len(lights) > 1 and only_sky:
+            lights = lights[1:]  # the strongest is only sky; lamps were found besides it
+        return _sorted(lights)
     density = reg.energy / np.maximum(reg.solid_angle, 1e-12)
     mean_radiance = total / (2 * np.pi)
     cen = reg.centroids
-    close = cen @ cen.T >= np.cos(np.radians(merge_deg))  # (K, K) boxes within merge_deg
+    close = cen @ cen.T >= cos_merge  # (K, K) boxes within merge_deg
     sums = np.concatenate([reg.energy_rgb, reg.moment], axis=1)  # (K, 6) to sum per light
-    cos_merge = np.cos(np.radians(merge_deg))
-    if compiled:
-        from probelit.lighting.kernels import merge_boxes
-
-        label, e_c, d_c = merge_boxes(reg.energy.astype(np.float64), density.astype(np.float64),
-                                      np.ascontiguousarray(reg.moment, np.float64), close,
-                                      min_share * total, 3 * max_lights, cos_merge)
-        clusters = [(float(e_c[i]), float(d_c[i]), label == i) for i in range(len(e_c))]
-    else:
-        assigned = reg.energy <= 0
-        free_energy = total
-        clusters = []
-        # Seeds in order of density; stop once what is left could not make a light.
-        for seed in np.argsort(-density, kind="stable").tolist():
-            if free_energy < min_share * total or len(clusters) >= 3 * max_lights:
-                break
-            if assigned[seed]:
-                continue
-            members = close[seed] & ~assigned
-            members[seed] = True
-            assigned |= members
-            e = float(reg.energy @ members)
-            free_energy -= e
-            # Contrast is judged on the seed (the light's core): merged neighbours dilute it.
-            clusters.append((e, float(density[seed]), members))
-        clusters = _merge_close_clusters(clusters, sums, cos_merge)
+    assigned = reg.energy <= 0
+    free_energy = total
+    clusters = []
+    # Seeds in order of density; stop once what is left could not make a light.
+    for seed in np.argsort(-density, kind="stable").tolist():
+        if free_energy < min_share * total or len(clusters) >= 3 * max_lights:
+            break
+        if assigned[seed]:
+            continue
+        members = close[seed] & ~assigned
+        members[seed] = True
+        assigned |= members
+        e = float(reg.energy @ members)
+        free_energy -= e
+        # Contrast is judged on the seed (the light's core): merged neighbours dilute it.
+        clusters.append((e, float(density[seed]), members))
+    clusters = _merge_close_clusters(clusters, sums, cos_merge)
     clusters.sort(key=lambda c: -c[0])
-    min_extent = 0.5 * np.pi / H  # half a pixel of the map
-    window = np.radians(min(2 * merge_deg, 30.0))  # an area light may be wider than the merge
     kept = []
     for e, dens, members in clusters:
         if kept and (e < min_share * total or dens < min_contrast * mean_radiance):

@@ -11,7 +11,7 @@ from functools import lru_cache
 import numpy as np
 
 from probelit.core.envmap import equirect_directions, equirect_solid_angles
-from probelit.core.sh import sh_basis
+from probelit.core.sh import sh_basis, sh_basis_rows
 
 __all__ = [
     "irradiance_sh",
@@ -63,9 +63,10 @@ def sh_ambient_from_lights(sh: np.ndarray, lights) -> np.ndarray:
     """
     out = np.asarray(sh, np.float64).copy()
     if len(lights):
-        # All lights at once (as light_sh each): (9, K) basis values times (K, 3) colours.
-        dirs = np.array([np.asarray(L.direction, np.float32).reshape(3) for L in lights])
+        # All lights at once (as light_sh each): (9, K) basis values times (K, 3) colours. (A
+        # few lights: the basis by scalar arithmetic, where NumPy's per-call cost would dominate.)
+        basis = sh_basis_rows([L.direction for L in lights])
         colors = np.array([np.asarray(L.color, np.float64).reshape(3) for L in lights])
-        out -= sh_basis(dirs).astype(np.float64).T @ colors
+        out -= basis.T @ colors
     return out.astype(np.float32)
 

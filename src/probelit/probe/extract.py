@@ -171,7 +171,12 @@ def locate_probe(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: P
     roi = np.ascontiguousarray(frame_linear_rgb[y0:y1, x0:x1], np.float32)
     gray = cv2.GaussianBlur(luminance(roi).astype(np.float32), (0, 0), 0.7)
     local = outline - np.array([x0, y0])
-    normals = _outline_normals(outline)
+    if compiled:
+        from probelit.probe.kernels import outline_normals
+
+        normals = outline_normals(np.ascontiguousarray(outline, np.float64))
+    else:
+        normals = _outline_normals(outline)
     offset = np.zeros(2)
     if refine:
         offset = refine_offset(gray, local[inside], normals[inside], search_px, compiled=compiled)

@@ -783,6 +783,31 @@ def clipped_regions(upper, core_fraction, min_core):
 
 
 @njit(**_JIT)
+def outline_normals(outline):
+    """(n, 2) unit outward normals of a closed polygon (n, 2): the perpendicular of the central
+    difference at each vertex, turned away from the vertices' mean (as
+    :func:`probelit.probe.extract._outline_normals`)."""
+    n = outline.shape[0]
+    mx = my = 0.0
+    for i in range(n):
+        mx += outline[i, 0]
+        my += outline[i, 1]
+    mx /= n
+    my /= n
+    out = np.empty((n, 2))
+    for i in range(n):
+        nx_, pv = (i + 1) % n, (i - 1) % n
+        tx, ty = outline[nx_, 0] - outline[pv, 0], outline[nx_, 1] - outline[pv, 1]
+        ax, ay = ty, -tx
+        norm = math.sqrt(ax * ax + ay * ay) + 1e-12
+        ax, ay = ax / norm, ay / norm
+        if ax * (outline[i, 0] - mx) + ay * (outline[i, 1] - my) < 0:
+            ax, ay = -ax, -ay
+        out[i, 0], out[i, 1] = ax, ay
+    return out
+
+
+@njit(**_JIT)
 def _sample_clamped(a, x, y):
     """Bilinear value of the plane ``a`` (H, W) at pixel (x, y), coordinates clamped to the
     image (cv2's BORDER_REPLICATE)."""
@@ -1084,6 +1109,7 @@ def warm_up() -> None:
     fill_holes(radiance, valid)
     outline = np.stack([32 + 8 * np.cos(np.arange(16) / 2.5), 24 + 8 * np.sin(np.arange(16) / 2.5)], 1)
     normals = (outline - (32, 24)) / 8.0
+    outline_normals(outline)
     refine_offset(frame[..., 0].copy(), outline, normals)
     edge_sharpness(frame[..., 0].copy(), outline, normals, 8.0)
     # the clipped-energy recovery's kernels, with the argument types capture_environment gives
