@@ -32,7 +32,7 @@ def test_compiled_median_cut_on_a_flat_map_splits_evenly():
     ref, fast = median_cut(env, 4, compiled=False), median_cut(env, 4)
     assert np.array_equal(ref.boxes, fast.boxes) and len(fast.boxes) == 16
     kernels.warm_up()
-    assert kernels.median_cut_boxes.signatures
+    assert kernels.median_cut_regions.signatures and kernels.kept_light_sums.signatures
 
 
 def _lamp_maps(shared_data):
