@@ -186,13 +186,18 @@ def test_compiled_shadow_samples_give_the_reference_shares(frames):
         obs = locate_probe(lin, cam, rig, pose)
         kw = dict(ball_center_px=obs.center_px, ball_radius_px=obs.radius_px)
         open_L = np.full(3, float(np.percentile(lin, 90)))
-        ref = ball_shadow_shares(lin, cam, rig, pose, dirs, open_L, compiled=False, **kw)
-        fast = ball_shadow_shares(lin, cam, rig, pose, dirs, open_L, **kw)
-        for a, b in zip(ref, fast):
-            assert (a is None) == (b is None)
-            if a is not None:
-                n_seen += 1
-                assert np.allclose(a, b, atol=1e-9)
+        known = np.random.default_rng(1).random((16, 64, 3)).astype(np.float32) * 0.02
+        parts = (np.concatenate([dirs, dirs + 0.05]) / np.linalg.norm(np.concatenate([dirs, dirs + 0.05]), axis=1,
+                                                                     keepdims=True),
+                 np.arange(1.0, 9.0), np.array([0, 1, 2, 3, 0, 1, 2, 3]))
+        for extra in (dict(), dict(known_upper=known, sources=parts)):
+            ref = ball_shadow_shares(lin, cam, rig, pose, dirs, open_L, compiled=False, **kw, **extra)
+            fast = ball_shadow_shares(lin, cam, rig, pose, dirs, open_L, **kw, **extra)
+            for a, b in zip(ref, fast):
+                assert (a is None) == (b is None)
+                if a is not None:
+                    n_seen += 1
+                    assert np.allclose(a, b, atol=1e-9)
     assert n_seen > 0
 
 
@@ -298,3 +303,27 @@ def test_compiled_clipped_regions_match_opencv():
         assert len(pairs) == n
         assert has_split == (n_split > n_ref)
     assert kernels.clipped_regions(neck, 0.5, 1.5)[4] and not kernels.clipped_regions(masks[-1], 0.5, 1.5)[4]
+
+
+def test_compiled_nonnegative_least_squares_matches_scipy():
+    """Three-channel NNLS (kernel: normal equations, then Lawson-Hanson where a channel goes
+    negative) against scipy's nnls, on random sparse designs, some with an empty column."""
+    from scipy.optimize import nnls
+
+    rng = np.random.default_rng(0)
+    n_active = 0
+    for trial in range(200):
+        N, J = int(rng.integers(20, 200)), int(rng.integers(1, 8))
+        A = (rng.random((N, J)) < 0.3) * rng.random((N, J))
+        if trial % 5 == 0:
+            A[:, 0] = 0.0
+        B = A @ rng.normal(size=(J, 3)) + 0.05 * rng.normal(size=(N, 3))
+        ref = np.stack([nnls(A, B[:, c])[0] for c in range(3)], 1)
+        fast = kernels.nonneg_least_squares3(A, B)
+        assert np.all(fast >= 0)
+        for c in range(3):  # the same optimum (a zero column leaves its entry free: compare residuals)
+            assert np.linalg.norm(A @ fast[:, c] - B[:, c]) <= np.linalg.norm(A @ ref[:, c] - B[:, c]) + 1e-9
+        if A.any(0).all():
+            assert np.abs(fast - ref).max() < 1e-6
+        n_active += int((ref == 0).any())
+    assert n_active > 50  # the constrained case was exercised

@@ -779,6 +779,175 @@ def clipped_regions(upper, core_fraction, min_core):
     return n, labels, idx, depth, False
 
 
+@njit(**_JIT)
+def hidden_known_irradiance(known, dirs, wts, d, dist, radius):
+    """:func:`probelit.probe.paper.hidden_irradiance`: (J, 3) +Z irradiance of the coarse map
+    ``known`` (N, 3) float32 (texel directions ``dirs`` (N, 3), weights ``wts`` (N,)
+    max(d.z, 0) dω) inside the cone of half-angle asin(radius / dist[j]) round each ``d``
+    (J, 3), the part of the sky the ball hides from a floor point that far along d."""
+    J, N = d.shape[0], dirs.shape[0]
+    out = np.zeros((J, 3))
+    for j in range(J):
+        q = radius / max(dist[j], radius)
+        cos_half = math.sqrt(min(max(1.0 - q * q, 0.0), 1.0))
+        for i in range(N):
+            if d[j, 0] * dirs[i, 0] + d[j, 1] * dirs[i, 1] + d[j, 2] * dirs[i, 2] > cos_half:
+                for ch in range(3):
+                    out[j, ch] += float(known[i, ch]) * wts[i]
+    return out
+
+
+@njit(**_JIT)
+def shadow_design(rel, d, radius, src_d, src_w, src_j):
+    """(N, J) fraction of each looked-up light the ball hides from each paper sample (``rel``
+    (N, 3) from the sample to the ball's centre, ``radius`` m): a light j is the parts p with
+    ``src_j[p]`` == j (directions ``src_d`` (P, 3), weights ``src_w`` (P,); -1: none), or, where
+    no part is given (P = 0), the single direction d[j] (``d`` (J, 3))."""
+    N, J, P = rel.shape[0], d.shape[0], src_d.shape[0]
+    A = np.zeros((N, J))
+    r2 = radius * radius
+    if P == 0:
+        for s_ in range(N):
+            rr = rel[s_, 0] ** 2 + rel[s_, 1] ** 2 + rel[s_, 2] ** 2
+            for j in range(J):
+                t = rel[s_, 0] * d[j, 0] + rel[s_, 1] * d[j, 1] + rel[s_, 2] * d[j, 2]
+                if t > 0 and rr - t * t < r2:
+                    A[s_, j] = 1.0
+        return A
+    wsum = np.zeros(J)
+    for p in range(P):
+        if src_j[p] >= 0:
+            wsum[src_j[p]] += src_w[p]
+    for s_ in range(N):
+        rr = rel[s_, 0] ** 2 + rel[s_, 1] ** 2 + rel[s_, 2] ** 2
+        for p in range(P):
+            j = src_j[p]
+            if j < 0:
+                continue
+            t = rel[s_, 0] * src_d[p, 0] + rel[s_, 1] * src_d[p, 1] + rel[s_, 2] * src_d[p, 2]
+            if t > 0 and rr - t * t < r2:
+                A[s_, j] += src_w[p] / max(wsum[j], 1e-30)
+    return A
+
+
+@njit(**_JIT)
+def _solve_small(G, R):
+    """Solution X (J, C) of G X = R for a small square G (J, J) (Gaussian elimination with
+    partial pivoting, on copies)."""
+    J, C = R.shape
+    M = G.copy()
+    X = R.copy()
+    for k in range(J):
+        p = k
+        for i in range(k + 1, J):
+            if abs(M[i, k]) > abs(M[p, k]):
+                p = i
+        if p != k:
+            for j in range(J):
+                M[k, j], M[p, j] = M[p, j], M[k, j]
+            for c in range(C):
+                X[k, c], X[p, c] = X[p, c], X[k, c]
+        piv = M[k, k]
+        if piv == 0.0:
+            continue
+        for i in range(k + 1, J):
+            f = M[i, k] / piv
+            if f != 0.0:
+                for j in range(k, J):
+                    M[i, j] -= f * M[k, j]
+                for c in range(C):
+                    X[i, c] -= f * X[k, c]
+    for k in range(J - 1, -1, -1):
+        for c in range(C):
+            acc = X[k, c]
+            for j in range(k + 1, J):
+                acc -= M[k, j] * X[j, c]
+            X[k, c] = acc / M[k, k] if M[k, k] != 0.0 else 0.0
+    return X
+
+
+@njit(**_JIT)
+def _nnls_one(A, G, b, Atb):
+    """Non-negative least squares min ||A x - b||, x >= 0 (Lawson and Hanson's active set,
+    as scipy.optimize.nnls), for a few columns: ``G`` = A^T A and ``Atb`` = A^T b given."""
+    N, J = A.shape
+    x = np.zeros(J)
+    passive = np.zeros(J, np.bool_)
+    anorm = 0.0
+    for j in range(J):
+        col = 0.0
+        for i in range(N):
+            col += abs(A[i, j])
+        anorm = max(anorm, col)
+    tol = 10.0 * 2.220446049250313e-16 * anorm * max(N, J)
+    for _ in range(3 * J + 3):
+        # gradient w = A^T (b - A x) = Atb - G x
+        best, t = tol, -1
+        for j in range(J):
+            if not passive[j]:
+                w = Atb[j]
+                for k in range(J):
+                    w -= G[j, k] * x[k]
+                if w > best:
+                    best, t = w, j
+        if t < 0:
+            break
+        passive[t] = True
+        for _inner in range(3 * J + 3):
+            idx = np.flatnonzero(passive)
+            m = idx.shape[0]
+            Gp = np.empty((m, m))
+            rp = np.empty((m, 1))
+            for a in range(m):
+                rp[a, 0] = Atb[idx[a]]
+                for c in range(m):
+                    Gp[a, c] = G[idx[a], idx[c]]
+            zp = _solve_small(Gp, rp)
+            if np.all(zp[:, 0] > 0):
+                x[:] = 0.0
+                for a in range(m):
+                    x[idx[a]] = zp[a, 0]
+                break
+            alpha = 1.0
+            for a in range(m):
+                if zp[a, 0] <= 0:
+                    j = idx[a]
+                    alpha = min(alpha, x[j] / (x[j] - zp[a, 0]))
+            for a in range(m):
+                j = idx[a]
+                x[j] += alpha * (zp[a, 0] - x[j])
+                if x[j] <= tol:
+                    x[j] = 0.0
+                    passive[j] = False
+    return x
+
+
+@njit(**_JIT)
+def nonneg_least_squares3(A, B):
+    """(J, 3) non-negative least-squares solutions of A x = B[:, c] (A (N, J), B (N, 3)), as
+    :func:`probelit.probe.paper._nnls3`: one ridge-stabilised normal-equation solve for the
+    three channels; a channel with a negative entry is solved again by :func:`_nnls_one`."""
+    N, J = A.shape
+    G = A.T @ A
+    AtB = A.T @ B
+    tr = 0.0
+    for j in range(J):
+        tr += G[j, j]
+    ridge = 1e-9 * max(tr / J, 1e-12)
+    Gr = G.copy()
+    for j in range(J):
+        Gr[j, j] += ridge
+    X = _solve_small(Gr, AtB)
+    for c in range(3):
+        neg = False
+        for j in range(J):
+            if X[j, c] < 0:
+                neg = True
+        if neg:
+            X[:, c] = _nnls_one(A, G, np.ascontiguousarray(B[:, c]), np.ascontiguousarray(AtB[:, c]))
+    return X
+
+
 # --- ball outline: edge search and sharpness ------------------------------------------------
 
 
@@ -1128,6 +1297,8 @@ def warm_up() -> None:
     clipped_regions(np.ascontiguousarray(clipped[:8]), 0.5, 1.5)
     dirs = np.array([[0.3, 0.2, 0.93], [0.0, 0.6, 0.8]])
     parts = (dirs, np.ones(2), np.array([0, 1]))
+    ball_shadow_shares(frame, cam, default_rig(), pose, dirs, np.ones(3))
+    nonneg_least_squares3(np.eye(3)[:, :2].copy(), -np.ones((3, 3)))
     ball_shadow_shares(frame, cam, default_rig(), pose, dirs, np.ones(3), ball_center_px=np.array([32.0, 24.0]),
                        ball_radius_px=4.0, known_upper=np.ones((8, 32, 3), np.float32), sources=parts)
     recover_clipped_energy(env, clipped_rgb, np.full(3, 10.0), clipped_any=clipped,

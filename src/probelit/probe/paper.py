@@ -178,15 +178,22 @@ def _coarse_grid(width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def hidden_irradiance(known_upper: np.ndarray, directions_m: np.ndarray, distances_m: np.ndarray,
-                      radius_m: float) -> np.ndarray:
+                      radius_m: float, compiled: bool = True) -> np.ndarray:
     """(J, 3) irradiance on the floor's +Z that the ball hides from J floor points, each seen
     along ``directions_m`` (J, 3) unit from the point towards the ball's centre at
     ``distances_m`` (J,) metres, coming from the upper half ``known_upper`` (h/2, w, 3) of an
     equirect map (a coarse one, e.g. 64 x 32: the ball hides a cone tens of degrees wide).
 
-    The ball hides a cone of half-angle asin(r / D) round the direction to its centre."""
+    The ball hides a cone of half-angle asin(r / D) round the direction to its centre.
+    ``compiled``: :func:`probelit.probe.kernels.hidden_known_irradiance`."""
     hh, w = known_upper.shape[:2]
     dirs, wts = _coarse_grid(w, 2 * hh)
+    if compiled:
+        from probelit.probe.kernels import hidden_known_irradiance
+
+        return hidden_known_irradiance(np.ascontiguousarray(known_upper, np.float32).reshape(-1, 3), dirs, wts,
+                                       np.ascontiguousarray(directions_m, np.float64),
+                                       np.ascontiguousarray(distances_m, np.float64), float(radius_m))
     L = np.asarray(known_upper, np.float64).reshape(-1, 3) * wts[:, None]  # (N, 3)
     cos_half = np.sqrt(np.clip(1.0 - (radius_m / np.maximum(distances_m, radius_m)) ** 2, 0.0, 1.0))
     inside = (np.asarray(directions_m, np.float64) @ dirs.T) > cos_half[:, None]  # (J, N)
@@ -201,12 +208,18 @@ def _hidden_by_ball(rel: np.ndarray, directions: np.ndarray, radius_m: float) ->
     return ((t > 0) & (dist2 < radius_m * radius_m)).astype(np.float64)
 
 
-def _nnls3(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+def _nnls3(A: np.ndarray, B: np.ndarray, compiled: bool = True) -> np.ndarray:
     """(J, 3) non-negative least-squares solutions of A x = B[:, c] (A (N, J), B (N, 3)).
 
     Where the unconstrained least-squares solution of a channel is non-negative it is the NNLS
     solution; that is the common case here (each light darkens its own shadow), and one small
-    solve for the three channels costs far less than an NNLS call. Other channels go to NNLS."""
+    solve for the three channels costs far less than an NNLS call. Other channels go to NNLS.
+    ``compiled``: :func:`probelit.probe.kernels.nonneg_least_squares3` (the same solutions;
+    scipy's NNLS is the reference)."""
+    if compiled:
+        from probelit.probe.kernels import nonneg_least_squares3
+
+        return nonneg_least_squares3(np.ascontiguousarray(A, np.float64), np.ascontiguousarray(B, np.float64))
     J = A.shape[1]
     G = A.T @ A
     x = np.linalg.solve(G + 1e-9 * max(float(np.trace(G)) / J, 1e-12) * np.eye(J), A.T @ B)  # (J, 3)
@@ -284,7 +297,7 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
             return out
     darkness = 1.0 - rgb / L_open  # (N, 3) the share of the floor's light the ball hides there
     if known_upper is not None:
-        hidden = hidden_irradiance(known_upper, d, reach, r)  # (J, 3) of it, from the known map
+        hidden = hidden_irradiance(known_upper, d, reach, r, compiled=compiled)  # (J, 3) of it, from the known map
         disc = np.repeat(np.arange(len(d)), counts)  # (N,) each sample's own shadow disc
         darkness -= hidden[disc] * (float(rig.paper_albedo) / np.pi) / L_open[None]  # E_open = pi L_open / albedo
     darkness = np.clip(darkness, 0.0, 1.0)
@@ -293,7 +306,19 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     # come from one non-negative least-squares fit over all samples (A[s, j]: sample s lies in
     # the shadow of direction j), per channel.
     rel = c[None] - kept  # (N, 3) from each sample to the ball's centre
-    if sources is None:
+    if compiled:
+        from probelit.probe.kernels import shadow_design
+
+        if sources is None:
+            src_d, src_w, src_j = np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64)
+        else:
+            slot = np.full(K, -1, np.int64)
+            slot[look] = np.arange(len(look))
+            src_d = np.ascontiguousarray(sources[0], np.float64)
+            src_w = np.ascontiguousarray(sources[1], np.float64)
+            src_j = slot[np.asarray(sources[2], np.int64)]
+        A = shadow_design(np.ascontiguousarray(rel), d, r, src_d, src_w, src_j)
+    elif sources is None:
         A = _hidden_by_ball(rel, d, r)  # (N, J)
     else:
         src_d, src_w, src_look = sources
@@ -307,7 +332,7 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
         Wp[np.arange(len(wp)), j_of[ok]] = wp
         Wp /= np.maximum(Wp.sum(0, keepdims=True), 1e-30)
         A = _hidden_by_ball(rel, np.asarray(src_d, np.float64)[ok], r) @ Wp  # (N, J) hidden fraction
-    shares = _nnls3(A, darkness)  # (J, 3)
+    shares = _nnls3(A, darkness, compiled)  # (J, 3)
     for j, k in enumerate(look.tolist()):
         if counts[j] >= min_samples:
             out[k] = np.clip(shares[j], 0.0, 1.0)
