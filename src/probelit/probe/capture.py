@@ -254,7 +254,7 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     # (cv2's SIMD remap on fixed-point maps beats a compiled per-texel loop here: kept.)
     radiance, clipped_rgb, clipped = sample_ball(frame, sampler, 1.0 / view.reflectance, clip_level, compiled)
     clock("remap")
-    env = fill_holes(radiance, seen, lowres=lowres, invalid_is_zero=True, compiled=compiled)
+    env = fill_holes(radiance, seen, lowres=lowres, invalid_is_zero=True, compiled=compiled, in_place=True)
     clock("fill")
     meta: dict = {"view_dir_m": view.view_dir_m, "blind_spot_deg": blind, "camera_mask_deg": camera_deg,
                   "density_px_per_sr": maps.density_ref, "energy_scale": np.ones(3), "paper_irradiance": None,

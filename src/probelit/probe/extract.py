@@ -25,6 +25,16 @@ class ProbeRejected(ProbelitError):
     """The ball is not usable in this frame (too small, behind the camera, cut, blurred)."""
 
 
+@lru_cache(maxsize=4)
+def _gauss_taps(sigma: float) -> np.ndarray:
+    """The float32 taps cv2.GaussianBlur uses for ``sigma`` on float images (size 8 sigma + 1,
+    odd), read-only."""
+    k = int(round(sigma * 8 + 1)) | 1
+    g = cv2.getGaussianKernel(k, sigma, cv2.CV_32F).ravel()
+    g.setflags(write=False)
+    return g
+
+
 @lru_cache(maxsize=8)
 def _circle(n: int) -> tuple[np.ndarray, np.ndarray]:
     t = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
@@ -72,17 +82,21 @@ def _roi(camera: Camera, outline: np.ndarray, margin: float) -> tuple[int, int, 
 
 
 def refine_offset(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, search_px: float = 2.0,
-                  step_px: float = 0.5, compiled: bool = True) -> np.ndarray:
+                  step_px: float = 0.5, compiled: bool = True, gradients: tuple | None = None) -> np.ndarray:
     """(2,) image shift of the outline that maximises the mean edge strength across it.
 
     ``gray`` is the (smoothed) image region the outline coordinates refer to. The best grid
     offset (``step_px`` apart within +-``search_px``) is refined to sub-pixel by a parabola per
     axis; a best offset on the search border means the edge is not there, and gives (0, 0).
     ``compiled``: the scores by :func:`probelit.probe.kernels.edge_score_grid` (float
-    bilinear samples); False: cv2.remap (1/32-pixel weights).
+    bilinear samples); False: cv2.remap (1/32-pixel weights). ``gradients``: (gx, gy) of
+    ``gray`` when the caller has them (the 3 x 3 Sobel derivatives / 8).
     """
-    gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
-    gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
+    if gradients is not None:
+        gx, gy = gradients
+    else:
+        gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
+        gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
     k = int(round(search_px / step_px))
     offs = np.arange(-k, k + 1) * step_px
     m = 2 * k + 1
@@ -168,8 +182,16 @@ def locate_probe(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: P
     if visible < min_visible_fraction:
         raise ProbeRejected(f"mirror ball: cut by the frame edge ({100 * visible:.0f}% of its outline visible)")
     x0, x1, y0, y1 = _roi(camera, outline, search_px + 8.0)
-    roi = np.ascontiguousarray(frame_linear_rgb[y0:y1, x0:x1], np.float32)
-    gray = cv2.GaussianBlur(luminance(roi).astype(np.float32), (0, 0), 0.7)
+    grads = None
+    frame = np.asarray(frame_linear_rgb)
+    if compiled and frame.dtype == np.float32 and frame.ndim == 3 and frame.flags.c_contiguous:
+        from probelit.probe.kernels import roi_gray_gradients
+
+        gray, gx, gy = roi_gray_gradients(frame, x0, y0, x1, y1, _gauss_taps(0.7))
+        grads = (gx, gy)
+    else:
+        roi = np.ascontiguousarray(frame[y0:y1, x0:x1], np.float32)
+        gray = cv2.GaussianBlur(luminance(roi).astype(np.float32), (0, 0), 0.7)
     local = outline - np.array([x0, y0])
     if compiled:
         from probelit.probe.kernels import outline_normals
@@ -179,7 +201,7 @@ def locate_probe(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: P
         normals = _outline_normals(outline)
     offset = np.zeros(2)
     if refine:
-        offset = refine_offset(gray, local[inside], normals[inside], search_px, compiled=compiled)
+        offset = refine_offset(gray, local[inside], normals[inside], search_px, compiled=compiled, gradients=grads)
         if np.any(offset):
             # Move the centre parallel to the image plane so its projection shifts by ``offset``.
             c = c + c[2] * np.array([offset[0] / camera.fx, offset[1] / camera.fy, 0.0])

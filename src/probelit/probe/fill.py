@@ -62,7 +62,8 @@ def dilate3(mask: np.ndarray) -> np.ndarray:
 
 
 def fill_holes(img: np.ndarray, valid: np.ndarray, *, lowres: int = 4, cap_quantile: float = 0.9,
-               wrap: bool = True, invalid_is_zero: bool = False, compiled: bool = True) -> np.ndarray:
+               wrap: bool = True, invalid_is_zero: bool = False, compiled: bool = True,
+               in_place: bool = False) -> np.ndarray:
     """Fill the holes (``valid`` False) of an equirect (H, W, C) float32 by push-pull.
 
     The fill is computed on a grid ``lowres`` times coarser (holes are filled smoothly anyway)
@@ -72,7 +73,9 @@ def fill_holes(img: np.ndarray, valid: np.ndarray, *, lowres: int = 4, cap_quant
 
     ``compiled``: one fused kernel (:func:`probelit.probe.kernels.fill_holes_kernel`: a 2 x 2
     box push-pull and bilinear up-sampling) for (H, W, 3) images; False: this module's OpenCV
-    pyramid (Gaussian pyrDown/pyrUp), the reference the tests compare it with.
+    pyramid (Gaussian pyrDown/pyrUp), the reference the tests compare it with. ``in_place``:
+    the compiled fill writes the holes into ``img`` itself (a contiguous float32 map the caller
+    owns) and returns it.
     """
     img = np.asarray(img, np.float32)
     valid = np.ascontiguousarray(valid, bool)
@@ -86,7 +89,8 @@ def fill_holes(img: np.ndarray, valid: np.ndarray, *, lowres: int = 4, cap_quant
     if compiled and img.ndim == 3 and img.shape[2] == 3:
         from probelit.probe.kernels import fill_holes_kernel
 
-        return fill_holes_kernel(np.ascontiguousarray(img), valid, k, bool(wrap), float(cap_quantile), 6)
+        src = np.ascontiguousarray(img)
+        return fill_holes_kernel(src, valid, k, bool(wrap), float(cap_quantile), 6, bool(in_place and src is img))
     if k > 1:
         zeroed = img if invalid_is_zero else cv2.copyTo(img, vu8, np.zeros_like(img))
         cw = cv2.resize(zeroed, (w // k, h // k), interpolation=cv2.INTER_AREA)

@@ -728,9 +728,10 @@ def clipped_regions(upper, core_fraction, min_core):
     ``paper._depth``), and whether a region has two or more cores (its texels at least
     ``core_fraction`` of its largest distance and ``min_core`` from the unclipped, in
     separate connected parts: :func:`probelit.probe.paper.split_at_cores` then splits it).
+    Works on the band of rows that holds the clipped texels only.
     Returns (count, labels (h, W) int32, idx, depth, has_split)."""
     h, W = upper.shape
-    n, labels = _flood_regions(upper, True)
+    labels = np.zeros((h, W), np.int32)
     N = 0
     first_row, last_row = h, -1
     for y in range(h):
@@ -742,36 +743,38 @@ def clipped_regions(upper, core_fraction, min_core):
     idx = np.empty(N, np.int64)
     depth = np.empty(N, np.float32)
     if N == 0:
-        return n, labels, idx, depth, False
+        return 0, labels, idx, depth, False
     r0, r1 = max(first_row - 1, 0), min(last_row + 2, h)
+    band = upper[r0:r1]
+    n, band_labels = _flood_regions(band, True)
+    labels[r0:r1] = band_labels
     dist = _chamfer_distance(upper, r0, r1)
     reach = np.zeros(n + 1, np.float32)
     t = 0
-    for y in range(h):
+    for y in range(r1 - r0):
         for x in range(W):
-            if upper[y, x]:
-                idx[t] = y * W + x
-                v = dist[y - r0, x]
+            if band[y, x]:
+                idx[t] = (y + r0) * W + x
+                v = dist[y, x]
                 depth[t] = v
-                reach[labels[y, x]] = max(reach[labels[y, x]], v)
+                reach[band_labels[y, x]] = max(reach[band_labels[y, x]], v)
                 t += 1
-    core = np.zeros((h, W), np.bool_)
+    core = np.zeros((r1 - r0, W), np.bool_)
     n_core = 0
-    for y in range(h):
+    for y in range(r1 - r0):
         for x in range(W):
-            if upper[y, x]:
-                v = dist[y - r0, x]
-                if v >= max(np.float32(core_fraction) * reach[labels[y, x]], np.float32(min_core)):
+            if band[y, x]:
+                if dist[y, x] >= max(np.float32(core_fraction) * reach[band_labels[y, x]], np.float32(min_core)):
                     core[y, x] = True
                     n_core += 1
     if n_core < 2:
         return n, labels, idx, depth, False
     nc, core_labels = _flood_regions(core, True)
-    first_core = np.zeros(n + 1, np.int64)  # per region: its first core's label, -1 when it has two
-    for y in range(h):
+    first_core = np.zeros(n + 1, np.int64)  # per region: the label of its first core
+    for y in range(r1 - r0):
         for x in range(W):
             if core[y, x]:
-                reg, cl = labels[y, x], core_labels[y, x]
+                reg, cl = band_labels[y, x], core_labels[y, x]
                 if first_core[reg] == 0:
                     first_core[reg] = cl
                 elif first_core[reg] != cl:
@@ -974,6 +977,68 @@ def outline_normals(outline):
             ax, ay = -ax, -ay
         out[i, 0], out[i, 1] = ax, ay
     return out
+
+
+@njit(**_JIT)
+def _reflect101(i, n):
+    """Index ``i`` folded into 0..n-1 as OpenCV's BORDER_REFLECT_101 (no edge repeat)."""
+    if n == 1:
+        return 0
+    while i < 0 or i >= n:
+        i = -i if i < 0 else 2 * n - 2 - i
+    return i
+
+
+@njit(**_JIT)
+def roi_gray_gradients(frame, x0, y0, x1, y1, gauss):
+    """The smoothed luminance of the frame region [y0, y1) x [x0, x1) of ``frame`` (H, W, 3)
+    float32 and its gradients, as locate_probe builds them with OpenCV: Rec. 709 luminance,
+    a separable Gaussian of taps ``gauss`` (k,) (cv2.getGaussianKernel), then 3 x 3 Sobel
+    derivatives scaled by 1/8, all with BORDER_REFLECT_101 (through padded copies, so that the
+    loops have no border tests). Returns gray, gx, gy (h, w) float32."""
+    h, w = y1 - y0, x1 - x0
+    k = gauss.shape[0]
+    r = k // 2
+    # luminance, padded by r columns (reflected) for the horizontal pass
+    lum = np.empty((h, w + 2 * r), np.float32)
+    for y in range(h):
+        for x in range(-r, w + r):
+            sx = x0 + _reflect101(x, w)
+            lum[y, x + r] = (np.float32(0.2126) * frame[y0 + y, sx, 0] + np.float32(0.7152) * frame[y0 + y, sx, 1]
+                             + np.float32(0.0722) * frame[y0 + y, sx, 2])
+    tmp = np.zeros((h + 2 * r, w), np.float32)  # padded by r rows for the vertical pass
+    for y in range(h):
+        row = tmp[y + r]
+        for i in range(k):  # taps outermost: the inner loop runs along the row (vectorised)
+            gi = gauss[i]
+            src = lum[y, i:i + w]
+            for x in range(w):
+                row[x] += gi * src[x]
+    for y in range(r):
+        tmp[r - 1 - y] = tmp[r + _reflect101(-1 - y, h)]
+        tmp[h + r + y] = tmp[r + _reflect101(h + y, h)]
+    gp = np.zeros((h + 2, w + 2), np.float32)  # gray, padded by one for the Sobel pass
+    for y in range(h):
+        row = gp[y + 1, 1:w + 1]
+        for i in range(k):
+            gi = gauss[i]
+            src = tmp[y + i]
+            for x in range(w):
+                row[x] += gi * src[x]
+    for y in range(1, h + 1):
+        gp[y, 0] = gp[y, 1 + _reflect101(-1, w)]
+        gp[y, w + 1] = gp[y, 1 + _reflect101(w, w)]
+    gp[0] = gp[1 + _reflect101(-1, h)]
+    gp[h + 1] = gp[1 + _reflect101(h, h)]
+    gray = np.ascontiguousarray(gp[1:h + 1, 1:w + 1])
+    gx = np.empty((h, w), np.float32)
+    gy = np.empty((h, w), np.float32)
+    e = np.float32(0.125)
+    for y in range(h):
+        for x in range(w):
+            gx[y, x] = e * ((gp[y, x + 2] - gp[y, x]) + 2 * (gp[y + 1, x + 2] - gp[y + 1, x]) + (gp[y + 2, x + 2] - gp[y + 2, x]))
+            gy[y, x] = e * ((gp[y + 2, x] - gp[y, x]) + 2 * (gp[y + 2, x + 1] - gp[y, x + 1]) + (gp[y + 2, x + 2] - gp[y, x + 2]))
+    return gray, gx, gy
 
 
 @njit(**_JIT)
@@ -1180,12 +1245,13 @@ def _push_pull3(own, m, wrap, max_levels):
 
 
 @njit(**_JIT)
-def fill_holes_kernel(img, valid, k, wrap, cap_quantile, max_levels):
+def fill_holes_kernel(img, valid, k, wrap, cap_quantile, max_levels, in_place):
     """Fused :func:`probelit.probe.fill.fill_holes`: ``img`` (H, W, 3) float32, ``valid``
     (H, W) bool, H and W multiples of ``k``. Means of the valid texels of each k x k block (a
     block counts as seen when half its texels are valid), push-pull on that grid
     (:func:`_push_pull3`), capped per channel at the ``cap_quantile`` of the seen cells that
-    border a hole, then bilinear back up into the hole texels only; valid texels are copied."""
+    border a hole, then bilinear back up into the hole texels only; valid texels are copied
+    (``in_place``: written into ``img`` itself)."""
     H, W = valid.shape
     h, w = H // k, W // k
     own = np.zeros((h, w, 3), np.float32)
@@ -1243,7 +1309,7 @@ def fill_holes_kernel(img, valid, k, wrap, cap_quantile, max_levels):
             for y in range(h):
                 for x in range(w):
                     low[y, x, ch] = min(low[y, x, ch], cap)
-    out = img.copy()
+    out = img if in_place else img.copy()
     y0s, y1s, fys = _axis_taps(H, h, False)
     x0s, x1s, fxs = _axis_taps(W, w, wrap)
     for y in range(H):
@@ -1279,6 +1345,9 @@ def warm_up() -> None:
     outline = np.stack([32 + 8 * np.cos(np.arange(16) / 2.5), 24 + 8 * np.sin(np.arange(16) / 2.5)], 1)
     normals = (outline - (32, 24)) / 8.0
     outline_normals(outline)
+    from probelit.probe.extract import _gauss_taps
+
+    roi_gray_gradients(frame, 8, 8, 40, 40, _gauss_taps(0.7))
     refine_offset(frame[..., 0].copy(), outline, normals)
     edge_sharpness(frame[..., 0].copy(), outline, normals, 8.0)
     # the clipped-energy recovery's kernels, with the argument types capture_environment gives
