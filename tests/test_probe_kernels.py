@@ -56,6 +56,17 @@ def test_compiled_maps_carry_cv2_fixed_point_form(frames):
     assert np.array_equal(np.repeat(_taps_of_fraction_index().take(m2)[..., None], 3, axis=2), taps)
     s = BallSampler.from_maps(fast)
     assert s.map1 is f1 and s.taps is taps
+    # without the float map: the same fixed-point maps, and the float map rebuilt from them
+    lin, pose = fr[0]
+    obs = locate_probe(lin, cam, rig, pose)
+    view = BallView.from_pose(cam, rig, pose, center_c=obs.center_c)
+    kw = dict(max_gamma_deg=180.0 - blind_spot_deg(view, obs.radius_px), min_gamma_deg=8.0)
+    lean = equirect_maps(view, 256, 128, 4, float_map=False, **kw)
+    assert lean.map_xy is None
+    assert all(np.array_equal(a, b) for a, b in zip(lean.fixed_point, fast.fixed_point))
+    v = fast.valid
+    assert np.abs(lean.float_map - fast.map_xy)[v].max() <= 1 / 64 + 1e-6
+    assert np.all(lean.float_map[~v] == -1.0)
 
 
 def test_compiled_capture_matches_the_reference(frames):

@@ -53,7 +53,7 @@ class BallSampler:
     def from_maps(maps: EquirectMaps) -> "BallSampler":
         if maps.fixed_point is not None:  # the compiled maps come with it
             return BallSampler(maps, *maps.fixed_point)
-        m1, m2 = cv2.convertMaps(maps.map_xy, None, cv2.CV_16SC2)
+        m1, m2 = cv2.convertMaps(maps.float_map, None, cv2.CV_16SC2)
         taps = _taps_of_fraction_index().take(m2)
         return BallSampler(maps, m1, m2, cv2.merge([taps, taps, taps]))
 
@@ -242,7 +242,7 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     cached = _MAP_CACHE.get(key, view) if reuse_maps else None
     if cached is None:
         maps = equirect_maps(view, width, height, lowres, max_gamma_deg=180.0 - blind, min_gamma_deg=camera_deg,
-                             compiled=compiled)
+                             compiled=compiled, float_map=False)
         cached = BallSampler.from_maps(maps)
         if reuse_maps:
             _MAP_CACHE.put(key, view, cached)

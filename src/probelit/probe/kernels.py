@@ -123,7 +123,7 @@ def reference_density(v0_m, eps, R, c, r, v0_c, ab, K):
 
 @njit(**_JIT)
 def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma, H, W, k, omega_low, R, c, r, v0_c, ab, K,
-                         cam_w, cam_h, density_ref, c_max, c_min, c_rim, refine_band, use_max, use_min):
+                         cam_w, cam_h, density_ref, c_max, c_min, c_rim, refine_band, use_max, use_min, write_xy):
     """Fused :func:`probelit.probe.unwrap.equirect_maps` (undistorted camera, ``lowres`` k > 1).
 
     ``low_rows`` (3, hp * wp) float32 directions of the low-res grid padded by 2 texels;
@@ -133,7 +133,8 @@ def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma
     full-res texels; ``omega_low`` (hp - 2, wp - 2) texel
     solid angles; ``density_ref`` frame pixels per steradian; cosine limits ``c_max``/``c_min``
     (applied where ``use_max``/``use_min``) and ``c_rim`` (full-res solve between c_max and
-    c_rim where ``refine_band``). Returns map_xy (H, W, 2) float32 (-1 where invalid), valid
+    c_rim where ``refine_band``). Returns map_xy (H, W, 2) float32 (-1 where invalid; a
+    (1, 1, 2) placeholder unless ``write_xy``: the fixed-point form below serves remap), valid
     (H, W) bool, confidence (H, W) float32 (0 where invalid), and
     the box (4,) float64: min x, min y, max x, max y of the valid texels' pixels (NaN if none),
     and cv2's fixed-point form of the map (what cv2.convertMaps(map_xy, None, CV_16SC2) gives):
@@ -172,7 +173,7 @@ def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma
             else:
                 xl[i, j] = yl[i, j] = cl[i, j] = np.float32(np.nan)
     # Every texel is written below, valid or not (no separate initialising passes).
-    xy = np.empty((H, W, 2), np.float32)
+    xy = np.empty((H, W, 2) if write_xy else (1, 1, 2), np.float32)  # (not written unless asked)
     cf = np.empty((H, W), np.float32)
     valid = np.empty((H, W), np.bool_)
     m1 = np.empty((H, W, 2), np.int16)  # cv2's fixed-point form of xy, as cv2.convertMaps
@@ -216,11 +217,13 @@ def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma
                     my = ry[x0] + fx * (ry[x0 + 1] - ry[x0])
             valid[y, x] = ok
             if ok:
-                xy[y, x, 0], xy[y, x, 1] = mx, my
+                if write_xy:
+                    xy[y, x, 0], xy[y, x, 1] = mx, my
                 cf[y, x] = rc[x0] + fx * (rc[x0 + 1] - rc[x0])
                 _fixed_point(mx, my, m1, m2, taps, y, x)
             else:  # as cv2.convertMaps gives (-1, -1): fraction 0, tap bit 1
-                xy[y, x, 0] = xy[y, x, 1] = np.float32(-1.0)
+                if write_xy:
+                    xy[y, x, 0] = xy[y, x, 1] = np.float32(-1.0)
                 cf[y, x] = np.float32(0.0)
                 m1[y, x, 0] = m1[y, x, 1] = np.int16(-1)
                 m2[y, x] = np.uint16(0)

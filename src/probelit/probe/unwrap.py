@@ -339,7 +339,7 @@ class EquirectMaps:
     the bilinear footprint of every valid texel (the ball's image, clipped to the frame).
     """
 
-    map_xy: np.ndarray
+    map_xy: np.ndarray | None
     valid: np.ndarray
     cos_gamma: np.ndarray
     confidence: np.ndarray
@@ -350,11 +350,21 @@ class EquirectMaps:
 
     @property
     def map_x(self) -> np.ndarray:
-        return self.map_xy[..., 0]
+        return self.float_map[..., 0]
 
     @property
     def map_y(self) -> np.ndarray:
-        return self.map_xy[..., 1]
+        return self.float_map[..., 1]
+
+    @property
+    def float_map(self) -> np.ndarray:
+        """(H, W, 2) float32: ``map_xy``, or where the maps were built without it, the same
+        from the fixed-point form (to 1/32 px), worked out on first use."""
+        if self.map_xy is None:
+            m1, m2, _ = self.fixed_point
+            xy = m1.astype(np.float32) + np.stack([m2 & 31, m2 >> 5], -1).astype(np.float32) / 32.0
+            self.map_xy = np.where(self.valid[..., None], xy, np.float32(-1.0))
+        return self.map_xy
 
     def coverage_px(self) -> np.ndarray:
         """(H, W) frame pixels per texel (where the confidence is below 1)."""
@@ -364,7 +374,7 @@ class EquirectMaps:
 
 def equirect_maps(view: BallView, width: int = 256, height: int = 128, lowres: int = 4,
                   exact: bool = False, rim_refine_deg: float = 125.0, max_gamma_deg: float = 180.0,
-                  min_gamma_deg: float = 0.0, compiled: bool = True) -> EquirectMaps:
+                  min_gamma_deg: float = 0.0, compiled: bool = True, float_map: bool = True) -> EquirectMaps:
     """Remap maps from the frame to a ``width`` x ``height`` equirect in M.
 
     The maps are computed on a grid ``lowres`` times coarser than the output (``lowres=1`` or
@@ -379,12 +389,14 @@ def equirect_maps(view: BallView, width: int = 256, height: int = 128, lowres: i
     One solver call covers the low-res grid, the density stencil and the rim band together.
     ``compiled``: use the fused kernel (:func:`probelit.probe.kernels.equirect_maps_kernel`)
     where it applies (undistorted camera, ``lowres`` > 1, not ``exact``); False runs this NumPy
-    reference.
+    reference. ``float_map`` False: the compiled maps skip the float map (``map_xy`` None; the
+    fixed-point form serves remap, and :attr:`EquirectMaps.float_map` rebuilds it on demand).
     """
     k = 1 if (exact or lowres <= 1 or width % lowres or height % lowres) else lowres
     grid = _grid_cache(width, height, k)
     if compiled and k > 1 and not view.camera.has_distortion:
-        return _equirect_maps_compiled(view, grid, width, height, k, rim_refine_deg, max_gamma_deg, min_gamma_deg)
+        return _equirect_maps_compiled(view, grid, width, height, k, rim_refine_deg, max_gamma_deg, min_gamma_deg,
+                                       float_map)
     hp, wp = grid.low_shape
     n_low = hp * wp
     v0 = view.view_dir_m
@@ -463,7 +475,8 @@ def _kernel_view(view: BallView) -> tuple:
 
 
 def _equirect_maps_compiled(view: BallView, grid: _EquirectGrid, width: int, height: int, k: int,
-                            rim_refine_deg: float, max_gamma_deg: float, min_gamma_deg: float) -> EquirectMaps:
+                            rim_refine_deg: float, max_gamma_deg: float, min_gamma_deg: float,
+                            float_map: bool = True) -> EquirectMaps:
     """:func:`equirect_maps` through the fused kernel (same maps to float32 rounding; the
     kernel solves in float64)."""
     from probelit.probe import kernels
@@ -482,9 +495,10 @@ def _equirect_maps_compiled(view: BallView, grid: _EquirectGrid, width: int, hei
     xy, valid, cf, box, m1, m2, taps = kernels.equirect_maps_kernel(
         grid.low_rows, gamma_index(v0_m @ grid.low_rows), hp, wp, grid.full_rows, gamma_index(cos_gamma).reshape(-1),
         cos_gamma, height, width, k, grid.omega_low, R, c, r, v0_c, ab, K, cam.width, cam.height, density_ref,
-        c_max, c_min, c_rim, rim_refine_deg < max_gamma_deg, max_gamma_deg < 180.0, min_gamma_deg > 0.0)
+        c_max, c_min, c_rim, rim_refine_deg < max_gamma_deg, max_gamma_deg < 180.0, min_gamma_deg > 0.0,
+        bool(float_map))
     lo, hi = (None, None) if np.isnan(box[0]) else (box[:2], box[2:])
-    return EquirectMaps(xy, valid, cos_gamma, cf, density_ref, _footprint_box(cam, lo, hi), (m1, m2, taps))
+    return EquirectMaps(xy if float_map else None, valid, cos_gamma, cf, density_ref, _footprint_box(cam, lo, hi), (m1, m2, taps))
 
 
 def _footprint_box(cam: Camera, lo: np.ndarray | None, hi: np.ndarray | None) -> tuple[int, int, int, int]:
