@@ -421,6 +421,26 @@ def apply_clipped_gains(out, idx, lab, part, wflat, full, g, missing, max_scale,
 
 
 @njit(**_JIT)
+def _floor_point_pixel(x, y, z, R, t, K, width, height, ball_cx, ball_cy, ball_min_px):
+    """(ok, ix, iy): the nearest frame pixel of the point (x, y, z) in M through the pose
+    ``R``, ``t`` and the undistorted camera ``K``, ok when the point is in front of the camera,
+    inside the ``width`` x ``height`` frame and more than ``ball_min_px`` from the ball's
+    image centre (``ball_cx``, ``ball_cy``; ``ball_min_px`` < 0: no such test)."""
+    X = R[0, 0] * x + R[0, 1] * y + R[0, 2] * z + t[0]
+    Y = R[1, 0] * x + R[1, 1] * y + R[1, 2] * z + t[1]
+    Z = R[2, 0] * x + R[2, 1] * y + R[2, 2] * z + t[2]
+    if Z <= 1e-6:
+        return False, 0, 0
+    px = (K[0, 0] * X + K[0, 1] * Y) / Z + K[0, 2]
+    py = K[1, 1] * Y / Z + K[1, 2]
+    if not (px >= 0 and px <= width - 1 and py >= 0 and py <= height - 1):
+        return False, 0, 0
+    if ball_min_px >= 0 and math.sqrt((px - ball_cx) ** 2 + (py - ball_cy) ** 2) <= ball_min_px:
+        return False, 0, 0
+    return True, int(np.rint(px)), int(np.rint(py))
+
+
+@njit(**_JIT)
 def shadow_disc_samples(d, c, r, uv, half, reach_m, R, t, K, width, height, ball_cx, ball_cy, ball_min_px, frame):
     """The paper samples inside the ball's shadow ellipse of each unit light direction ``d``
     (J, 3) in M, as :func:`probelit.probe.paper.ball_shadow_shares` takes them (undistorted
@@ -452,18 +472,9 @@ def shadow_disc_samples(d, c, r, uv, half, reach_m, R, t, K, width, height, ball
                 continue  # on the black square
             if math.sqrt((x - c[0]) ** 2 + (y - c[1]) ** 2) >= reach_m:
                 continue
-            X = R[0, 0] * x + R[0, 1] * y + t[0]
-            Y = R[1, 0] * x + R[1, 1] * y + t[1]
-            Z = R[2, 0] * x + R[2, 1] * y + t[2]
-            if Z <= 1e-6:
+            ok, ix, iy = _floor_point_pixel(x, y, 0.0, R, t, K, width, height, ball_cx, ball_cy, ball_min_px)
+            if not ok:
                 continue
-            px = (K[0, 0] * X + K[0, 1] * Y) / Z + K[0, 2]
-            py = K[1, 1] * Y / Z + K[1, 2]
-            if not (px >= 0 and px <= width - 1 and py >= 0 and py <= height - 1):
-                continue
-            if ball_min_px >= 0 and math.sqrt((px - ball_cx) ** 2 + (py - ball_cy) ** 2) <= ball_min_px:
-                continue
-            ix, iy = int(np.rint(px)), int(np.rint(py))
             pts[n, 0], pts[n, 1], pts[n, 2] = x, y, 0.0
             for ch in range(3):
                 rgb[n, ch] = frame[iy, ix, ch]
@@ -539,33 +550,17 @@ def clipped_blob_directions(clipped, k, dirs_low, max_lights):
                 for x in range(j * k, j * k + k):
                     cnt += clipped[y, x]
             low[i, j] = cnt > half
-    label = np.zeros((h, w), np.int64)
-    stack = np.empty((h * w, 2), np.int64)
-    area = np.zeros(h * w, np.int64)
-    sums = np.zeros((h * w, 3))
-    n = 0
+    n, label = _flood_regions(low, False)  # (no seam join: as cv2.connectedComponents)
+    area = np.zeros(n, np.int64)
+    sums = np.zeros((n, 3))
     for i in range(h):
         for j in range(w):
-            if not low[i, j] or label[i, j]:
-                continue
-            n += 1
-            label[i, j] = n
-            top = 0
-            stack[0, 0], stack[0, 1] = i, j
-            top = 1
-            while top > 0:
-                top -= 1
-                y, x = stack[top, 0], stack[top, 1]
-                area[n - 1] += 1
+            q = label[i, j] - 1
+            if q >= 0:
+                area[q] += 1
                 for a in range(3):
-                    sums[n - 1, a] += dirs_low[y, x, a]
-                for yy in range(max(y - 1, 0), min(y + 2, h)):
-                    for xx in range(max(x - 1, 0), min(x + 2, w)):
-                        if low[yy, xx] and not label[yy, xx]:
-                            label[yy, xx] = n
-                            stack[top, 0], stack[top, 1] = yy, xx
-                            top += 1
-    order = np.argsort(-area[:n], kind="mergesort")[:max_lights]
+                    sums[q, a] += dirs_low[i, j, a]
+    order = np.argsort(-area, kind="mergesort")[:max_lights]
     out = np.empty((order.shape[0], 3))
     for r in range(order.shape[0]):
         q = order[r]
@@ -591,11 +586,6 @@ def paper_samples(pts, ball_c, ball_r, margin, light_dirs, R, t, K, width, heigh
     n_in = 0
     for i in range(N):
         x, y, z = pts[i, 0], pts[i, 1], pts[i, 2]
-        X = R[0, 0] * x + R[0, 1] * y + R[0, 2] * z + t[0]
-        Y = R[1, 0] * x + R[1, 1] * y + R[1, 2] * z + t[1]
-        Z = R[2, 0] * x + R[2, 1] * y + R[2, 2] * z + t[2]
-        if Z <= 1e-6:
-            continue
         rx, ry, rz = ball_c[0] - x, ball_c[1] - y, ball_c[2] - z
         shadowed = False
         for k in range(L):
@@ -605,14 +595,10 @@ def paper_samples(pts, ball_c, ball_r, margin, light_dirs, R, t, K, width, heigh
                 break
         if shadowed:
             continue
-        px = (K[0, 0] * X + K[0, 1] * Y) / Z + K[0, 2]
-        py = K[1, 1] * Y / Z + K[1, 2]
-        if not (px >= 0 and px <= width - 1 and py >= 0 and py <= height - 1):
-            continue
-        if ball_min_px >= 0 and math.sqrt((px - ball_cx) ** 2 + (py - ball_cy) ** 2) <= ball_min_px:
+        ok, ix, iy = _floor_point_pixel(x, y, z, R, t, K, width, height, ball_cx, ball_cy, ball_min_px)
+        if not ok:
             continue
         n_in += 1
-        ix, iy = int(np.rint(px)), int(np.rint(py))
         r, g, b = frame[iy, ix, 0], frame[iy, ix, 1], frame[iy, ix, 2]
         if r < clip_level and g < clip_level and b < clip_level:
             vals[m, 0], vals[m, 1], vals[m, 2] = r, g, b
