@@ -168,6 +168,10 @@ def timing(frames640, n_iter: int) -> None:
         t_find.append(t5 - t4)
     ms = lambda v: 1e3 * float(np.median(v))  # noqa: E731
     total = ms(t_probe) + ms(t_stage) + ms(t_filter)
+    # The same per round of 40 frames: this shared machine's host slows every stage by 10-30 %
+    # for minutes at a time; the spread of the rounds shows how much of a figure is that.
+    per_frame = np.array(t_probe) + np.array(t_stage) + np.array(t_filter)
+    rounds = [1e3 * float(np.median(per_frame[i:i + 40])) for i in range(0, len(per_frame) - 39, 40)]
     print(f"\none lighting update at 640x480, pose given, 1 thread, CPU time, median over {n_iter} frames:")
     print(f"  probe unwrap (capture_environment)         {ms(t_probe):6.2f} ms")
     print("    " + ", ".join(f"{k} {ms([p[k] for p in parts]):.2f}" for k in parts[0]) + " (medians, ms)")
@@ -177,6 +181,8 @@ def timing(frames640, n_iter: int) -> None:
     print(f"  total                                      {total:6.2f} ms   (target < 3 ms: "
           f"{'met' if total < 3 else 'NOT met'}); this stage {ms(t_stage) + ms(t_filter):.2f} ms "
           f"(aim well under 1.5 ms)")
+    if rounds:
+        print(f"  per round of 40 frames: {', '.join(f'{r:.2f}' for r in rounds)} ms")
 
 
 def irradiance_errors(paths) -> None:
