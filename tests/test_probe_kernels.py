@@ -9,7 +9,7 @@ import pytest
 
 from probelit.core.color import decode_8bit
 from probelit.core.envmap import equirect_directions
-from probelit.probe import kernels
+from probelit.probe import kernels, recovery_kernels
 from probelit.probe.capture import BallSampler, _taps_of_fraction_index, blind_spot_deg, capture_environment
 from probelit.probe.extract import locate_probe
 from probelit.probe.formats import convert, format_directions
@@ -280,7 +280,7 @@ def test_unclipped_block_means_match_an_area_resize():
     known = env[:64].copy()
     known[clipped[:64]] = 0.0
     ref = cv2.resize(known, (64, 16), interpolation=cv2.INTER_AREA)
-    assert np.allclose(kernels.unclipped_block_means(env, clipped, 64, 4), ref, atol=1e-6)
+    assert np.allclose(recovery_kernels.unclipped_block_means(env, clipped, 64, 4), ref, atol=1e-6)
 
 
 def test_compiled_clipped_regions_match_opencv():
@@ -306,14 +306,14 @@ def test_compiled_clipped_regions_match_opencv():
         idx_ref = np.flatnonzero(m)
         depth_ref = _depth(m, idx_ref)
         n_split, _ = split_at_cores(n_ref, lab_ref, depth_ref, idx_ref)
-        n, lab, idx, depth, has_split = kernels.clipped_regions(m, 0.5, 1.5)
+        n, lab, idx, depth, has_split = recovery_kernels.clipped_regions(m, 0.5, 1.5)
         assert n == n_ref and np.array_equal(idx, idx_ref)
         assert np.abs(depth - depth_ref).max() < 1e-5
         # the same partition, whatever the numbering
         pairs = set(zip(lab.reshape(-1)[idx].tolist(), lab_ref.reshape(-1)[idx].tolist()))
         assert len(pairs) == n
         assert has_split == (n_split > n_ref)
-    assert kernels.clipped_regions(neck, 0.5, 1.5)[4] and not kernels.clipped_regions(masks[-1], 0.5, 1.5)[4]
+    assert recovery_kernels.clipped_regions(neck, 0.5, 1.5)[4] and not recovery_kernels.clipped_regions(masks[-1], 0.5, 1.5)[4]
 
 
 def test_compiled_nonnegative_least_squares_matches_scipy():
@@ -330,7 +330,7 @@ def test_compiled_nonnegative_least_squares_matches_scipy():
             A[:, 0] = 0.0
         B = A @ rng.normal(size=(J, 3)) + 0.05 * rng.normal(size=(N, 3))
         ref = np.stack([nnls(A, B[:, c])[0] for c in range(3)], 1)
-        fast = kernels.nonneg_least_squares3(A, B)
+        fast = recovery_kernels.nonneg_least_squares3(A, B)
         assert np.all(fast >= 0)
         for c in range(3):  # the same optimum (a zero column leaves its entry free: compare residuals)
             assert np.linalg.norm(A @ fast[:, c] - B[:, c]) <= np.linalg.norm(A @ ref[:, c] - B[:, c]) + 1e-9

@@ -32,7 +32,10 @@ def observation_confidence(env: Environment | None, *, pose_stable: bool = True,
     if env is None:
         return 1.0
     conf = None if env.confidence is None else np.asarray(env.confidence)
-    c = 1.0 if conf is None else np.count_nonzero(conf > 0) / max(conf.size, 1)  # (np.mean of a bool array is slower)
+    if "seen_fraction" in env.meta:  # the probe's own count of the directions it shows
+        c = float(env.meta["seen_fraction"])
+    else:
+        c = 1.0 if conf is None else np.count_nonzero(conf > 0) / max(conf.size, 1)  # (np.mean of a bool array is slower)
     obs = env.observation
     if obs is not None:
         c *= min(1.0, max(0.0, float(obs.radius_px / radius_ref_px)))

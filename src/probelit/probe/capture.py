@@ -178,11 +178,11 @@ def _low_dirs(width: int, height: int, k: int) -> np.ndarray:
 def light_directions(clipped: np.ndarray, max_lights: int = 8, lowres: int = 4, compiled: bool = True) -> np.ndarray:
     """(<= max_lights, 3) mean directions (M) of the largest clipped regions above the horizon
     of an equirect mask (H, W), found on a grid ``lowres`` times coarser (largest first, ties in
-    raster order). ``compiled``: :func:`probelit.probe.kernels.clipped_blob_directions`."""
+    raster order). ``compiled``: :func:`probelit.probe.recovery_kernels.clipped_blob_directions`."""
     h, w = clipped.shape
     k = lowres if (h % lowres == 0 and w % lowres == 0) else 1
     if compiled:
-        from probelit.probe.kernels import clipped_blob_directions
+        from probelit.probe.recovery_kernels import clipped_blob_directions
 
         return clipped_blob_directions(np.ascontiguousarray(clipped, bool), k, _low_dirs(w, h, k), max_lights)
     low = cv2.resize(np.ascontiguousarray(clipped).view(np.uint8), (w // k, h // k), interpolation=cv2.INTER_AREA) > 0
@@ -228,7 +228,8 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     (keep it on the white paper). ``reuse_maps``: keep the previous call's maps while the ball
     stays put (within 0.01 px and 1e-4 rad; they would not change). A ``timings`` dict receives
     the CPU seconds of each stage. ``compiled``: the fused kernels of
-    :mod:`probelit.probe.kernels` where they apply (False: the NumPy reference throughout).
+    :mod:`probelit.probe.kernels` and :mod:`probelit.probe.recovery_kernels` where they apply
+    (False: the NumPy reference throughout).
     """
     clock = _Stages(timings)
     obs = observation or locate_probe(frame_linear_rgb, camera, rig, pose, refine=refine, compiled=compiled,
@@ -258,7 +259,8 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     clock("fill")
     meta: dict = {"view_dir_m": view.view_dir_m, "blind_spot_deg": blind, "camera_mask_deg": camera_deg,
                   "density_px_per_sr": maps.density_ref, "energy_scale": np.ones(3), "paper_irradiance": None,
-                  "predicted_irradiance": None, "paper_samples": 0}
+                  "predicted_irradiance": None, "paper_samples": 0,
+                  "seen_fraction": np.count_nonzero(seen) / max(seen.size, 1)}
     if recover_clipped:
         lights = light_directions(clipped, lowres=lowres, compiled=compiled)
         E_obs, n_used = paper_irradiance(frame_linear_rgb, camera, rig, pose, ball_center_px=obs.center_px,
@@ -270,7 +272,7 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
             # the upper hemisphere's light outside the clipped regions, coarse (64 x 32 map):
             # the ball hides some of it from its shadows as well
             if compiled and width % 64 == 0 and (height // 2) % 16 == 0 and width // 64 == (height // 2) // 16:
-                from probelit.probe.kernels import unclipped_block_means
+                from probelit.probe.recovery_kernels import unclipped_block_means
 
                 known = unclipped_block_means(env, clipped, height // 2, width // 64)
             else:

@@ -65,14 +65,14 @@ def paper_irradiance(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pos
     Samples avoid the ball's image (``ball_center_px``/``ball_radius_px``), the ball's shadow
     from ``light_dirs_m`` (K, 3), points outside the frame or facing away, and clipped pixels;
     the robust median of the rest is the paper's radiance. ``compiled``: the samples by
-    :func:`probelit.probe.kernels.paper_samples` where the camera has no distortion.
+    :func:`probelit.probe.recovery_kernels.paper_samples` where the camera has no distortion.
     """
     pts = paper_ring_points_m(float(rig.marker.size_m), float(inner), float(outer))
     # The camera must see the paper's front (+Z of M faces the camera).
     if pose.camera_center_m[2] <= 0:
         return None, 0
     if compiled and not camera.has_distortion:
-        from probelit.probe.kernels import paper_samples
+        from probelit.probe.recovery_kernels import paper_samples
 
         dirs = np.zeros((0, 3)) if light_dirs_m is None else np.ascontiguousarray(light_dirs_m, np.float64).reshape(-1, 3)
         ball_min = -1.0 if ball_center_px is None or ball_radius_px is None else 1.3 * ball_radius_px + 2.0
@@ -185,11 +185,11 @@ def hidden_irradiance(known_upper: np.ndarray, directions_m: np.ndarray, distanc
     equirect map (a coarse one, e.g. 64 x 32: the ball hides a cone tens of degrees wide).
 
     The ball hides a cone of half-angle asin(r / D) round the direction to its centre.
-    ``compiled``: :func:`probelit.probe.kernels.hidden_known_irradiance`."""
+    ``compiled``: :func:`probelit.probe.recovery_kernels.hidden_known_irradiance`."""
     hh, w = known_upper.shape[:2]
     dirs, wts = _coarse_grid(w, 2 * hh)
     if compiled:
-        from probelit.probe.kernels import hidden_known_irradiance
+        from probelit.probe.recovery_kernels import hidden_known_irradiance
 
         return hidden_known_irradiance(np.ascontiguousarray(known_upper, np.float32).reshape(-1, 3), dirs, wts,
                                        np.ascontiguousarray(directions_m, np.float64),
@@ -214,10 +214,10 @@ def _nnls3(A: np.ndarray, B: np.ndarray, compiled: bool = True) -> np.ndarray:
     Where the unconstrained least-squares solution of a channel is non-negative it is the NNLS
     solution; that is the common case here (each light darkens its own shadow), and one small
     solve for the three channels costs far less than an NNLS call. Other channels go to NNLS.
-    ``compiled``: :func:`probelit.probe.kernels.nonneg_least_squares3` (the same solutions;
+    ``compiled``: :func:`probelit.probe.recovery_kernels.nonneg_least_squares3` (the same solutions;
     scipy's NNLS is the reference)."""
     if compiled:
-        from probelit.probe.kernels import nonneg_least_squares3
+        from probelit.probe.recovery_kernels import nonneg_least_squares3
 
         return nonneg_least_squares3(np.ascontiguousarray(A, np.float64), np.ascontiguousarray(B, np.float64))
     J = A.shape[1]
@@ -265,7 +265,7 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     All K shadow discs' samples (K, S) are transformed and projected in one call each (a
     frame's clipped regions are looked up together: per-call overhead dominates the work), and
     the shares are fitted jointly, so that overlapping shadows are not counted twice.
-    ``compiled``: the samples by :func:`probelit.probe.kernels.shadow_disc_samples` where the
+    ``compiled``: the samples by :func:`probelit.probe.recovery_kernels.shadow_disc_samples` where the
     camera has no distortion (the same samples).
     """
     K = len(directions_m)
@@ -280,7 +280,7 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     reach = c[2] / d[:, 2]  # (J,) from each shadow's centre to the ball's centre, metres
     half = rig.marker.size_m / 2 + 0.004
     if compiled and not camera.has_distortion:
-        from probelit.probe.kernels import shadow_disc_samples
+        from probelit.probe.recovery_kernels import shadow_disc_samples
 
         ball_min = -1.0 if ball_center_px is None or ball_radius_px is None else 1.15 * ball_radius_px + 1.0
         bc = (0.0, 0.0) if ball_center_px is None else ball_center_px
@@ -307,7 +307,7 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     # the shadow of direction j), per channel.
     rel = c[None] - kept  # (N, 3) from each sample to the ball's centre
     if compiled:
-        from probelit.probe.kernels import shadow_design
+        from probelit.probe.recovery_kernels import shadow_design
 
         if sources is None:
             src_d, src_w, src_j = np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64)
@@ -341,7 +341,7 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
 
 def _shadow_disc_samples(frame_linear_rgb, camera: Camera, pose: Pose, d: np.ndarray, c: np.ndarray, r: float,
                          reach: np.ndarray, half: float, reach_m: float, ball_center_px, ball_radius_px):
-    """NumPy :func:`probelit.probe.kernels.shadow_disc_samples` (any camera): kept sample
+    """NumPy :func:`probelit.probe.recovery_kernels.shadow_disc_samples` (any camera): kept sample
     points (N, 3) in M, their frame RGB (N, 3) float64 and the count per direction (J,)."""
     centre = c[None] - d * reach[:, None]  # (J, 3) shadow centres on z = 0
     horiz = d[:, :2] / np.maximum(np.linalg.norm(d[:, :2], axis=1, keepdims=True), 1e-9)
@@ -412,11 +412,11 @@ def _region_parts(idx: np.ndarray, width: int, dirs: np.ndarray, weight: np.ndar
     (flat indices ``idx`` (N,) of a map ``width`` wide, directions (N, 3), weights (N,), region
     ``lab`` (N,)) gathered into ``cell`` x ``cell`` texel cells. Returns (P, 3) unit
     weighted-mean directions, (P,) summed weights and (P,) the index into ``looks`` of each
-    (``compiled``: :func:`probelit.probe.kernels.region_cell_parts`, the same parts)."""
+    (``compiled``: :func:`probelit.probe.recovery_kernels.region_cell_parts`, the same parts)."""
     slot = np.full(int(lab.max()) + 1, -1, np.int64)
     slot[looks] = np.arange(len(looks))
     if compiled:
-        from probelit.probe.kernels import region_cell_parts
+        from probelit.probe.recovery_kernels import region_cell_parts
 
         return region_cell_parts(idx, int(width), dirs, np.asarray(weight, np.float64), lab, slot, len(looks), int(cell))
     j = slot[lab]
@@ -539,7 +539,7 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     Returns the new map, the mean factor applied to the clipped texels per channel (1 where
     nothing is missing or nothing is clipped in the upper hemisphere), and the irradiance the
     map predicted before. ``compiled``: the per-texel sums and gains by the kernels
-    :func:`probelit.probe.kernels.clipped_texel_stats` and ``apply_clipped_gains`` (the same
+    :func:`probelit.probe.recovery_kernels.clipped_texel_stats` and ``apply_clipped_gains`` (the same
     result to rounding; False: NumPy). ``in_place``: raise the texels of ``env`` itself (a
     contiguous float32 map the caller owns) instead of a copy.
     """
@@ -558,7 +558,7 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     if not upper.any() or np.all(missing <= 0):
         return env, scale, E_pred
     if compiled:
-        from probelit.probe import kernels
+        from probelit.probe import recovery_kernels as kernels
 
         n, labels, idx, depth, has_split = kernels.clipped_regions(upper, 0.5, 1.5)
         if split_cores and has_split:

@@ -188,7 +188,12 @@ def reflection_table() -> np.ndarray:
 
 def table_row(distance_ratio: float, column: int | None = None) -> np.ndarray:
     """(_N_GAMMA, 3) table row (a, b, q) for a camera ``distance_ratio`` = |c| / r (linear in s);
-    (_N_GAMMA,) of one ``column`` only."""
+    (_N_GAMMA,) of one ``column`` only. (A frame asks for the same row twice: the last one is
+    kept, read-only.)"""
+    global _LAST_ROW
+    if _LAST_ROW is not None and _LAST_ROW[0] == distance_ratio:
+        row = _LAST_ROW[1]
+        return row if column is None else row[:, column]
     s = 0.0 if not np.isfinite(distance_ratio) else 1.0 / distance_ratio
     if s > _S_MAX:
         raise ValueError(f"camera too close to the ball: |c|/r = {distance_ratio:.2f}")
@@ -196,9 +201,13 @@ def table_row(distance_ratio: float, column: int | None = None) -> np.ndarray:
     j = min(int(x), _N_S - 2)
     w = x - j
     T = reflection_table()
-    if column is not None:
-        T = T[..., column]
-    return (1.0 - w) * T[j] + w * T[j + 1]
+    row = (1.0 - w) * T[j] + w * T[j + 1]
+    row.setflags(write=False)
+    _LAST_ROW = (distance_ratio, row)
+    return row if column is None else row[:, column]
+
+
+_LAST_ROW: tuple | None = None
 
 
 def max_gamma(distance_ratio: float) -> float:

@@ -1,0 +1,680 @@
+"""Compiled (numba) kernels of the clipped-energy recovery (:mod:`probelit.probe.paper`) and
+the ball-shadow fit, one per step of the per-frame recovery: the clipped regions (flood fill,
+chamfer depth, core test), the clipped blobs' directions, the paper and shadow samples, the
+sky the ball hides, the shadow design matrix and its three-channel NNLS, the per-texel sums
+and gains.
+
+As :mod:`probelit.probe.kernels`: each fuses what NumPy did in many small calls, the NumPy
+and OpenCV versions stay behind ``compiled=False`` as the reference the tests compare with,
+and they are compiled on first use and cached on disk (``probelit.probe.kernels.warm_up``
+compiles these too).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_JIT = dict(cache=True, fastmath=False, nogil=True)
+
+
+# --- clipped-energy recovery: per-texel sums and gains ---------------------------------------
+
+
+@njit(**_JIT)
+def clipped_texel_stats(env, clipped_rgb, idx, lab, n, wts, sa_grid, dirs_grid):
+    """Per clipped texel and per region sums of :func:`probelit.probe.paper.recover_clipped_energy`.
+
+    ``env`` (H*W, 3) float32, ``clipped_rgb`` (H*W, 3) bool, ``idx`` (N,) the clipped texels'
+    flat indices, ``lab`` (N,) their regions 0..n-1, ``wts`` (H*W,) float32 max(d.z, 0) dω,
+    ``sa_grid`` (H*W,) float64 solid angles, ``dirs_grid`` (H*W, 3) float32 directions.
+    Returns ``part`` (N, 3) float64 (the clipped channels' radiance, 0 in the others),
+    ``wflat`` (N,) float64 weights, ``sa`` (N,), ``full`` (N,) bool (clipped in all three),
+    ``tex_dirs`` (N, 3) float32, and per region ``part_irr3`` (n, 3) (+Z irradiance of the
+    clipped channels), ``omega`` (n,) solid angle, ``cos_sum`` (n,) summed weights and
+    ``dir_sums`` (n, 3) solid-angle-weighted direction sums."""
+    N = idx.shape[0]
+    part = np.zeros((N, 3))
+    wflat = np.empty(N)
+    sa = np.empty(N)
+    full = np.empty(N, np.bool_)
+    tex_dirs = np.empty((N, 3), np.float32)
+    part_irr3 = np.zeros((n, 3))
+    omega = np.zeros(n)
+    cos_sum = np.zeros(n)
+    dir_sums = np.zeros((n, 3))
+    for t in range(N):
+        i, c = idx[t], lab[t]
+        wt = float(wts[i])
+        s_a = sa_grid[i]
+        wflat[t], sa[t] = wt, s_a
+        f = True
+        for ch in range(3):
+            if clipped_rgb[i, ch]:
+                v = float(env[i, ch])
+                part[t, ch] = v
+                part_irr3[c, ch] += wt * v
+            else:
+                f = False
+            tex_dirs[t, ch] = dirs_grid[i, ch]
+            dir_sums[c, ch] += dirs_grid[i, ch] * s_a
+        full[t] = f
+        omega[c] += s_a
+        cos_sum[c] += wt
+    return part, wflat, sa, full, tex_dirs, part_irr3, omega, cos_sum, dir_sums
+
+
+@njit(**_JIT)
+def apply_clipped_gains(out, idx, lab, part, wflat, full, g, missing, max_scale, partial_max_gain):
+    """The last step of :func:`probelit.probe.paper.recover_clipped_energy`, in place on
+    ``out`` (H*W, 3) float32: per texel the gain g[lab] (``g`` (n, 3) per-region factors) times
+    one factor per channel that makes the added +Z irradiance equal ``missing`` (3,); gains
+    capped at ``max_scale`` - 1; texels clipped in one or two channels only (``full`` False)
+    capped at ``partial_max_gain``, what that takes off each region going, per channel, to the
+    region's texels clipped in all three (by a common factor; evenly where their gains are 0),
+    or to every fully clipped texel where a region has none. Returns the mean factor on the
+    clipped texels per channel (3,)."""
+    N = idx.shape[0]
+    n = g.shape[0]
+    top = max_scale - 1.0
+    C = np.zeros(3)
+    C_plain = np.zeros(3)
+    for t in range(N):
+        for ch in range(3):
+            wp = wflat[t] * part[t, ch]
+            C[ch] += wp * g[lab[t], ch]
+            C_plain[ch] += wp
+    k = np.zeros(3)
+    for ch in range(3):
+        if C[ch] > 1e-12 and missing[ch] > 0:
+            k[ch] = missing[ch] / C[ch]
+    gain = np.empty((N, 3))
+    for t in range(N):
+        for ch in range(3):
+            gain[t, ch] = min(g[lab[t], ch] * k[ch], top)
+    n_full = 0
+    for t in range(N):
+        n_full += full[t]
+    if n_full > 0 and n_full < N:
+        short = np.zeros((n, 3))
+        cap_full = np.zeros((n, 3))
+        plain_full = np.zeros((n, 3))
+        for t in range(N):
+            c = lab[t]
+            for ch in range(3):
+                wt = wflat[t] * part[t, ch]
+                if full[t]:
+                    cap_full[c, ch] += wt * gain[t, ch]
+                    plain_full[c, ch] += wt
+                else:
+                    capped = min(gain[t, ch], partial_max_gain)
+                    short[c, ch] += wt * (gain[t, ch] - capped)
+                    gain[t, ch] = capped
+        more = np.zeros((n, 3))
+        flat = np.zeros((n, 3))
+        orphan = np.zeros(3)
+        for c in range(n):
+            for ch in range(3):
+                sh = max(short[c, ch], 0.0)
+                if cap_full[c, ch] > 1e-12:
+                    more[c, ch] = sh / cap_full[c, ch]
+                elif plain_full[c, ch] > 1e-12:
+                    flat[c, ch] = sh / plain_full[c, ch]
+                if not plain_full[c, ch] > 1e-12:
+                    orphan[ch] += sh
+        cap_all = np.zeros(3)
+        plain_all = np.zeros(3)
+        for t in range(N):
+            if full[t]:
+                c = lab[t]
+                for ch in range(3):
+                    gain[t, ch] = gain[t, ch] * (1.0 + more[c, ch]) + flat[c, ch]
+                    wt = wflat[t] * part[t, ch]
+                    cap_all[ch] += wt * gain[t, ch]
+                    plain_all[ch] += wt
+        o_more = np.zeros(3)
+        o_flat = np.zeros(3)
+        for ch in range(3):
+            if orphan[ch] > 0:
+                if cap_all[ch] > 1e-12:
+                    o_more[ch] = orphan[ch] / cap_all[ch]
+                elif plain_all[ch] > 1e-12:
+                    o_flat[ch] = orphan[ch] / plain_all[ch]
+        C[:] = 0.0
+        for t in range(N):
+            for ch in range(3):
+                if full[t]:
+                    gain[t, ch] = min(gain[t, ch] * (1.0 + o_more[ch]) + o_flat[ch], top)
+                C[ch] += wflat[t] * part[t, ch] * gain[t, ch]
+        k[:] = 1.0  # C now holds what the gains add
+    for t in range(N):
+        i = idx[t]
+        for ch in range(3):
+            out[i, ch] += np.float32(part[t, ch] * gain[t, ch])
+    scale = np.ones(3)
+    for ch in range(3):
+        if C_plain[ch] > 1e-12:
+            scale[ch] = 1.0 + k[ch] * C[ch] / C_plain[ch]
+    return scale
+
+
+@njit(**_JIT)
+def _floor_point_pixel(x, y, z, R, t, K, width, height, ball_cx, ball_cy, ball_min_px):
+    """(ok, ix, iy): the nearest frame pixel of the point (x, y, z) in M through the pose
+    ``R``, ``t`` and the undistorted camera ``K``, ok when the point is in front of the camera,
+    inside the ``width`` x ``height`` frame and more than ``ball_min_px`` from the ball's
+    image centre (``ball_cx``, ``ball_cy``; ``ball_min_px`` < 0: no such test)."""
+    X = R[0, 0] * x + R[0, 1] * y + R[0, 2] * z + t[0]
+    Y = R[1, 0] * x + R[1, 1] * y + R[1, 2] * z + t[1]
+    Z = R[2, 0] * x + R[2, 1] * y + R[2, 2] * z + t[2]
+    if Z <= 1e-6:
+        return False, 0, 0
+    px = (K[0, 0] * X + K[0, 1] * Y) / Z + K[0, 2]
+    py = K[1, 1] * Y / Z + K[1, 2]
+    if not (px >= 0 and px <= width - 1 and py >= 0 and py <= height - 1):
+        return False, 0, 0
+    if ball_min_px >= 0 and math.sqrt((px - ball_cx) ** 2 + (py - ball_cy) ** 2) <= ball_min_px:
+        return False, 0, 0
+    return True, int(np.rint(px)), int(np.rint(py))
+
+
+@njit(**_JIT)
+def shadow_disc_samples(d, c, r, uv, half, reach_m, R, t, K, width, height, ball_cx, ball_cy, ball_min_px, frame):
+    """The paper samples inside the ball's shadow ellipse of each unit light direction ``d``
+    (J, 3) in M, as :func:`probelit.probe.paper.ball_shadow_shares` takes them (undistorted
+    camera): offsets ``uv`` (S, 2) in ball radii (stretched by 1 / d.z along the shadow's
+    length) round each shadow's centre on z = 0, kept when off the marker's black square
+    (|x|, |y| < ``half``), within ``reach_m`` of the ball's foot, in front of the camera, in the
+    frame and more than ``ball_min_px`` from the ball's image centre (``ball_cx``, ``ball_cy``;
+    ``ball_min_px`` < 0: no such test). ``c`` (3,) ball centre in M, ``r`` radius (m); pose
+    ``R`` (3, 3), ``t`` (3,); ``K`` (3, 3); ``frame`` (H, W, 3) float32.
+
+    Returns the kept samples direction by direction: points (N, 3) in M, the frame's RGB at
+    their nearest pixel (N, 3) float64, and the count per direction (J,)."""
+    J, S = d.shape[0], uv.shape[0]
+    pts = np.empty((J * S, 3))
+    rgb = np.empty((J * S, 3))
+    counts = np.zeros(J, np.int64)
+    n = 0
+    for j in range(J):
+        dz = d[j, 2]
+        reach = c[2] / dz
+        cx, cy = c[0] - d[j, 0] * reach, c[1] - d[j, 1] * reach
+        hn = max(math.sqrt(d[j, 0] ** 2 + d[j, 1] ** 2), 1e-9)
+        ax, ay = d[j, 0] / hn, d[j, 1] / hn  # along the shadow (b = (-ay, ax) across it)
+        for s_ in range(S):
+            u, v = uv[s_, 0] / dz, uv[s_, 1]
+            x = cx + r * (u * ax - v * ay)
+            y = cy + r * (u * ay + v * ax)
+            if abs(x) < half and abs(y) < half:
+                continue  # on the black square
+            if math.sqrt((x - c[0]) ** 2 + (y - c[1]) ** 2) >= reach_m:
+                continue
+            ok, ix, iy = _floor_point_pixel(x, y, 0.0, R, t, K, width, height, ball_cx, ball_cy, ball_min_px)
+            if not ok:
+                continue
+            pts[n, 0], pts[n, 1], pts[n, 2] = x, y, 0.0
+            for ch in range(3):
+                rgb[n, ch] = frame[iy, ix, ch]
+            counts[j] += 1
+            n += 1
+    return pts[:n].copy(), rgb[:n].copy(), counts
+
+
+@njit(**_JIT)
+def region_cell_parts(idx, width, dirs, weight, lab, slot, n_looks, cell):
+    """:func:`probelit.probe.paper._region_parts`: the texels (flat indices ``idx`` (N,) of a map
+    ``width`` wide, directions ``dirs`` (N, 3), weights (N,), regions ``lab`` (N,)) of the
+    looked-up regions (``slot`` (n,) int: each region's look, -1 for none; ``n_looks`` looks)
+    gathered per ``cell`` x ``cell`` texel cell and look. Returns (P, 3) unit weighted-mean
+    directions, (P,) summed weights and (P,) looks, in order of cell, then look."""
+    N = idx.shape[0]
+    cw = width // cell
+    bins = 0
+    for t in range(N):
+        j = slot[lab[t]]
+        if j >= 0:
+            i = idx[t]
+            key = ((i // width) // cell * cw + (i % width) // cell) * n_looks + j
+            bins = max(bins, key + 1)
+    wsum = np.zeros(bins)
+    dsum = np.zeros((bins, 3))
+    for t in range(N):
+        j = slot[lab[t]]
+        if j < 0:
+            continue
+        i = idx[t]
+        key = ((i // width) // cell * cw + (i % width) // cell) * n_looks + j
+        wt = max(float(weight[t]), 1e-12)
+        wsum[key] += wt
+        for a in range(3):
+            dsum[key, a] += wt * dirs[t, a]
+    P = 0
+    for k in range(bins):
+        P += wsum[k] > 0
+    out_d = np.empty((P, 3))
+    out_w = np.empty(P)
+    out_j = np.empty(P, np.int64)
+    p = 0
+    for k in range(bins):
+        if wsum[k] > 0:
+            norm = max(math.sqrt(dsum[k, 0] ** 2 + dsum[k, 1] ** 2 + dsum[k, 2] ** 2), 1e-12)
+            for a in range(3):
+                out_d[p, a] = dsum[k, a] / norm
+            out_w[p] = wsum[k]
+            out_j[p] = k % n_looks
+            p += 1
+    return out_d, out_w, out_j
+
+
+@njit(**_JIT)
+def clipped_blob_directions(clipped, k, dirs_low, max_lights):
+    """:func:`probelit.probe.capture.light_directions`: (<= max_lights, 3) unit mean directions
+    of the largest 8-connected clipped regions above the horizon of ``clipped`` (H, W) bool, on
+    the grid ``k`` times coarser whose cell counts as clipped when more than half its texels are
+    (what cv2's area resize of the 0/1 mask rounds to 1); ``dirs_low`` (H/k, W/k, 3) the cells'
+    directions. Regions are numbered in raster order (as cv2.connectedComponents) and ranked
+    by cell count, ties in that order."""
+    H, W = clipped.shape
+    h, w = H // k, W // k
+    low = np.zeros((h, w), np.bool_)
+    half = (k * k) // 2
+    for i in range(h):
+        for j in range(w):
+            if dirs_low[i, j, 2] <= 0:
+                continue
+            cnt = 0
+            for y in range(i * k, i * k + k):
+                for x in range(j * k, j * k + k):
+                    cnt += clipped[y, x]
+            low[i, j] = cnt > half
+    n, label = _flood_regions(low, False)  # (no seam join: as cv2.connectedComponents)
+    area = np.zeros(n, np.int64)
+    sums = np.zeros((n, 3))
+    for i in range(h):
+        for j in range(w):
+            q = label[i, j] - 1
+            if q >= 0:
+                area[q] += 1
+                for a in range(3):
+                    sums[q, a] += dirs_low[i, j, a]
+    order = np.argsort(-area, kind="mergesort")[:max_lights]
+    out = np.empty((order.shape[0], 3))
+    for r in range(order.shape[0]):
+        q = order[r]
+        norm = max(math.sqrt(sums[q, 0] ** 2 + sums[q, 1] ** 2 + sums[q, 2] ** 2), 1e-12)
+        for a in range(3):
+            out[r, a] = sums[q, a] / norm
+    return out
+
+
+@njit(**_JIT)
+def paper_samples(pts, ball_c, ball_r, margin, light_dirs, R, t, K, width, height, ball_cx, ball_cy, ball_min_px,
+                  frame, clip_level):
+    """:func:`probelit.probe.paper.paper_irradiance`'s samples (undistorted camera): the frame's
+    RGB (M, 3) float64 at the nearest pixel of each paper point ``pts`` (N, 3) in M that is in
+    front of the camera, in the frame, more than ``ball_min_px`` from the ball's image centre
+    (< 0: no such test), not in the ball's shadow (the ball, ``ball_c`` (3,), radius ``ball_r``
+    grown by ``margin``, off every ray along ``light_dirs`` (L, 3)) and not clipped in any
+    channel (all below ``clip_level``). Also the count before the clip test."""
+    N, L = pts.shape[0], light_dirs.shape[0]
+    vals = np.empty((N, 3))
+    rr = (margin * ball_r) ** 2
+    m = 0
+    n_in = 0
+    for i in range(N):
+        x, y, z = pts[i, 0], pts[i, 1], pts[i, 2]
+        rx, ry, rz = ball_c[0] - x, ball_c[1] - y, ball_c[2] - z
+        shadowed = False
+        for k in range(L):
+            tt = rx * light_dirs[k, 0] + ry * light_dirs[k, 1] + rz * light_dirs[k, 2]
+            if tt > 0 and rx * rx + ry * ry + rz * rz - tt * tt < rr:
+                shadowed = True
+                break
+        if shadowed:
+            continue
+        ok, ix, iy = _floor_point_pixel(x, y, z, R, t, K, width, height, ball_cx, ball_cy, ball_min_px)
+        if not ok:
+            continue
+        n_in += 1
+        r, g, b = frame[iy, ix, 0], frame[iy, ix, 1], frame[iy, ix, 2]
+        if r < clip_level and g < clip_level and b < clip_level:
+            vals[m, 0], vals[m, 1], vals[m, 2] = r, g, b
+            m += 1
+    return vals[:m].copy(), n_in
+
+
+@njit(**_JIT)
+def unclipped_block_means(env, clipped, rows, k):
+    """(rows / k, W / k, 3) float32 means over k x k texel blocks of the first ``rows`` rows of
+    ``env`` (H, W, 3) float32 with the ``clipped`` (H, W) texels counted as 0 (what an area
+    resize of the masked map gives)."""
+    W = env.shape[1]
+    h, w = rows // k, W // k
+    out = np.zeros((h, w, 3), np.float32)
+    inv = np.float32(1.0 / (k * k))
+    for i in range(h):
+        for j in range(w):
+            r = g = b = np.float32(0.0)
+            for y in range(i * k, i * k + k):
+                for x in range(j * k, j * k + k):
+                    if not clipped[y, x]:
+                        r += env[y, x, 0]
+                        g += env[y, x, 1]
+                        b += env[y, x, 2]
+            out[i, j, 0], out[i, j, 1], out[i, j, 2] = r * inv, g * inv, b * inv
+    return out
+
+
+_FLT_MAX = np.float32(3.4028235e38)
+
+
+@njit(**_JIT)
+def _flood_regions(mask, wrap):
+    """8-connected regions of ``mask`` (H, W) bool, numbered 1.. in raster order of their first
+    texel; with ``wrap`` the first and last columns are neighbours within a row (an equirect's
+    seam, as :func:`probelit.probe.paper.clipped_components` joins them). Returns (count,
+    labels (H, W) int32)."""
+    H, W = mask.shape
+    labels = np.zeros((H, W), np.int32)
+    stack = np.empty((H * W, 2), np.int64)
+    n = 0
+    for i in range(H):
+        for j in range(W):
+            if not mask[i, j] or labels[i, j]:
+                continue
+            n += 1
+            labels[i, j] = n
+            stack[0, 0], stack[0, 1] = i, j
+            top = 1
+            while top > 0:
+                top -= 1
+                y, x = stack[top, 0], stack[top, 1]
+                for yy in range(max(y - 1, 0), min(y + 2, H)):
+                    for xx in range(max(x - 1, 0), min(x + 2, W)):
+                        if mask[yy, xx] and not labels[yy, xx]:
+                            labels[yy, xx] = n
+                            stack[top, 0], stack[top, 1] = yy, xx
+                            top += 1
+                if wrap and (x == 0 or x == W - 1):
+                    xx = W - 1 if x == 0 else 0
+                    if mask[y, xx] and not labels[y, xx]:
+                        labels[y, xx] = n
+                        stack[top, 0], stack[top, 1] = y, xx
+                        top += 1
+    return n, labels
+
+
+@njit(**_JIT)
+def _chamfer_distance(mask, r0, r1):
+    """(r1 - r0, W) float32 distance of each texel of rows r0..r1 of ``mask`` (H, W) bool to the
+    nearest False texel of those rows: the two-pass 3 x 3 chamfer with OpenCV's DIST_L2 weights
+    (0.955, 1.3693), as cv2.distanceTransform(.., DIST_L2, 3) (FLT_MAX where none is reachable)."""
+    W = mask.shape[1]
+    H = r1 - r0
+    a, b = np.float32(0.955), np.float32(1.3693)
+    d = np.empty((H, W), np.float32)
+    for y in range(H):
+        for x in range(W):
+            if not mask[r0 + y, x]:
+                d[y, x] = 0.0
+                continue
+            v = _FLT_MAX
+            if y > 0:
+                v = min(v, d[y - 1, x] + a)
+                if x > 0:
+                    v = min(v, d[y - 1, x - 1] + b)
+                if x < W - 1:
+                    v = min(v, d[y - 1, x + 1] + b)
+            if x > 0:
+                v = min(v, d[y, x - 1] + a)
+            d[y, x] = v
+    for y in range(H - 1, -1, -1):
+        for x in range(W - 1, -1, -1):
+            v = d[y, x]
+            if v == 0:
+                continue
+            if y < H - 1:
+                v = min(v, d[y + 1, x] + a)
+                if x > 0:
+                    v = min(v, d[y + 1, x - 1] + b)
+                if x < W - 1:
+                    v = min(v, d[y + 1, x + 1] + b)
+            if x < W - 1:
+                v = min(v, d[y, x + 1] + a)
+            d[y, x] = v
+    return d
+
+
+@njit(**_JIT)
+def clipped_regions(upper, core_fraction, min_core):
+    """The clipped regions of :func:`probelit.probe.paper.recover_clipped_energy` in one pass:
+    regions of ``upper`` (h, W) bool (8-connected, joined across the seam), the clipped texels'
+    flat indices (N,) ascending, their distance (N,) float32 to the nearest unclipped texel
+    (:func:`_chamfer_distance` on the rows that hold them, a row either side, as
+    ``paper._depth``), and whether a region has two or more cores (its texels at least
+    ``core_fraction`` of its largest distance and ``min_core`` from the unclipped, in
+    separate connected parts: :func:`probelit.probe.paper.split_at_cores` then splits it).
+    Works on the band of rows that holds the clipped texels only.
+    Returns (count, labels (h, W) int32, idx, depth, has_split)."""
+    h, W = upper.shape
+    labels = np.zeros((h, W), np.int32)
+    N = 0
+    first_row, last_row = h, -1
+    for y in range(h):
+        for x in range(W):
+            if upper[y, x]:
+                N += 1
+                first_row = min(first_row, y)
+                last_row = max(last_row, y)
+    idx = np.empty(N, np.int64)
+    depth = np.empty(N, np.float32)
+    if N == 0:
+        return 0, labels, idx, depth, False
+    r0, r1 = max(first_row - 1, 0), min(last_row + 2, h)
+    band = upper[r0:r1]
+    n, band_labels = _flood_regions(band, True)
+    labels[r0:r1] = band_labels
+    dist = _chamfer_distance(upper, r0, r1)
+    reach = np.zeros(n + 1, np.float32)
+    t = 0
+    for y in range(r1 - r0):
+        for x in range(W):
+            if band[y, x]:
+                idx[t] = (y + r0) * W + x
+                v = dist[y, x]
+                depth[t] = v
+                reach[band_labels[y, x]] = max(reach[band_labels[y, x]], v)
+                t += 1
+    core = np.zeros((r1 - r0, W), np.bool_)
+    n_core = 0
+    for y in range(r1 - r0):
+        for x in range(W):
+            if band[y, x]:
+                if dist[y, x] >= max(np.float32(core_fraction) * reach[band_labels[y, x]], np.float32(min_core)):
+                    core[y, x] = True
+                    n_core += 1
+    if n_core < 2:
+        return n, labels, idx, depth, False
+    nc, core_labels = _flood_regions(core, True)
+    first_core = np.zeros(n + 1, np.int64)  # per region: the label of its first core
+    for y in range(r1 - r0):
+        for x in range(W):
+            if core[y, x]:
+                reg, cl = band_labels[y, x], core_labels[y, x]
+                if first_core[reg] == 0:
+                    first_core[reg] = cl
+                elif first_core[reg] != cl:
+                    return n, labels, idx, depth, True
+    return n, labels, idx, depth, False
+
+
+@njit(**_JIT)
+def hidden_known_irradiance(known, dirs, wts, d, dist, radius):
+    """:func:`probelit.probe.paper.hidden_irradiance`: (J, 3) +Z irradiance of the coarse map
+    ``known`` (N, 3) float32 (texel directions ``dirs`` (N, 3), weights ``wts`` (N,)
+    max(d.z, 0) dω) inside the cone of half-angle asin(radius / dist[j]) round each ``d``
+    (J, 3), the part of the sky the ball hides from a floor point that far along d."""
+    J, N = d.shape[0], dirs.shape[0]
+    out = np.zeros((J, 3))
+    for j in range(J):
+        q = radius / max(dist[j], radius)
+        cos_half = math.sqrt(min(max(1.0 - q * q, 0.0), 1.0))
+        for i in range(N):
+            if d[j, 0] * dirs[i, 0] + d[j, 1] * dirs[i, 1] + d[j, 2] * dirs[i, 2] > cos_half:
+                for ch in range(3):
+                    out[j, ch] += float(known[i, ch]) * wts[i]
+    return out
+
+
+@njit(**_JIT)
+def shadow_design(rel, d, radius, src_d, src_w, src_j):
+    """(N, J) fraction of each looked-up light the ball hides from each paper sample (``rel``
+    (N, 3) from the sample to the ball's centre, ``radius`` m): a light j is the parts p with
+    ``src_j[p]`` == j (directions ``src_d`` (P, 3), weights ``src_w`` (P,); -1: none), or, where
+    no part is given (P = 0), the single direction d[j] (``d`` (J, 3))."""
+    N, J, P = rel.shape[0], d.shape[0], src_d.shape[0]
+    A = np.zeros((N, J))
+    r2 = radius * radius
+    if P == 0:
+        for s_ in range(N):
+            rr = rel[s_, 0] ** 2 + rel[s_, 1] ** 2 + rel[s_, 2] ** 2
+            for j in range(J):
+                t = rel[s_, 0] * d[j, 0] + rel[s_, 1] * d[j, 1] + rel[s_, 2] * d[j, 2]
+                if t > 0 and rr - t * t < r2:
+                    A[s_, j] = 1.0
+        return A
+    wsum = np.zeros(J)
+    for p in range(P):
+        if src_j[p] >= 0:
+            wsum[src_j[p]] += src_w[p]
+    for s_ in range(N):
+        rr = rel[s_, 0] ** 2 + rel[s_, 1] ** 2 + rel[s_, 2] ** 2
+        for p in range(P):
+            j = src_j[p]
+            if j < 0:
+                continue
+            t = rel[s_, 0] * src_d[p, 0] + rel[s_, 1] * src_d[p, 1] + rel[s_, 2] * src_d[p, 2]
+            if t > 0 and rr - t * t < r2:
+                A[s_, j] += src_w[p] / max(wsum[j], 1e-30)
+    return A
+
+
+@njit(**_JIT)
+def _solve_small(G, R):
+    """Solution X (J, C) of G X = R for a small square G (J, J) (Gaussian elimination with
+    partial pivoting, on copies)."""
+    J, C = R.shape
+    M = G.copy()
+    X = R.copy()
+    for k in range(J):
+        p = k
+        for i in range(k + 1, J):
+            if abs(M[i, k]) > abs(M[p, k]):
+                p = i
+        if p != k:
+            for j in range(J):
+                M[k, j], M[p, j] = M[p, j], M[k, j]
+            for c in range(C):
+                X[k, c], X[p, c] = X[p, c], X[k, c]
+        piv = M[k, k]
+        if piv == 0.0:
+            continue
+        for i in range(k + 1, J):
+            f = M[i, k] / piv
+            if f != 0.0:
+                for j in range(k, J):
+                    M[i, j] -= f * M[k, j]
+                for c in range(C):
+                    X[i, c] -= f * X[k, c]
+    for k in range(J - 1, -1, -1):
+        for c in range(C):
+            acc = X[k, c]
+            for j in range(k + 1, J):
+                acc -= M[k, j] * X[j, c]
+            X[k, c] = acc / M[k, k] if M[k, k] != 0.0 else 0.0
+    return X
+
+
+@njit(**_JIT)
+def _nnls_one(A, G, b, Atb):
+    """Non-negative least squares min ||A x - b||, x >= 0 (Lawson and Hanson's active set,
+    as scipy.optimize.nnls), for a few columns: ``G`` = A^T A and ``Atb`` = A^T b given."""
+    N, J = A.shape
+    x = np.zeros(J)
+    passive = np.zeros(J, np.bool_)
+    anorm = 0.0
+    for j in range(J):
+        col = 0.0
+        for i in range(N):
+            col += abs(A[i, j])
+        anorm = max(anorm, col)
+    tol = 10.0 * 2.220446049250313e-16 * anorm * max(N, J)
+    for _ in range(3 * J + 3):
+        # gradient w = A^T (b - A x) = Atb - G x
+        best, t = tol, -1
+        for j in range(J):
+            if not passive[j]:
+                w = Atb[j]
+                for k in range(J):
+                    w -= G[j, k] * x[k]
+                if w > best:
+                    best, t = w, j
+        if t < 0:
+            break
+        passive[t] = True
+        for _inner in range(3 * J + 3):
+            idx = np.flatnonzero(passive)
+            m = idx.shape[0]
+            Gp = np.empty((m, m))
+            rp = np.empty((m, 1))
+            for a in range(m):
+                rp[a, 0] = Atb[idx[a]]
+                for c in range(m):
+                    Gp[a, c] = G[idx[a], idx[c]]
+            zp = _solve_small(Gp, rp)
+            if np.all(zp[:, 0] > 0):
+                x[:] = 0.0
+                for a in range(m):
+                    x[idx[a]] = zp[a, 0]
+                break
+            alpha = 1.0
+            for a in range(m):
+                if zp[a, 0] <= 0:
+                    j = idx[a]
+                    alpha = min(alpha, x[j] / (x[j] - zp[a, 0]))
+            for a in range(m):
+                j = idx[a]
+                x[j] += alpha * (zp[a, 0] - x[j])
+                if x[j] <= tol:
+                    x[j] = 0.0
+                    passive[j] = False
+    return x
+
+
+@njit(**_JIT)
+def nonneg_least_squares3(A, B):
+    """(J, 3) non-negative least-squares solutions of A x = B[:, c] (A (N, J), B (N, 3)), as
+    :func:`probelit.probe.paper._nnls3`: one ridge-stabilised normal-equation solve for the
+    three channels; a channel with a negative entry is solved again by :func:`_nnls_one`."""
+    N, J = A.shape
+    G = A.T @ A
+    AtB = A.T @ B
+    tr = 0.0
+    for j in range(J):
+        tr += G[j, j]
+    ridge = 1e-9 * max(tr / J, 1e-12)
+    Gr = G.copy()
+    for j in range(J):
+        Gr[j, j] += ridge
+    X = _solve_small(Gr, AtB)
+    for c in range(3):
+        neg = False
+        for j in range(J):
+            if X[j, c] < 0:
+                neg = True
+        if neg:
+            X[:, c] = _nnls_one(A, G, np.ascontiguousarray(B[:, c]), np.ascontiguousarray(AtB[:, c]))
+    return X
