@@ -62,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
             raise ProbelitError(f"live: cannot open a window ({err})") from err
         pygame.display.set_caption("probelit live")
         font = pygame.font.Font(None, 20)
+        print("live: preparing (the first run after an install compiles the probe's kernels: about half a minute)")
         pipe = make_pipeline(args, camera, rig, model, fps=source.fps,
                              lights_per_frame=args.progressive_shadow or None)
         n, t_last, fps = 0, time.perf_counter(), 0.0

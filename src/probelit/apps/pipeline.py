@@ -97,6 +97,23 @@ def _significant(lights: list, share: float = 0.1) -> list:
     return [L for L, v in zip(lights, lum) if v >= share * top]
 
 
+_KERNELS_READY = False
+
+
+def warm_up_kernels() -> None:
+    """Compile the probe's and the lighting stage's numba kernels, or load them from numba's
+    on-disk cache (under a second), once per process: the first run after an install compiles
+    them, which takes tens of seconds."""
+    global _KERNELS_READY
+    if not _KERNELS_READY:
+        from probelit.lighting import kernels as lighting_kernels
+        from probelit.probe import kernels as probe_kernels
+
+        probe_kernels.warm_up()
+        lighting_kernels.warm_up()
+        _KERNELS_READY = True
+
+
 class ARPipeline:
     """Composites ``model`` into frames of ``camera`` showing ``rig``.
 
@@ -135,6 +152,8 @@ class ARPipeline:
         self.lighting: Lighting | None = None  # the filtered lighting, latest
         self.frames = 0
         self._setup(camera)
+        if lighting is None:
+            warm_up_kernels()  # so that the first frame does not compile them
 
     def _setup(self, camera: Camera) -> None:
         """Camera-dependent stages (rebuilt when the frame size changes)."""
