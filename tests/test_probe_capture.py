@@ -79,6 +79,26 @@ def test_edge_refinement_absorbs_pose_error(room):
     assert np.allclose(fixed.offset_px, -shift, atol=0.35)
 
 
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_lamp_reflected_at_the_rim_of_an_hdr_frame_does_not_move_the_ball(room, compiled):
+    """In an HDR frame a lamp's reflection just inside the ball's outline is hundreds of times
+    brighter than the rest: the edge search must still fit the outline, not the lamp's edge
+    (it reads the luminance clipped at the 8-bit white). Before, such a reflection on a
+    holdout map pulled the ball by 1.5 px and the lighting by 6 deg."""
+    _, exp, fr = room
+    lin = fr.linear_rgb.copy()
+    truth = fr.truth.probe_center_px
+    r = fr.truth.probe_radius_px
+    yy, xx = np.mgrid[0:lin.shape[0], 0:lin.shape[1]]
+    for a in (0.6, 2.2):  # two small lamps, 2 px inside the rim
+        c = truth + (r - 2.0) * np.array([np.cos(a), np.sin(a)])
+        spot = (xx - c[0]) ** 2 + (yy - c[1]) ** 2 <= 1.5 ** 2
+        lin[spot] = 300.0
+    obs = locate_probe(lin, CAM, RIG, POSE, compiled=compiled)
+    assert np.linalg.norm(obs.center_px - truth) < 0.3
+    assert obs.sharpness > 0.3
+
+
 def test_unwrap_matches_true_radiance(room):
     env, exp, fr = room
     E = capture_environment(decode_8bit(fr.image_bgr), CAM, RIG, POSE, recover_clipped=False)

@@ -21,6 +21,12 @@ from probelit.probe.robust import median0
 from probelit.probe.unwrap import perpendicular_basis, project_c
 
 
+# The edge search and the sharpness read the luminance clipped at the 8-bit white level (1.0 in
+# linear camera units): in an HDR frame a lamp reflected near the ball's rim would otherwise
+# give gradients hundreds of times the outline's own and pull the fitted outline onto its edge.
+EDGE_WHITE = 1.0
+
+
 class ProbeRejected(ProbelitError):
     """The ball is not usable in this frame (too small, behind the camera, cut, blurred)."""
 
@@ -187,11 +193,11 @@ def locate_probe(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: P
     if compiled and frame.dtype == np.float32 and frame.ndim == 3 and frame.flags.c_contiguous:
         from probelit.probe.kernels import roi_gray_gradients
 
-        gray, gx, gy = roi_gray_gradients(frame, x0, y0, x1, y1, _gauss_taps(0.7))
+        gray, gx, gy = roi_gray_gradients(frame, x0, y0, x1, y1, _gauss_taps(0.7), EDGE_WHITE)
         grads = (gx, gy)
     else:
         roi = np.ascontiguousarray(frame[y0:y1, x0:x1], np.float32)
-        gray = cv2.GaussianBlur(luminance(roi).astype(np.float32), (0, 0), 0.7)
+        gray = cv2.GaussianBlur(np.minimum(luminance(roi), np.float32(EDGE_WHITE)), (0, 0), 0.7)
     local = outline - np.array([x0, y0])
     if compiled:
         from probelit.probe.kernels import outline_normals

@@ -320,10 +320,10 @@ def _reflect101(i, n):
 
 
 @njit(**_JIT)
-def roi_gray_gradients(frame, x0, y0, x1, y1, gauss):
+def roi_gray_gradients(frame, x0, y0, x1, y1, gauss, white):
     """The smoothed luminance of the frame region [y0, y1) x [x0, x1) of ``frame`` (H, W, 3)
-    float32 and its gradients, as locate_probe builds them with OpenCV: Rec. 709 luminance,
-    a separable Gaussian of taps ``gauss`` (k,) (cv2.getGaussianKernel), then 3 x 3 Sobel
+    float32 and its gradients, as locate_probe builds them with OpenCV: Rec. 709 luminance
+    clipped at ``white``, a separable Gaussian of taps ``gauss`` (k,) (cv2.getGaussianKernel), then 3 x 3 Sobel
     derivatives scaled by 1/8, all with BORDER_REFLECT_101 (through padded copies, so that the
     loops have no border tests). Returns gray, gx, gy (h, w) float32."""
     h, w = y1 - y0, x1 - x0
@@ -334,8 +334,8 @@ def roi_gray_gradients(frame, x0, y0, x1, y1, gauss):
     for y in range(h):
         for x in range(-r, w + r):
             sx = x0 + _reflect101(x, w)
-            lum[y, x + r] = (np.float32(0.2126) * frame[y0 + y, sx, 0] + np.float32(0.7152) * frame[y0 + y, sx, 1]
-                             + np.float32(0.0722) * frame[y0 + y, sx, 2])
+            lum[y, x + r] = min(np.float32(0.2126) * frame[y0 + y, sx, 0] + np.float32(0.7152) * frame[y0 + y, sx, 1]
+                                + np.float32(0.0722) * frame[y0 + y, sx, 2], np.float32(white))
     tmp = np.zeros((h + 2 * r, w), np.float32)  # padded by r rows for the vertical pass
     for y in range(h):
         row = tmp[y + r]
@@ -677,7 +677,7 @@ def warm_up() -> None:
     outline_normals(outline)
     from probelit.probe.extract import _gauss_taps
 
-    roi_gray_gradients(frame, 8, 8, 40, 40, _gauss_taps(0.7))
+    roi_gray_gradients(frame, 8, 8, 40, 40, _gauss_taps(0.7), 1.0)
     refine_offset(frame[..., 0].copy(), outline, normals)
     edge_sharpness(frame[..., 0].copy(), outline, normals, 8.0)
     # the clipped-energy recovery's kernels, with the argument types capture_environment gives
