@@ -364,14 +364,6 @@ def _shadow_disc_samples(frame_linear_rgb, camera: Camera, pose: Pose, d: np.nda
     return pts[keep], rgb, counts
 
 
-def _region_directions(dirs: np.ndarray, sa: np.ndarray, lab: np.ndarray, n: int) -> np.ndarray:
-    """(n, 3) unit solid-angle-weighted mean directions of n regions, from texel directions
-    ``dirs`` (N, 3), solid angles ``sa`` (N,) and region labels ``lab`` (N,) in 0..n-1 (one
-    bincount per axis rather than a mask per region)."""
-    sums = np.stack([np.bincount(lab, dirs[:, i] * sa, minlength=n) for i in range(3)], 1)
-    return sums / np.maximum(np.linalg.norm(sums, axis=1, keepdims=True), 1e-12)
-
-
 def _move_partial_gain(gain: np.ndarray, full: np.ndarray, Wt: np.ndarray, lab: np.ndarray, n: int,
                        partial_max_gain: float, max_scale: float) -> np.ndarray:
     """Cap the gains (N, 3) of the texels clipped in one or two channels only (``full`` (N,)
@@ -557,9 +549,9 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     missing = np.asarray(paper_E, np.float64) - E_pred
     if not upper.any() or np.all(missing <= 0):
         return env, scale, E_pred
-    if compiled:
-        from probelit.probe import recovery_kernels as kernels
+    from probelit.probe import recovery_kernels as kernels
 
+    if compiled:
         n, labels, idx, depth, has_split = kernels.clipped_regions(upper, 0.5, 1.5)
         if split_cores and has_split:
             n, labels = split_at_cores(n, labels, depth, idx)
@@ -571,12 +563,9 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
             n, labels = split_at_cores(n, labels, depth, idx)
     lab = labels.reshape(-1).take(idx) - 1
     grid_dirs, grid_sa = _map_grid(w, h)
-    if compiled:
-        part, wflat, sa, full, tex_dirs, part_irr3, omega, cos_sum, dir_sums = kernels.clipped_texel_stats(
-            env.reshape(-1, 3), clipped_rgb.reshape(-1, 3), idx, lab, n, wts.reshape(-1), grid_sa, grid_dirs)
-    else:
-        sa = grid_sa.take(idx)
-        wflat = wts.reshape(-1).take(idx).astype(np.float64)
+    texel_stats = kernels.clipped_texel_stats if compiled else _clipped_texel_stats
+    part, wflat, sa, full, tex_dirs, part_irr3, omega, cos_sum, dir_sums = texel_stats(
+        env.reshape(-1, 3), clipped_rgb.reshape(-1, 3), idx, lab, n, wts.reshape(-1), grid_sa, grid_dirs)
     # Where in its region a texel's light is, for the shadow model: the frame's blur (about a
     # pixel) widens a clipped blob by a pixel all round, so a lamp's light sits at its blob's
     # core, deeper than a pixel from the unclipped; a window's fills its interior evenly.
@@ -587,14 +576,6 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
         profile = np.clip((depth - 0.5) / pixel_texels, 1e-3, 1.0)
     else:
         profile = np.ones(len(idx))
-    if not compiled:
-        # (N, 3) the clipped channels of the clipped texels (0 in the channels that did not clip)
-        part = (env.reshape(-1, 3).take(idx, axis=0) * clipped_rgb.reshape(-1, 3).take(idx, axis=0)).astype(np.float64)
-        # (n, 3) +Z irradiance of each region's clipped channels as observed
-        lab3 = (lab[:, None] * 3 + np.arange(3)).reshape(-1)  # (N * 3,) region and channel, for one bincount
-        part_irr3 = np.bincount(lab3, (wflat[:, None] * part).reshape(-1), minlength=3 * n).reshape(n, 3)
-        omega = np.bincount(lab, sa, minlength=n)
-        cos_sum = np.bincount(lab, wflat, minlength=n)
     part_irr = luminance(part_irr3.astype(np.float32)).astype(np.float64)
     prior = (max(omega.min(), min_region_sr) / np.maximum(omega, min_region_sr)) ** float(size_prior)
     # ...and high regions over low ones: light near the horizon gives the floor little, so a
@@ -611,11 +592,7 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     seen: list[bool] = []
     if shadow_shares is not None:
         looks = np.argsort(-omega)[:8]  # the largest regions, at most 8 looks
-        if compiled:
-            dvecs = (dir_sums / np.maximum(np.linalg.norm(dir_sums, axis=1, keepdims=True), 1e-12))[looks]
-        else:
-            tex_dirs = grid_dirs.take(idx, axis=0)
-            dvecs = _region_directions(tex_dirs, sa, lab, n)[looks]  # (<= 8, 3)
+        dvecs = (dir_sums / np.maximum(np.linalg.norm(dir_sums, axis=1, keepdims=True), 1e-12))[looks]  # (<= 8, 3)
         shares = shadow_shares(dvecs, _region_parts(idx, w, tex_dirs, wflat * profile, lab, looks, compiled=compiled))
         for c, share in zip(looks.tolist(), shares):
             if share is None:
@@ -638,22 +615,43 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
         p = prior_irr[~measured]
         extra[~measured] = rest[None] * (p / max(p.sum(), 1e-12))[:, None]
     g = extra / np.maximum(part_irr3, 1e-12)  # (n, 3) per-region factor on its clipped texels (minus one)
-    if compiled:
-        out = env if in_place else env.copy()
-        scale = kernels.apply_clipped_gains(out.reshape(-1, 3), idx, lab, part, wflat, full, np.ascontiguousarray(g),
-                                            np.asarray(missing, np.float64), float(max_scale), float(partial_max_gain))
-        return out, scale, E_pred
+    out = env if in_place else env.copy()
+    apply_gains = kernels.apply_clipped_gains if compiled else _apply_clipped_gains
+    scale = apply_gains(out.reshape(-1, 3), idx, lab, part, wflat, full, np.ascontiguousarray(g),
+                        np.asarray(missing, np.float64), float(max_scale), float(partial_max_gain))
+    return out, scale, E_pred
+
+
+def _clipped_texel_stats(env, clipped_rgb, idx, lab, n, wts, sa_grid, dirs_grid):
+    """NumPy :func:`probelit.probe.recovery_kernels.clipped_texel_stats` (same arguments, same
+    results to rounding)."""
+    # (N, 3) the clipped channels of the clipped texels (0 in the channels that did not clip)
+    crgb = clipped_rgb.take(idx, axis=0)
+    part = (env.take(idx, axis=0) * crgb).astype(np.float64)
+    wflat = wts.take(idx).astype(np.float64)
+    sa = sa_grid.take(idx)
+    tex_dirs = dirs_grid.take(idx, axis=0)
+    # (n, 3) +Z irradiance of each region's clipped channels as observed
+    lab3 = (lab[:, None] * 3 + np.arange(3)).reshape(-1)  # (N * 3,) region and channel, for one bincount
+    part_irr3 = np.bincount(lab3, (wflat[:, None] * part).reshape(-1), minlength=3 * n).reshape(n, 3)
+    omega = np.bincount(lab, sa, minlength=n)
+    cos_sum = np.bincount(lab, wflat, minlength=n)
+    dir_sums = np.stack([np.bincount(lab, tex_dirs[:, i] * sa, minlength=n) for i in range(3)], 1)
+    return part, wflat, sa, crgb.all(axis=1), tex_dirs, part_irr3, omega, cos_sum, dir_sums
+
+
+def _apply_clipped_gains(out, idx, lab, part, wflat, full, g, missing, max_scale, partial_max_gain) -> np.ndarray:
+    """NumPy :func:`probelit.probe.recovery_kernels.apply_clipped_gains`: raises the clipped
+    texels ``idx`` of ``out`` (H*W, 3) in place; returns the mean factor per channel (3,)."""
+    n = g.shape[0]
     g_t = g[lab]  # (N, 3) per texel
     C = np.einsum("t,tc,tc->c", wflat, g_t, part)  # irradiance a unit k adds, per channel
     C_plain = wflat @ part
     k = np.where((C > 1e-12) & (missing > 0), missing / np.maximum(C, 1e-12), 0.0)
     gain = np.minimum(g_t * k[None, :], max_scale - 1.0)  # per texel and channel
-    full = clipped_rgb.reshape(-1, 3).take(idx, axis=0).all(axis=1)
     if full.any() and not full.all():
         gain = _move_partial_gain(gain, full, wflat[:, None] * part, lab, n, partial_max_gain, max_scale)
         C = np.einsum("tc,tc->c", wflat[:, None] * part, gain)
         k = np.ones(3)  # C now holds what the gains add; the scale below reads it per channel
-    out = env if in_place else env.copy()
-    out.reshape(-1, 3)[idx] += (part * gain).astype(np.float32)
-    scale = np.where(C_plain > 1e-12, 1.0 + k * C / np.maximum(C_plain, 1e-12), 1.0)
-    return out, scale, E_pred
+    out[idx] += (part * gain).astype(np.float32)
+    return np.where(C_plain > 1e-12, 1.0 + k * C / np.maximum(C_plain, 1e-12), 1.0)
