@@ -683,7 +683,7 @@ def warm_up() -> None:
     # the clipped-energy recovery's kernels, with the argument types capture_environment gives
     from probelit.probe import recovery_kernels
     from probelit.probe.capture import light_directions
-    from probelit.probe.paper import ball_shadow_shares, recover_clipped_energy
+    from probelit.probe.paper import ball_shadow_shares, hidden_irradiance, paper_irradiance, recover_clipped_energy
     from probelit.synth import default_rig
 
     env = np.full((16, 32, 3), 0.5, np.float32)
@@ -698,6 +698,9 @@ def warm_up() -> None:
     dirs = np.array([[0.3, 0.2, 0.93], [0.0, 0.6, 0.8]])
     parts = (dirs, np.ones(2), np.array([0, 1]))
     ball_shadow_shares(frame, cam, default_rig(), pose, dirs, np.ones(3))
+    paper_irradiance(frame, cam, default_rig(), pose, ball_center_px=np.array([32.0, 24.0]), ball_radius_px=4.0,
+                     light_dirs_m=dirs)
+    hidden_irradiance(np.ones((8, 32, 3), np.float32), dirs, np.array([0.1, 0.2]), 0.02)
     recovery_kernels.nonneg_least_squares3(np.eye(3)[:, :2].copy(), -np.ones((3, 3)))
     ball_shadow_shares(frame, cam, default_rig(), pose, dirs, np.ones(3), ball_center_px=np.array([32.0, 24.0]),
                        ball_radius_px=4.0, known_upper=np.ones((8, 32, 3), np.float32), sources=parts)
