@@ -338,3 +338,23 @@ def test_compiled_nonnegative_least_squares_matches_scipy():
             assert np.abs(fast - ref).max() < 1e-6
         n_active += int((ref == 0).any())
     assert n_active > 50  # the constrained case was exercised
+
+
+def test_warm_up_compiles_every_kernel_a_lighting_update_uses(frames):
+    """After the pipeline's warm-up, a lighting update compiles nothing more: a live session's
+    first frame does not stall on numba."""
+    from probelit.apps.pipeline import warm_up_kernels
+    from probelit.lighting import kernels as lighting_kernels
+    from probelit.lighting.estimate import lighting_from_env
+
+    def signatures():
+        return {(m.__name__, n): len(getattr(m, n).signatures) for m in (kernels, recovery_kernels, lighting_kernels)
+                for n in dir(m) if hasattr(getattr(m, n), "signatures")}
+
+    warm_up_kernels()
+    before = signatures()
+    cam, rig, fr = frames
+    for lin, pose in fr:
+        lighting_from_env(capture_environment(lin, cam, rig, pose, reuse_maps=False), work_width=128)
+    after = signatures()
+    assert {k: v for k, v in after.items() if before.get(k) != v} == {}
