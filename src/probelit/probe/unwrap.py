@@ -191,8 +191,9 @@ def table_row(distance_ratio: float, column: int | None = None) -> np.ndarray:
     (_N_GAMMA,) of one ``column`` only. (A frame asks for the same row twice: the last one is
     kept, read-only.)"""
     global _LAST_ROW
-    if _LAST_ROW is not None and _LAST_ROW[0] == distance_ratio:
-        row = _LAST_ROW[1]
+    last = _LAST_ROW  # (one read: another thread may replace it)
+    if last is not None and last[0] == distance_ratio:
+        row = last[1]
         return row if column is None else row[:, column]
     s = 0.0 if not np.isfinite(distance_ratio) else 1.0 / distance_ratio
     if s > _S_MAX:
