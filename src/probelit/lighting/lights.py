@@ -73,7 +73,7 @@ def _upper_moments(env: np.ndarray, block: int, compiled: bool = True) -> np.nda
     if compiled and env.dtype == np.float32 and (H // 2) % block == 0 and W % block == 0:
         from probelit.lighting.kernels import upper_moments
 
-        d, sa = _pixel_geometry(W, H)
+        _, sa = _pixel_geometry(W, H)
         _, dx, dy, dz = _moment_planes(W, H)
         return upper_moments(np.ascontiguousarray(env), sa, dx, dy, dz, block)
     w3, dx, dy, dz = _moment_planes(W, H)
@@ -194,9 +194,9 @@ def median_cut(env_equirect: np.ndarray, levels: int = 6, *, coarse_width: int =
 
     The cuts are made on a ``coarse_width`` x ``coarse_width/4`` grid (area sums of the full map);
     each box is split across its longer side, measured as an angle (the azimuthal side shrinks
-    with sin(theta)), at the position that halves its energy. ``compiled``: the cuts by the
-    kernel :func:`probelit.lighting.kernels.median_cut_boxes` (the same boxes); False: the NumPy
-    reference, vectorised per level.
+    with sin(theta)), at the position that halves its energy. ``compiled``: the summed-area
+    table, cuts and box sums by the kernel :func:`probelit.lighting.kernels.median_cut_regions`
+    (the same boxes); False: the NumPy reference, vectorised per level.
     """
     env = _working_map(env_equirect, coarse_width)
     H, W = env.shape[:2]
@@ -215,13 +215,7 @@ def median_cut(env_equirect: np.ndarray, levels: int = 6, *, coarse_width: int =
     sin_c = _cell_row_sines(h)
     dth, dph = (np.pi / 2) / h, 2 * np.pi / w
 
-    if compiled:
-        from probelit.lighting.kernels import median_cut_boxes
-
-        B = median_cut_boxes(cums, sin_c, dth, dph, h, w, levels)
-    else:
-        B = _median_cut_boxes_reference(cums, sin_c, dth, dph, h, w, levels)
-    r0, r1, c0, c1 = B
+    r0, r1, c0, c1 = _median_cut_boxes_reference(cums, sin_c, dth, dph, h, w, levels)
     sums = _box_sums(sat, r0, r1, c0, c1)
     rows_sa = _cell_rows_solid_angle(W, H, block)
     solid = (rows_sa[r1] - rows_sa[r0]) * (c1 - c0)

@@ -238,8 +238,7 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     view = BallView.from_pose(camera, rig, pose, center_c=obs.center_c)
     blind = blind_spot_deg(view, obs.radius_px, blind_deg=blind_deg, rim_px=rim_px, height=height, lowres=lowres)
     key = (camera.K.tobytes(), camera.dist.tobytes(), camera.width, camera.height, width, height, lowres,
-           round(blind, 6), float(camera_deg), float(rig.probe.radius_m))
-    key = key + (bool(compiled),)
+           round(blind, 6), float(camera_deg), float(rig.probe.radius_m), bool(compiled))
     cached = _MAP_CACHE.get(key, view) if reuse_maps else None
     if cached is None:
         maps = equirect_maps(view, width, height, lowres, max_gamma_deg=180.0 - blind, min_gamma_deg=camera_deg,

@@ -41,15 +41,6 @@ def _upsample_taps(n, k):
     return x0, f
 
 
-@njit(**_JIT)
-def _lerp2(a, y0, x0, fx, fy):
-    """Bilinear value of the plane ``a`` between rows y0, y0 + 1 and columns x0, x0 + 1
-    (NaN taps give NaN: invalid texels stay invalid)."""
-    top = a[y0, x0] + fx * (a[y0, x0 + 1] - a[y0, x0])
-    bot = a[y0 + 1, x0] + fx * (a[y0 + 1, x0 + 1] - a[y0 + 1, x0])
-    return top + fy * (bot - top)
-
-
 # --- inverse unwrap through the reflection table (undistorted camera) -----------------------
 
 

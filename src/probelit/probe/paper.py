@@ -49,9 +49,7 @@ def _shadowed(points_m: np.ndarray, center_m: np.ndarray, radius_m: float, light
     if light_dirs_m is None or len(light_dirs_m) == 0:
         return np.zeros(len(points_m), bool)
     rel = np.asarray(center_m, np.float64)[None] - points_m  # (N, 3) point -> ball centre
-    t = rel @ np.asarray(light_dirs_m, np.float64).T  # (N, K) along the ray to each light
-    dist2 = (rel * rel).sum(1)[:, None] - t * t  # (N, K) squared distance of the centre from the ray
-    return np.any((t > 0) & (dist2 < (margin * radius_m) ** 2), axis=1)
+    return _hidden_by_ball(rel, np.asarray(light_dirs_m, np.float64), margin * radius_m).any(axis=1)
 
 
 def paper_irradiance(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: Pose, *,
@@ -288,13 +286,11 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
                                                 pose.t, camera.K, camera.width, camera.height, float(bc[0]),
                                                 float(bc[1]), float(ball_min),
                                                 np.asarray(frame_linear_rgb, np.float32))
-        if not (counts >= min_samples).any():
-            return out
     else:
         kept, rgb, counts = _shadow_disc_samples(frame_linear_rgb, camera, pose, d, c, r, reach, half, reach_m,
                                                  ball_center_px, ball_radius_px)
-        if not (counts >= min_samples).any():
-            return out
+    if not (counts >= min_samples).any():
+        return out
     darkness = 1.0 - rgb / L_open  # (N, 3) the share of the floor's light the ball hides there
     if known_upper is not None:
         hidden = hidden_irradiance(known_upper, d, reach, r, compiled=compiled)  # (J, 3) of it, from the known map
@@ -306,32 +302,28 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     # come from one non-negative least-squares fit over all samples (A[s, j]: sample s lies in
     # the shadow of direction j), per channel.
     rel = c[None] - kept  # (N, 3) from each sample to the ball's centre
+    if sources is None:
+        src_d, src_w, j_of = np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64)
+    else:
+        slot = np.full(K, -1, np.int64)
+        slot[look] = np.arange(len(look))
+        src_d = np.ascontiguousarray(sources[0], np.float64)
+        src_w = np.ascontiguousarray(sources[1], np.float64)
+        j_of = slot[np.asarray(sources[2], np.int64)]  # (P,) column of each part, -1: too low
     if compiled:
         from probelit.probe.recovery_kernels import shadow_design
 
-        if sources is None:
-            src_d, src_w, src_j = np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64)
-        else:
-            slot = np.full(K, -1, np.int64)
-            slot[look] = np.arange(len(look))
-            src_d = np.ascontiguousarray(sources[0], np.float64)
-            src_w = np.ascontiguousarray(sources[1], np.float64)
-            src_j = slot[np.asarray(sources[2], np.int64)]
-        A = shadow_design(np.ascontiguousarray(rel), d, r, src_d, src_w, src_j)
+        A = shadow_design(np.ascontiguousarray(rel), d, r, src_d, src_w, j_of)
     elif sources is None:
         A = _hidden_by_ball(rel, d, r)  # (N, J)
     else:
-        src_d, src_w, src_look = sources
-        slot = np.full(K, -1, np.int64)
-        slot[look] = np.arange(len(look))
-        j_of = slot[np.asarray(src_look, np.int64)]  # (P,) column of each part, -1: too low
         ok = j_of >= 0
         # (P, J) each part's share of its light's weight
         Wp = np.zeros((int(ok.sum()), len(look)))
-        wp = np.asarray(src_w, np.float64)[ok]
+        wp = src_w[ok]
         Wp[np.arange(len(wp)), j_of[ok]] = wp
         Wp /= np.maximum(Wp.sum(0, keepdims=True), 1e-30)
-        A = _hidden_by_ball(rel, np.asarray(src_d, np.float64)[ok], r) @ Wp  # (N, J) hidden fraction
+        A = _hidden_by_ball(rel, src_d[ok], r) @ Wp  # (N, J) hidden fraction
     shares = _nnls3(A, darkness, compiled)  # (J, 3)
     for j, k in enumerate(look.tolist()):
         if counts[j] >= min_samples:

@@ -161,6 +161,14 @@ def apply_clipped_gains(out, idx, lab, part, wflat, full, g, missing, max_scale,
 
 
 @njit(**_JIT)
+def _ball_hides(rx, ry, rz, dx, dy, dz, r2):
+    """Whether a ball whose centre is at (rx, ry, rz) from a point, radius sqrt(``r2``), hides
+    the unit direction (dx, dy, dz) from it (as ``paper._hidden_by_ball``)."""
+    t = rx * dx + ry * dy + rz * dz
+    return t > 0 and rx * rx + ry * ry + rz * rz - t * t < r2
+
+
+@njit(**_JIT)
 def _floor_point_pixel(x, y, z, R, t, K, width, height, ball_cx, ball_cy, ball_min_px):
     """(ok, ix, iy): the nearest frame pixel of the point (x, y, z) in M through the pose
     ``R``, ``t`` and the undistorted camera ``K``, ok when the point is in front of the camera,
@@ -329,8 +337,7 @@ def paper_samples(pts, ball_c, ball_r, margin, light_dirs, R, t, K, width, heigh
         rx, ry, rz = ball_c[0] - x, ball_c[1] - y, ball_c[2] - z
         shadowed = False
         for k in range(L):
-            tt = rx * light_dirs[k, 0] + ry * light_dirs[k, 1] + rz * light_dirs[k, 2]
-            if tt > 0 and rx * rx + ry * ry + rz * rz - tt * tt < rr:
+            if _ball_hides(rx, ry, rz, light_dirs[k, 0], light_dirs[k, 1], light_dirs[k, 2], rr):
                 shadowed = True
                 break
         if shadowed:
@@ -540,10 +547,8 @@ def shadow_design(rel, d, radius, src_d, src_w, src_j):
     r2 = radius * radius
     if P == 0:
         for s_ in range(N):
-            rr = rel[s_, 0] ** 2 + rel[s_, 1] ** 2 + rel[s_, 2] ** 2
             for j in range(J):
-                t = rel[s_, 0] * d[j, 0] + rel[s_, 1] * d[j, 1] + rel[s_, 2] * d[j, 2]
-                if t > 0 and rr - t * t < r2:
+                if _ball_hides(rel[s_, 0], rel[s_, 1], rel[s_, 2], d[j, 0], d[j, 1], d[j, 2], r2):
                     A[s_, j] = 1.0
         return A
     wsum = np.zeros(J)
@@ -551,13 +556,9 @@ def shadow_design(rel, d, radius, src_d, src_w, src_j):
         if src_j[p] >= 0:
             wsum[src_j[p]] += src_w[p]
     for s_ in range(N):
-        rr = rel[s_, 0] ** 2 + rel[s_, 1] ** 2 + rel[s_, 2] ** 2
         for p in range(P):
             j = src_j[p]
-            if j < 0:
-                continue
-            t = rel[s_, 0] * src_d[p, 0] + rel[s_, 1] * src_d[p, 1] + rel[s_, 2] * src_d[p, 2]
-            if t > 0 and rr - t * t < r2:
+            if j >= 0 and _ball_hides(rel[s_, 0], rel[s_, 1], rel[s_, 2], src_d[p, 0], src_d[p, 1], src_d[p, 2], r2):
                 A[s_, j] += src_w[p] / max(wsum[j], 1e-30)
     return A
 

@@ -479,7 +479,7 @@ def _kernel_view(view: BallView) -> tuple:
     v0 (3,) unit centre -> camera in C, table rows a, b (2, _N_GAMMA) float64, K (3, 3)."""
     c = np.ascontiguousarray(view.center_c, np.float64)
     v0 = -c / np.sqrt(c @ c)
-    ab = np.ascontiguousarray(table_row(view.distance_ratio)[:, :2].T)
+    ab = _table_row_ab(view.distance_ratio)
     return (np.ascontiguousarray(view.R, np.float64), c, float(view.radius_m), v0, ab,
             np.ascontiguousarray(view.camera.K, np.float64))
 
