@@ -156,9 +156,12 @@ def _box(extents, center) -> trimesh.Trimesh:
     return m
 
 
-def test_self_shadow_under_a_plate():
+@pytest.mark.parametrize("kind", ["pcss", "pcf"])
+def test_self_shadow_under_a_plate(kind):
     """A plate above a slab, light from straight above: the slab under the plate gets only the
-    ambient light; beside it ambient + albedo/pi * E_light."""
+    ambient light; beside it ambient + albedo/pi * E_light. ``pcf``: the light from above is
+    the second light, whose shadow is the plain PCF one (the first shines from below, on
+    nothing the camera sees)."""
     slab = _box((0.3, 0.3, 0.02), (0, 0, 0.01))
     plate = _box((0.1, 0.1, 0.01), (0, 0, 0.10))
     mesh = trimesh.util.concatenate([slab, plate])
@@ -168,10 +171,11 @@ def test_self_shadow_under_a_plate():
     sh = np.zeros((9, 3), np.float32)
     sh[0] = 0.05 / 0.282095  # uniform ambient radiance 0.05
     light = Light(np.array([0.0, 0.0, 1.0]), np.array([1.0, 1.0, 1.0]), solid_angle=1e-3)
-    lighting = Lighting(sh=sh, lights=[light], sh_ambient=sh)
+    lights = [light] if kind == "pcss" else [Light(np.array([0.0, 0.0, -1.0]), np.array([2.0, 2.0, 2.0]), 1e-3), light]
+    lighting = Lighting(sh=sh, lights=lights, sh_ambient=sh)
     cam = Camera.from_fov(320, 240, 50)
     pose = Pose.look_at((0.0, -0.25, 0.45), (0, 0, 0.02))
-    r = Renderer(cam, ao=False, msaa=1, shadow_size=1024)
+    r = Renderer(cam, ao=False, msaa=1, shadow_size=1024, shadow_lights=2, pcss_lights=1)
     r.set_model(Model.from_trimesh(mesh, mat))
     r.set_lighting(lighting)
     img = r.render(pose).read()
@@ -296,3 +300,30 @@ def test_prefiltered_cube_from_the_face_atlas_equals_the_layered_one(monkeypatch
     for a, b in zip(*images):
         assert (a[..., 3] > 0.99).sum() > 5000
         assert np.array_equal(a, b)
+
+
+def test_depth_prepass_is_chosen_by_overdraw_and_does_not_change_the_image():
+    """'auto' measures the model's depth complexity: a single closed blob is drawn about once
+    per pixel (no pre-pass), eight interpenetrating spheres several times (pre-pass); with or
+    without the pre-pass the rendered layer is the same."""
+    cam, pose = _camera_pose()
+    lighting = _env_lighting(_synthetic_env(), [Light(np.array([0.3, 0.2, 0.93]), np.ones(3), 1e-3)])
+    mat = Material.metallic_roughness((0.7, 0.6, 0.5, 1), 0.0, 0.5)
+    blob = _sphere_model(mat, subdivisions=4)
+    spheres = trimesh.util.concatenate([trimesh.creation.icosphere(3, radius=RADIUS * 0.6).apply_translation(
+        CENTER + [0.0, 0.012 * (i - 3.5), 0.0]) for i in range(8)])
+    stack = Model.from_trimesh(spheres, mat)
+    layers = {}
+    for prepass in ("auto", True, False):
+        r = Renderer(cam, ao=False, msaa=1, depth_prepass=prepass)
+        r.set_lighting(lighting)
+        r.set_model(blob)
+        if prepass == "auto":
+            assert r.overdraw < 1.1 and not r.depth_prepass, r.overdraw
+        r.set_model(stack)
+        if prepass == "auto":
+            assert r.overdraw > 2.0 and r.depth_prepass, r.overdraw
+        layers[prepass] = r.render(pose).read().copy()
+        r.release()
+    assert layers[True][..., 3].sum() > 1000  # the stack is in view
+    np.testing.assert_allclose(layers[False], layers[True], atol=2e-3)

@@ -198,20 +198,31 @@ class Renderer:
     /``env_samples`` of the prefiltered cube; ``shadow_size`` texels per light map (0 = no
     self-shadows); ``pcf_taps``; ``shadow_lights``: how many of the strongest lights cast
     self-shadows (the others light the model unshadowed: the estimator's third and fourth
-    lights carry a few per cent, and each shadow is a per-pixel PCSS); ``ao`` bakes per-vertex AO in :meth:`set_model`.
+    lights carry a few per cent); ``pcss_lights``: how many of those get PCSS (a blocker
+    search, so the penumbra widens away from the contact), the others a plain PCF of
+    ``secondary_taps`` taps with a fixed penumbra (a weaker light's shadow for 40 % of the
+    cost); ``ao`` bakes per-vertex AO in :meth:`set_model`; ``depth_prepass`` True, False or
+    'auto' (default: measured per model in :meth:`set_model`, on where the model's mean
+    depth complexity exceeds PREPASS_OVERDRAW, see :attr:`overdraw`).
     """
 
     def __init__(self, camera: Camera, *, shading: str = "pbr", msaa: int = 4, ctx: moderngl.Context | None = None,
                  env_size: int = 64, env_levels: int = 5, env_samples: int = 16, shadow_size: int = 512,
-                 pcf_taps: int = 6, shadow_lights: int = 2, ao: bool = True, near: float = 0.01,
+                 pcf_taps: int = 6, shadow_lights: int = 2, pcss_lights: int = 1, secondary_taps: int = 4,
+                 ao: bool = True, near: float = 0.01,
                  far: float = 20.0,
-                 aa: str = "auto", depth_prepass: bool = True) -> None:
+                 aa: str = "auto", depth_prepass: bool | str = "auto") -> None:
         if shading not in SHADINGS:
             raise ProbelitError(f"--shading {shading!r}: must be one of {', '.join(SHADINGS)}")
         self.camera, self.shading, self.ao, self.pcf_taps = camera, shading, bool(ao), int(pcf_taps)
         self.shadow_lights = max(1, int(shadow_lights))
+        self.pcss_lights, self.secondary_taps = max(0, int(pcss_lights)), max(1, int(secondary_taps))
         self.near, self.far = float(near), float(far)
-        self.depth_prepass = bool(depth_prepass)
+        if depth_prepass not in (True, False, "auto"):
+            raise ProbelitError(f"depth_prepass {depth_prepass!r}: must be True, False or 'auto'")
+        self._prepass_option = depth_prepass
+        self.overdraw: float | None = None  # the model's measured depth complexity ('auto')
+        self.depth_prepass = depth_prepass is True  # 'auto': decided per model in set_model
         self.ctx = ctx or gl_context()
         ctx = self.ctx
         W, H = camera.width, camera.height
@@ -285,6 +296,9 @@ class Renderer:
         self._parts = [_PartGPU(self.ctx, part, ao) for part, ao in zip(model.parts, aos)]
         self.model = model
         self._hull_m = _hull_points(model)
+        if self._prepass_option == "auto":
+            self.overdraw = self._measure_overdraw()
+            self.depth_prepass = self.overdraw > self.PREPASS_OVERDRAW
         self._update_shadows(force=True)
 
     def set_lighting(self, lighting) -> None:
@@ -301,6 +315,50 @@ class Renderer:
         self.env.update(equirect, self._lights, sh_amb)
         self._env_ready = True
         self._update_shadows()
+
+    # A depth pre-pass costs about a tenth of the shaded pass here; it pays off when the visible
+    # surface is drawn over more than this many times on average (measured: the 23k-triangle
+    # benchmark model, overdraw 1.1, renders 2-4 ms faster at 1280x720 without it).
+    PREPASS_OVERDRAW = 1.25
+
+    def _measure_overdraw(self, size: int = 96) -> float:
+        """Mean depth complexity of the model as render() draws it (closed parts back-face
+        culled): fragments per covered pixel, over six views from around and above."""
+        ctx = self.ctx
+        cam = Camera.from_fov(size, size, 40.0)
+        lo, hi = self.model.bounds_m
+        center, radius = (lo + hi) / 2, max(float(np.linalg.norm(hi - lo)) / 2, 1e-6)
+        prog = program(ctx, "depth.vert.glsl", "overdraw.frag.glsl")
+        target = ctx.texture((size, size), 1, dtype="f4")
+        fbo = ctx.framebuffer([target])
+        vaos = [(p, ctx.vertex_array(prog, [(p.vbo, "3f 40x", "in_pos")], index_buffer=p.ibo, index_element_size=4))
+                for p in self._parts]
+        fragments = covered = 0.0
+        fbo.use()
+        ctx.disable(moderngl.DEPTH_TEST)
+        ctx.enable(moderngl.BLEND)
+        ctx.blend_func = moderngl.ONE, moderngl.ONE
+        ctx.front_face, ctx.cull_face = "cw", "back"  # as in render(): the projection mirrors y
+        dist = radius / np.sin(np.radians(20.0)) * 1.05
+        for az in np.radians([0, 60, 120, 180, 240, 300]):
+            eye = center + dist * np.array([np.cos(az) * np.cos(0.5), np.sin(az) * np.cos(0.5), np.sin(0.5)])
+            mvp = gl_projection(cam, self.near, self.far).astype(np.float64) @ gl_view(Pose.look_at(eye, center))
+            prog["u_mvp"].write(gl_bytes(mvp))
+            fbo.clear(0.0)
+            for part, vao in vaos:
+                _cull(ctx, part.closed)
+                vao.render(moderngl.TRIANGLES)
+            counts = np.frombuffer(fbo.read(components=1, dtype="f4"), np.float32)
+            fragments += float(counts.sum())
+            covered += float(np.count_nonzero(counts))
+        ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
+        ctx.front_face = "ccw"
+        ctx.blend_func = moderngl.DEFAULT_BLENDING
+        for _, vao in vaos:
+            vao.release()
+        for obj in (fbo, target, prog):
+            obj.release()
+        return fragments / covered if covered else 1.0
 
     # Shadow maps depend only on the model and the light directions: redraw them only when a
     # direction moved by more than this (frame-to-frame jitter of the estimate is smaller).
@@ -440,12 +498,15 @@ class Renderer:
         """The shading program for the current shading, light count and shadow setting."""
         n = len(self._lights)
         shadows = int(self.shadows is not None and n > 0)
-        key = (self.shading, n, shadows, self.pcf_taps, self.shadow_lights)
+        shadowed = min(n, self.shadow_lights)
+        key = (self.shading, n, shadows, self.pcf_taps, shadowed, self.pcss_lights, self.secondary_taps)
         if key not in self._progs:
             self._progs[key] = program(self.ctx, "object.vert.glsl", f"shading_{self.shading}.frag.glsl",
-                                       N_LIGHTS=n, SHADOWS=shadows, SHADOWED_LIGHTS=min(n, self.shadow_lights),
-                                       PCF_TAPS=self.pcf_taps, BLOCKER_TAPS=4,
-                                       PCF_DISC=_glsl_disc(self.pcf_taps), BLOCKER_DISC=_glsl_disc(4))
+                                       N_LIGHTS=n, SHADOWS=shadows, SHADOWED_LIGHTS=shadowed,
+                                       PCSS_LIGHTS=min(shadowed, self.pcss_lights), PCF_TAPS=self.pcf_taps,
+                                       BLOCKER_TAPS=4, SECONDARY_TAPS=self.secondary_taps,
+                                       PCF_DISC=_glsl_disc(self.pcf_taps), BLOCKER_DISC=_glsl_disc(4),
+                                       SECONDARY_DISC=_glsl_disc(self.secondary_taps))
         return self._progs[key]
 
     def _bind_frame(self, prog: moderngl.Program, pose: Pose) -> None:

@@ -18,6 +18,12 @@
 #ifndef BLOCKER_TAPS
 #define BLOCKER_TAPS 4
 #endif
+#ifndef PCSS_LIGHTS
+#define PCSS_LIGHTS SHADOWED_LIGHTS  // of the shadowed lights, the first get PCSS, the rest PCF
+#endif
+#ifndef SECONDARY_TAPS
+#define SECONDARY_TAPS 4
+#endif
 in vec3 v_pos;
 in vec3 v_normal;
 in vec2 v_uv;
@@ -74,6 +80,7 @@ vec3 sh_irradiance(vec3 n) {
 #if SHADOWS
 const vec3 BLOCKER_TAP[BLOCKER_TAPS] = BLOCKER_DISC;
 const vec3 PCF_TAP[PCF_TAPS] = PCF_DISC;
+const vec3 SECONDARY_TAP[SECONDARY_TAPS] = SECONDARY_DISC;
 #endif
 
 // The per-pixel rotation of the shadow discs (shared by all lights), so that few taps blur
@@ -84,44 +91,80 @@ mat2 shadow_rotation() {
     return mat2(cs.x, cs.y, -cs.y, cs.x);
 }
 
-// Soft shadow of light i at P (normal N): 1 = lit. PCSS: a blocker search, then a PCF kernel
-// (hardware-compared bilinear taps) as wide as the penumbra that a light of angular radius
-// ext casts from the blockers' mean distance. rm: shadow_rotation().
-float shadow_factor(int i, vec3 P, vec3 N, mat2 rm) {
-#if SHADOWS
+// Where light i's shadow map is read for the point P (normal N): the atlas uv, the depth and
+// the receiver-slope bias per texel of kernel radius.
+struct ShadowLookup {
+    vec2 uv0;
+    vec2 texel_uv;
+    float z;
+    float slope;
+};
+
+ShadowLookup shadow_lookup(int i, vec3 P, vec3 N) {
+    ShadowLookup q;
     vec3 L = u_light_dir[i];
     float texel = u_light_texel_m[i];
     // Normal offset: move the look-up point off the surface by ~1.5 texels.
     vec3 Po = P + N * (1.5 * texel) + L * (0.5 * texel);
     vec3 s = (u_light_vp[i] * vec4(Po, 1.0)).xyz * 0.5 + 0.5;  // orthographic: w = 1
     vec4 tile = u_light_tile[i];
-    vec2 uv0 = tile.xy + clamp(s.xy, vec2(0.0), vec2(1.0)) * tile.zw;
-    vec2 texel_uv = 1.0 / vec2(textureSize(u_shadow_depth, 0));  // one atlas texel
+    q.uv0 = tile.xy + clamp(s.xy, vec2(0.0), vec2(1.0)) * tile.zw;
+    q.texel_uv = 1.0 / vec2(textureSize(u_shadow_depth, 0));  // one atlas texel
+    q.z = s.z;
     // Receiver slope bias: a tap r metres off the look-up point sees the receiver's own surface
     // r tan(theta) nearer the light (theta between N and L); without it wide kernels shadow a
     // curved lit surface by itself, in a per-pixel speckle.
     float ndl = clamp(dot(N, L), 0.05, 1.0);
-    float slope = min(sqrt(1.0 - ndl * ndl) / ndl, 8.0) * texel / u_light_depth_range[i];  // depth per texel
+    q.slope = min(sqrt(1.0 - ndl * ndl) / ndl, 8.0) * texel / u_light_depth_range[i];  // depth per texel
+    return q;
+}
+
+// PCF: the mean of TAPS hardware-compared bilinear taps on a disc of radius penumbra_texels.
+#define SHADOW_PCF(q, penumbra_texels, TAPS, DISC, rm, lit)                                      \
+    for (int k = 0; k < TAPS; ++k) {                                                             \
+        vec2 o = rm * DISC[k].xy * (penumbra_texels * q.texel_uv);                               \
+        lit += texture(u_shadow, vec3(q.uv0 + o, q.z - q.slope * penumbra_texels * DISC[k].z));  \
+    }                                                                                            \
+    lit *= 1.0 / float(TAPS)
+
+// Soft shadow of light i at P (normal N): 1 = lit. PCSS: a blocker search, then a PCF kernel
+// (hardware-compared bilinear taps) as wide as the penumbra that a light of angular radius
+// ext casts from the blockers' mean distance. rm: shadow_rotation().
+float shadow_factor(int i, vec3 P, vec3 N, mat2 rm) {
+#if SHADOWS
+    ShadowLookup q = shadow_lookup(i, P, N);
     float blocker = 0.0;
     float nb = 0.0;
     float search = u_light_search[i];
     for (int k = 0; k < BLOCKER_TAPS; ++k) {
-        vec2 o = rm * BLOCKER_TAP[k].xy * (search * texel_uv);
-        float d = texture(u_shadow_depth, uv0 + o).r;
-        float hit = step(d, s.z - 1e-4 - slope * search * BLOCKER_TAP[k].z);
+        vec2 o = rm * BLOCKER_TAP[k].xy * (search * q.texel_uv);
+        float d = texture(u_shadow_depth, q.uv0 + o).r;
+        float hit = step(d, q.z - 1e-4 - q.slope * search * BLOCKER_TAP[k].z);
         blocker += d * hit;
         nb += hit;
     }
     // No blocker found: the narrowest kernel, which then finds none either. (No early return:
     // llvmpipe pays more for a divergent return than for the taps it would skip.)
-    blocker = nb > 0.0 ? blocker / nb : s.z;
-    float penumbra_texels = clamp((s.z - blocker) * u_light_depth_range[i] * u_light_tan_ext[i] / texel, 1.0, 40.0);
+    blocker = nb > 0.0 ? blocker / nb : q.z;
+    float penumbra_texels = clamp((q.z - blocker) * u_light_depth_range[i] * u_light_tan_ext[i] / u_light_texel_m[i],
+                                  1.0, 40.0);
     float lit = 0.0;
-    for (int k = 0; k < PCF_TAPS; ++k) {
-        vec2 o = rm * PCF_TAP[k].xy * (penumbra_texels * texel_uv);
-        lit += texture(u_shadow, vec3(uv0 + o, s.z - slope * penumbra_texels * PCF_TAP[k].z));
-    }
-    return lit * (1.0 / float(PCF_TAPS));
+    SHADOW_PCF(q, penumbra_texels, PCF_TAPS, PCF_TAP, rm, lit);
+    return lit;
+#else
+    return 1.0;
+#endif
+}
+
+// The cheaper soft shadow of a weaker light (index >= PCSS_LIGHTS): PCF with SECONDARY_TAPS
+// taps and the penumbra of an occluder half the blocker-search distance away (no search).
+float shadow_factor_pcf(int i, vec3 P, vec3 N, mat2 rm) {
+#if SHADOWS
+    ShadowLookup q = shadow_lookup(i, P, N);
+    float penumbra_texels = clamp(0.5 * u_light_search[i], 1.0, 40.0);
+    float lit = 0.0;
+    SHADOW_PCF(q, penumbra_texels, SECONDARY_TAPS, SECONDARY_TAP, rm, lit);
+    return lit;
 #else
     return 1.0;
 #endif

@@ -48,8 +48,10 @@ void main() {
     // Main lights, the strongest SHADOWED_LIGHTS shadowed; their highlight widened by the
     // light's angular size.
     mat2 rm = shadow_rotation();
-    for (int i = 0; i < SHADOWED_LIGHTS; ++i)
+    for (int i = 0; i < PCSS_LIGHTS; ++i)
         color += direct_light(i, N, V, n_dot_v, alpha, f0, spec_scale, diffuse_albedo) * shadow_factor(i, v_pos, N, rm);
+    for (int i = PCSS_LIGHTS; i < SHADOWED_LIGHTS; ++i)
+        color += direct_light(i, N, V, n_dot_v, alpha, f0, spec_scale, diffuse_albedo) * shadow_factor_pcf(i, v_pos, N, rm);
     for (int i = SHADOWED_LIGHTS; i < N_LIGHTS; ++i)
         color += direct_light(i, N, V, n_dot_v, alpha, f0, spec_scale, diffuse_albedo);
     frag = vec4(color, 1.0);  // premultiplied; alpha = coverage after the MSAA resolve

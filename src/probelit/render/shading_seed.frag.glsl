@@ -25,8 +25,10 @@ void main() {
     vec3 color = kd * E * (sf.ao / PI);
     float n = max(u_ns, 1.0);
     mat2 rm = shadow_rotation();
-    for (int i = 0; i < SHADOWED_LIGHTS; ++i)
+    for (int i = 0; i < PCSS_LIGHTS; ++i)
         color += seed_light(i, N, V, kd, n) * shadow_factor(i, v_pos, N, rm);
+    for (int i = PCSS_LIGHTS; i < SHADOWED_LIGHTS; ++i)
+        color += seed_light(i, N, V, kd, n) * shadow_factor_pcf(i, v_pos, N, rm);
     for (int i = SHADOWED_LIGHTS; i < N_LIGHTS; ++i)
         color += seed_light(i, N, V, kd, n);
     vec3 R = reflect(-V, N);
