@@ -279,13 +279,14 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
                 known[clipped[: height // 2]] = 0.0
                 known = cv2.resize(known, (64, 16), interpolation=cv2.INTER_AREA)
 
-            def shadow_shares(d_m, sources=None):  # the lights' shares of the floor's light, from the ball's shadow
-                return ball_shadow_shares(frame_linear_rgb, camera, rig, pose, d_m, open_L,
+            def shadow_shares(d_m, sources=None, point_search=None):  # the lights' shares of the floor's light,
+                return ball_shadow_shares(frame_linear_rgb, camera, rig, pose, d_m, open_L,  # from the ball's shadow
                                           ball_center_px=obs.center_px, ball_radius_px=obs.radius_px,
-                                          known_upper=known, sources=sources, compiled=compiled)
+                                          known_upper=known, sources=sources, point_search=point_search,
+                                          compiled=compiled)
 
             env, scale, E_pred = recover_clipped_energy(env, clipped_rgb, E_obs, clipped_any=clipped,
-                                                        shadow_shares=shadow_shares,
+                                                        shadow_shares=shadow_shares, locate_in_regions=True,
                                                         pixel_density=maps.confidence * maps.density_ref,
                                                         compiled=compiled, in_place=True)
             meta.update(energy_scale=scale, paper_irradiance=E_obs, predicted_irradiance=E_pred)

@@ -235,7 +235,8 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
                        ball_center_px: np.ndarray | None = None, ball_radius_px: float | None = None,
                        known_upper: np.ndarray | None = None, sources: tuple | None = None,
                        min_elevation_deg: float = 12.0, reach_m: float = 0.08,
-                       min_samples: int = 4, compiled: bool = True) -> list[np.ndarray | None]:
+                       min_samples: int = 4, point_search: dict | None = None, min_point_share: float = 0.4,
+                       compiled: bool = True) -> list[np.ndarray | None]:
     """Shares of the floor's irradiance, per channel, from lights along K unit directions
     (K, 3) in M, read off the mirror ball's own shadow on the paper: a list of K (3,) shares,
     None where not seen.
@@ -325,10 +326,113 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
         Wp /= np.maximum(Wp.sum(0, keepdims=True), 1e-30)
         A = _hidden_by_ball(rel, src_d[ok], r) @ Wp  # (N, J) hidden fraction
     shares = _nnls3(A, darkness, compiled)  # (J, 3)
+    if point_search is not None:
+        point_search["result"] = None
+        seen_j = np.flatnonzero(counts >= min_samples)
+        if len(seen_j):
+            lum_w = np.array([0.2126, 0.7152, 0.0722])
+            j = int(seen_j[np.argmax(shares[seen_j] @ lum_w)])  # the strongest light seen
+            mine = np.flatnonzero(np.asarray(point_search["look"]) == look[j])
+            if len(mine):
+                cand = np.asarray(point_search["dirs"])[mine]
+                found = _locate_point(A, darkness @ lum_w, rel, r, cand, np.asarray(point_search["idx"])[mine],
+                                      int(point_search["width"]), compiled=compiled)
+                if found is not None:
+                    # the shares again with the located light's own shadow as a column of its
+                    # own (the region's share is both columns'): with the region's light where
+                    # it is, the other regions' columns no longer take up what the region
+                    # alone could not explain
+                    S, best = found
+                    h = _hidden_by_ball(rel, cand[best][None], r)  # (N, 1)
+                    x2 = _nnls3(np.concatenate([A, h], axis=1), darkness, compiled)  # (J + 1, 3)
+                    both = x2[:-1].copy()
+                    both[j] += x2[-1]
+                    alpha = float(x2[-1] @ lum_w) / max(float(both[j] @ lum_w), 1e-12)
+                    point_search["alpha"] = alpha
+                    if alpha >= min_point_share:  # the located light is most of the region's (else: as it was)
+                        shares = both
+                        point_search["result"] = (int(look[j]), mine[S], float(min(alpha, 1.0)))
     for j, k in enumerate(look.tolist()):
         if counts[j] >= min_samples:
             out[k] = np.clip(shares[j], 0.0, 1.0)
     return out
+
+
+def _locate_point(A: np.ndarray, b: np.ndarray, rel: np.ndarray, radius_m: float, cand: np.ndarray,
+                  cand_idx: np.ndarray, width: int, *, max_residual: float = 0.5, tolerance: float = 0.25,
+                  max_spread_deg: float = 4.0, stride: int = 2,
+                  compiled: bool = True) -> tuple[np.ndarray, int] | None:
+    """Where in a clipped region its light is, from the ball's shadow: a lamp inside a larger
+    clipped patch (a ceiling panel) with no neck between them is one region, and spreading the
+    region's light over all of it puts the light off the lamp.
+
+    ``A`` (N, J) the shadow design of the lights looked up, ``b`` (N,) the samples' darkness,
+    ``rel`` (N, 3) from each sample to the ball's centre, ``cand`` (Q, 3) unit candidate
+    directions (the texels, flat indices ``cand_idx`` (Q,) of a map ``width`` wide) inside the
+    region of one column of A. Each candidate adds a point light's shadow (a column) to the
+    model, fitted by least squares. The light is located where that explains the shadows far
+    better than the regions alone (residual under ``max_residual`` of theirs) and only there:
+    the candidates within ``tolerance`` of the best residual must lie within
+    ``max_spread_deg`` of their mean direction (a compact region, or samples that cannot tell,
+    give a wide set: nothing is located). The candidates on every ``stride``-th row and column
+    are tried first, then the others round the best where that passes; the set is of the
+    candidates tried. Returns (indices into ``cand`` of
+    that set, the index of the best candidate) or None. ``compiled``:
+    :func:`probelit.probe.recovery_kernels.locate_point` (the same result).
+    """
+    if compiled:
+        from probelit.probe.recovery_kernels import locate_point
+
+        best, S = locate_point(np.ascontiguousarray(A, np.float64), np.ascontiguousarray(b, np.float64),
+                               np.ascontiguousarray(rel, np.float64), float(radius_m),
+                               np.ascontiguousarray(cand, np.float64), np.ascontiguousarray(cand_idx, np.int64),
+                               int(width), int(stride), float(max_residual), float(tolerance),
+                               float(max_spread_deg))
+        return None if best < 0 else (S, int(best))
+    N, J = A.shape
+    if N <= J + 1 or len(cand) == 0:
+        return None
+    G = A.T @ A
+    G = G + 1e-9 * max(float(np.trace(G)) / J, 1e-12) * np.eye(J)
+    x = np.linalg.solve(G, A.T @ b)
+    r0 = b - A @ x
+    R0 = float(r0 @ r0)
+    if R0 <= 1e-12:
+        return None
+
+    def residuals(q: np.ndarray) -> np.ndarray:  # (len(q),) with each candidate's column added
+        H = _hidden_by_ball(rel, cand[q], radius_m)  # (N, M) each candidate's point shadow
+        AtH = A.T @ H
+        hh = H.sum(0) - np.sum(AtH * np.linalg.solve(G, AtH), axis=0)  # |h - A G^-1 A^T h|^2
+        hr = H.T @ r0
+        ok = (hh > 1e-9 * N) & (hr > 0)
+        return np.where(ok, R0 - np.where(ok, hr * hr / np.maximum(hh, 1e-300), 0.0), np.inf)
+
+    def spread_ok(S: np.ndarray, limit_deg: float) -> tuple[bool, np.ndarray]:
+        m = cand[S].sum(0)
+        m /= max(float(np.linalg.norm(m)), 1e-12)
+        return float((cand[S] @ m).min()) >= np.cos(np.radians(limit_deg)), m
+
+    res = np.full(len(cand), np.inf)
+    tried = ((cand_idx // width) % stride == 0) & ((cand_idx % width) % stride == 0)
+    if not tried.any():
+        tried[:] = True
+    res[tried] = residuals(np.flatnonzero(tried))
+    step = stride * 2 * np.pi / width  # the tried candidates' spacing, radians
+    for stage in (0, 1):
+        best = int(np.argmin(res))
+        if stage == 1 and not res[best] <= max_residual * R0:
+            return None
+        S = np.flatnonzero(res <= res[best] + tolerance * res[best])
+        # (the sparse candidates' set is judged half a stride wider: the best may lie between them)
+        ok, m = spread_ok(S, max_spread_deg + (0.5 * np.degrees(step) if stage == 0 else 0.0))
+        if not ok:
+            return None
+        if stage == 0:  # the other candidates round the best
+            near = np.flatnonzero(~tried & (cand @ cand[best] >= np.cos(1.5 * step)))
+            tried[near] = True
+            res[near] = residuals(near)
+    return S, best
 
 
 def _shadow_disc_samples(frame_linear_rgb, camera: Camera, pose: Pose, d: np.ndarray, c: np.ndarray, r: float,
@@ -486,7 +590,8 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
                            min_region_sr: float = 0.01, shadow_shares=None,
                            max_scale: float = 1e5, partial_max_gain: float = 1.0,
                            pixel_density: np.ndarray | None = None, split_cores: bool = True,
-                           compiled: bool = True, in_place: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                           locate_in_regions: bool = False, compiled: bool = True,
+                           in_place: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Put the energy that clipping took back into the clipped texels of ``env`` (H, W, 3), so
     that its +Z irradiance equals ``paper_E`` (3,).
 
@@ -582,10 +687,19 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     # sun and a white lamp clip alike, but their shadows and the paper tell them apart)
     extra = np.full((n, 3), np.nan)
     seen: list[bool] = []
+    point_search = None
     if shadow_shares is not None:
         looks = np.argsort(-omega)[:8]  # the largest regions, at most 8 looks
         dvecs = (dir_sums / np.maximum(np.linalg.norm(dir_sums, axis=1, keepdims=True), 1e-12))[looks]  # (<= 8, 3)
-        shares = shadow_shares(dvecs, _region_parts(idx, w, tex_dirs, wflat * profile, lab, looks, compiled=compiled))
+        parts = _region_parts(idx, w, tex_dirs, wflat * profile, lab, looks, compiled=compiled)
+        if locate_in_regions:
+            slot = np.full(n, -1, np.int64)
+            slot[looks] = np.arange(len(looks))
+            cand_t = np.flatnonzero(slot[lab] >= 0)  # the looked-up regions' texels
+            point_search = {"dirs": tex_dirs[cand_t], "look": slot[lab[cand_t]], "idx": idx[cand_t], "width": w}
+            shares = shadow_shares(dvecs, parts, point_search=point_search)
+        else:
+            shares = shadow_shares(dvecs, parts)
         for c, share in zip(looks.tolist(), shares):
             if share is None:
                 continue
@@ -606,6 +720,23 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     if (~measured).any():
         p = prior_irr[~measured]
         extra[~measured] = rest[None] * (p / max(p.sum(), 1e-12))[:, None]
+    if locate_in_regions and point_search is not None and point_search.get("result") is not None:
+        k, S, alpha = point_search["result"]
+        c = int(looks[k])
+        if measured[c]:
+            # the region's light located at S (see _locate_point): S becomes a region of its own
+            # and takes the point's share of the region's light plus its own part of the rest
+            tS = cand_t[S]
+            lab = lab.copy()
+            lab[tS] = n
+            irr_S = (wflat.take(tS)[:, None] * part.take(tS, axis=0)).sum(0)  # (3,)
+            frac = np.clip(irr_S / np.maximum(part_irr3[c], 1e-12), 0.0, 1.0)
+            extra_S = extra[c] * (alpha + (1.0 - alpha) * frac)
+            extra = np.concatenate([extra, extra_S[None]])
+            extra[c] = extra[c] - extra_S
+            part_irr3 = np.concatenate([part_irr3, irr_S[None]])
+            part_irr3[c] = part_irr3[c] - irr_S
+            n += 1
     g = extra / np.maximum(part_irr3, 1e-12)  # (n, 3) per-region factor on its clipped texels (minus one)
     out = env if in_place else env.copy()
     apply_gains = kernels.apply_clipped_gains if compiled else _apply_clipped_gains

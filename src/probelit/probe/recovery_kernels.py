@@ -564,6 +564,142 @@ def shadow_design(rel, d, radius, src_d, src_w, src_j):
 
 
 @njit(**_JIT)
+def _point_residuals(At, rel, r2, cand, Ginv, r0, R0, which, res):
+    """Residual of the fit with each candidate ``which`` (a point light along cand[q]) added as a
+    column, written to res[q] (inf where the column adds nothing or darkens negatively);
+    ``At`` (J, N) the design's transpose. (Branch-free inner loops: the samples' hidden or not
+    is data, which a branch would mispredict.)"""
+    J, N = At.shape
+    rx, ry, rz = rel[:, 0].copy(), rel[:, 1].copy(), rel[:, 2].copy()
+    rr = rx * rx + ry * ry + rz * rz
+    h = np.empty(N)
+    t = np.empty(J)
+    for q in which:
+        dx, dy, dz = cand[q, 0], cand[q, 1], cand[q, 2]
+        hsum = 0.0
+        hr = 0.0
+        for s_ in range(N):
+            along = rx[s_] * dx + ry[s_] * dy + rz[s_] * dz
+            v = 1.0 if (along > 0) & (rr[s_] - along * along < r2) else 0.0
+            h[s_] = v
+            hsum += v
+            hr += v * r0[s_]
+        hh = hsum
+        for a in range(J):
+            acc = 0.0
+            for s_ in range(N):
+                acc += At[a, s_] * h[s_]
+            t[a] = acc
+        for a in range(J):
+            z = 0.0
+            for c in range(J):
+                z += Ginv[a, c] * t[c]
+            hh -= t[a] * z
+        if hh > 1e-9 * N and hr > 0:
+            res[q] = R0 - hr * hr / hh
+        else:
+            res[q] = np.inf
+
+
+@njit(**_JIT)
+def _set_within(res, cand, tolerance, max_residual, R0, cos_spread):
+    """(best, S, mean direction (3,), ok) of :func:`locate_point`'s test on the residuals so far."""
+    Q = res.shape[0]
+    best = 0
+    for q in range(1, Q):
+        if res[q] < res[best]:
+            best = q
+    m = np.zeros(3)
+    if not res[best] <= max_residual * R0:
+        return best, np.zeros(0, np.int64), m, False
+    lim = res[best] + tolerance * res[best]
+    n = 0
+    for q in range(Q):
+        if res[q] <= lim:
+            n += 1
+    S = np.empty(n, np.int64)
+    n = 0
+    for q in range(Q):
+        if res[q] <= lim:
+            S[n] = q
+            n += 1
+            for c in range(3):
+                m[c] += cand[q, c]
+    norm = max(math.sqrt(m[0] * m[0] + m[1] * m[1] + m[2] * m[2]), 1e-12)
+    for c in range(3):
+        m[c] /= norm
+    for q in S:
+        if cand[q, 0] * m[0] + cand[q, 1] * m[1] + cand[q, 2] * m[2] < cos_spread:
+            return best, S, m, False
+    return best, S, m, True
+
+
+@njit(**_JIT)
+def locate_point(A, b, rel, radius, cand, cand_idx, width, stride, max_residual, tolerance, max_spread_deg):
+    """As :func:`probelit.probe.paper._locate_point`: (best candidate, set S (M,) int64) where
+    the ball's shadow locates a point light among the candidate directions ``cand`` (Q, 3)
+    (texels ``cand_idx`` of a map ``width`` wide); best = -1 where it does not."""
+    N, J = A.shape
+    Q = cand.shape[0]
+    none = np.zeros(0, np.int64)
+    if N <= J + 1 or Q == 0:
+        return -1, none
+    G = A.T @ A
+    tr = 0.0
+    for a in range(J):
+        tr += G[a, a]
+    ridge = 1e-9 * max(tr / J, 1e-12)
+    for a in range(J):
+        G[a, a] += ridge
+    Ginv = _solve_small(G, np.eye(J))
+    Atb = A.T @ b
+    r0 = b.copy()
+    R0 = 0.0
+    for s_ in range(N):
+        for a in range(J):
+            x_a = 0.0
+            for c in range(J):
+                x_a += Ginv[a, c] * Atb[c]
+            r0[s_] -= A[s_, a] * x_a
+        R0 += r0[s_] * r0[s_]
+    if R0 <= 1e-12:
+        return -1, none
+    r2 = radius * radius
+    res = np.full(Q, np.inf)
+    tried = np.zeros(Q, np.bool_)
+    n_tried = 0
+    for q in range(Q):
+        if (cand_idx[q] // width) % stride == 0 and (cand_idx[q] % width) % stride == 0:
+            tried[q] = True
+            n_tried += 1
+    if n_tried == 0:
+        tried[:] = True
+    At = np.ascontiguousarray(A.T)
+    _point_residuals(At, rel, r2, cand, Ginv, r0, R0, np.flatnonzero(tried), res)
+    step = stride * 2 * math.pi / width
+    best, S, m, ok = _set_within(res, cand, tolerance, np.inf, R0, math.cos(math.radians(max_spread_deg) + 0.5 * step))
+    if not ok:
+        return -1, none
+    reach = math.cos(1.5 * step)  # the other candidates round the best
+    bx, by, bz = cand[best, 0], cand[best, 1], cand[best, 2]
+    n_near = 0
+    for q in range(Q):
+        if not tried[q] and cand[q, 0] * bx + cand[q, 1] * by + cand[q, 2] * bz >= reach:
+            n_near += 1
+    near = np.empty(n_near, np.int64)
+    n_near = 0
+    for q in range(Q):
+        if not tried[q] and cand[q, 0] * bx + cand[q, 1] * by + cand[q, 2] * bz >= reach:
+            near[n_near] = q
+            n_near += 1
+    _point_residuals(At, rel, r2, cand, Ginv, r0, R0, near, res)
+    best, S, m, ok = _set_within(res, cand, tolerance, max_residual, R0, math.cos(math.radians(max_spread_deg)))
+    if not ok:
+        return -1, none
+    return best, S
+
+
+@njit(**_JIT)
 def _solve_small(G, R):
     """Solution X (J, C) of G X = R for a small square G (J, J) (Gaussian elimination with
     partial pivoting, on copies)."""
