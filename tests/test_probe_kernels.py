@@ -358,3 +358,62 @@ def test_warm_up_compiles_every_kernel_a_lighting_update_uses(frames):
         lighting_from_env(capture_environment(lin, cam, rig, pose, reuse_maps=False), work_width=128)
     after = signatures()
     assert {k: v for k, v in after.items() if before.get(k) != v} == {}
+
+
+def _panel_with_lamp_shadow(lamp_share: float, seed: int = 0):
+    """Paper samples round the ball's shadow from a clipped region 11 degrees wide (a ceiling
+    panel) with, 7 degrees from its centre, a 3 degree lamp that gives ``lamp_share`` of the
+    floor's light (the panel a little): their darkness, exact from the ball's geometry, plus
+    noise, and the region as one column (its texels' mean hidden fraction, as
+    ball_shadow_shares models a region). Returns (A, b, rel, radius, dirs, idx, region of
+    each texel, the lamp's direction)."""
+    from probelit.probe.paper import _hidden_by_ball, upward_weights
+    from probelit.synth import default_rig
+
+    rig = default_rig()
+    c, r = np.asarray(rig.probe.center_m, np.float64), float(rig.probe.radius_m)
+    w, h = 256, 128
+    d = equirect_directions(w, h).reshape(-1, 3).astype(np.float64)
+    wts = upward_weights(w, h).reshape(-1).astype(np.float64)
+    el, az = np.radians(50.0), np.radians(-40.0)
+    d_panel = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    el_l = el - np.radians(7.0)
+    d_lamp = np.array([np.cos(el_l) * np.cos(az), np.cos(el_l) * np.sin(az), np.sin(el_l)])
+    panel = np.flatnonzero(d @ d_panel > np.cos(np.radians(11.0)))
+    lamp = np.flatnonzero(d @ d_lamp > np.cos(np.radians(3.0)))
+    other = np.flatnonzero(d @ (d_panel * np.array([-1, -1, 1])) > np.cos(np.radians(6.0)))  # a region elsewhere
+    # paper samples on a grid round the shadow of the panel's centre
+    foot = c - d_panel * (c[2] / d_panel[2])
+    g = np.linspace(-0.05, 0.05, 11)
+    pts = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2) + foot[:2]
+    pts = np.concatenate([pts, np.zeros((len(pts), 1))], 1)
+    rel = c[None] - pts
+    Hp = _hidden_by_ball(rel, d[panel], r)
+    col = Hp @ wts[panel] / wts[panel].sum()  # the region's model: its light spread over it
+    b = (1.0 - lamp_share) * 0.1 * col + lamp_share * (_hidden_by_ball(rel, d[lamp], r) @ wts[lamp]) / wts[lamp].sum()
+    b += np.random.default_rng(seed).normal(0.0, 0.01, len(b))
+    texels = np.concatenate([panel, other])
+    region = np.concatenate([np.zeros(len(panel), np.int32), np.ones(len(other), np.int32)])
+    return (np.ascontiguousarray(col[:, None]), b, rel, r, d[texels].astype(np.float32), texels.astype(np.int64),
+            region, d_lamp)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_ball_shadow_locates_a_lamp_inside_a_clipped_panel(seed):
+    """A lamp inside a larger clipped region, no neck between: a point light's shadow explains
+    the samples far better than the region's light spread over it, so the lamp is located (to
+    within 2 degrees, its set of candidates within 4); a region whose light is spread over it
+    as its model says is left alone. The kernel gives the NumPy result."""
+    from probelit.probe.paper import _locate_point
+
+    A, b, rel, r, dirs, idx, region, d_lamp = _panel_with_lamp_shadow(0.8, seed)
+    found = [_locate_point(A, b, rel, r, dirs, idx, region, 0, 256, compiled=c) for c in (True, False)]
+    assert found[0] is not None and found[1] is not None
+    assert found[0][1] == found[1][1] and np.array_equal(found[0][0], found[1][0])
+    S, best = found[0]
+    assert np.all(region[S] == 0)
+    assert np.degrees(np.arccos(np.clip(dirs[best] @ d_lamp, -1, 1))) < 2.0
+    assert np.degrees(np.arccos(np.clip(dirs[S] @ d_lamp, -1, 1))).max() < 6.0
+    A, b, rel, r, dirs, idx, region, _ = _panel_with_lamp_shadow(0.0, seed)
+    assert _locate_point(A, b, rel, r, dirs, idx, region, 0, 256, compiled=True) is None
+    assert _locate_point(A, b, rel, r, dirs, idx, region, 0, 256, compiled=False) is None

@@ -693,6 +693,9 @@ def warm_up() -> None:
                      light_dirs_m=dirs)
     hidden_irradiance(np.ones((8, 32, 3), np.float32), dirs, np.array([0.1, 0.2]), 0.02)
     recovery_kernels.nonneg_least_squares3(np.eye(3)[:, :2].copy(), -np.ones((3, 3)))
+    recovery_kernels.locate_point(np.eye(4)[:, :2].copy(), np.ones(4), np.ones((4, 3)), 0.02,
+                                  np.full((2, 3), 0.577, np.float32), np.arange(2), np.zeros(2, np.int32), 0, 32, 2,
+                                  0.5, 0.25, 4.0)
     ball_shadow_shares(frame, cam, default_rig(), pose, dirs, np.ones(3), ball_center_px=np.array([32.0, 24.0]),
                        ball_radius_px=4.0, known_upper=np.ones((8, 32, 3), np.float32), sources=parts)
     recover_clipped_energy(env, clipped_rgb, np.full(3, 10.0), clipped_any=clipped,

@@ -332,34 +332,33 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
         if len(seen_j):
             lum_w = np.array([0.2126, 0.7152, 0.0722])
             j = int(seen_j[np.argmax(shares[seen_j] @ lum_w)])  # the strongest light seen
-            mine = np.flatnonzero(np.asarray(point_search["look"]) == look[j])
-            if len(mine):
-                cand = np.asarray(point_search["dirs"])[mine]
-                found = _locate_point(A, darkness @ lum_w, rel, r, cand, np.asarray(point_search["idx"])[mine],
-                                      int(point_search["width"]), compiled=compiled)
-                if found is not None:
-                    # the shares again with the located light's own shadow as a column of its
-                    # own (the region's share is both columns'): with the region's light where
-                    # it is, the other regions' columns no longer take up what the region
-                    # alone could not explain
-                    S, best = found
-                    h = _hidden_by_ball(rel, cand[best][None], r)  # (N, 1)
-                    x2 = _nnls3(np.concatenate([A, h], axis=1), darkness, compiled)  # (J + 1, 3)
-                    both = x2[:-1].copy()
-                    both[j] += x2[-1]
-                    alpha = float(x2[-1] @ lum_w) / max(float(both[j] @ lum_w), 1e-12)
-                    point_search["alpha"] = alpha
-                    if alpha >= min_point_share:  # the located light is most of the region's (else: as it was)
-                        shares = both
-                        point_search["result"] = (int(look[j]), mine[S], float(min(alpha, 1.0)))
+            cand = point_search["dirs"]
+            found = _locate_point(A, darkness @ lum_w, rel, r, cand, point_search["idx"], point_search["region"],
+                                  int(point_search["regions"][look[j]]), int(point_search["width"]),
+                                  compiled=compiled)
+            if found is not None:
+                # the shares again with the located light's own shadow as a column of its
+                # own (the region's share is both columns'): with the region's light where
+                # it is, the other regions' columns no longer take up what the region
+                # alone could not explain
+                S, best = found
+                h = _hidden_by_ball(rel, cand[best][None], r)  # (N, 1)
+                x2 = _nnls3(np.concatenate([A, h], axis=1), darkness, compiled)  # (J + 1, 3)
+                both = x2[:-1].copy()
+                both[j] += x2[-1]
+                alpha = float(x2[-1] @ lum_w) / max(float(both[j] @ lum_w), 1e-12)
+                point_search["alpha"] = alpha
+                if alpha >= min_point_share:  # the located light is most of the region's (else: as it was)
+                    shares = both
+                    point_search["result"] = (int(look[j]), S, float(min(alpha, 1.0)))
     for j, k in enumerate(look.tolist()):
         if counts[j] >= min_samples:
             out[k] = np.clip(shares[j], 0.0, 1.0)
     return out
 
 
-def _locate_point(A: np.ndarray, b: np.ndarray, rel: np.ndarray, radius_m: float, cand: np.ndarray,
-                  cand_idx: np.ndarray, width: int, *, max_residual: float = 0.5, tolerance: float = 0.25,
+def _locate_point(A: np.ndarray, b: np.ndarray, rel: np.ndarray, radius_m: float, dirs: np.ndarray,
+                  tex_idx: np.ndarray, tex_region: np.ndarray, region: int, width: int, *, max_residual: float = 0.5, tolerance: float = 0.25,
                   max_spread_deg: float = 4.0, stride: int = 2,
                   compiled: bool = True) -> tuple[np.ndarray, int] | None:
     """Where in a clipped region its light is, from the ball's shadow: a lamp inside a larger
@@ -367,9 +366,9 @@ def _locate_point(A: np.ndarray, b: np.ndarray, rel: np.ndarray, radius_m: float
     region's light over all of it puts the light off the lamp.
 
     ``A`` (N, J) the shadow design of the lights looked up, ``b`` (N,) the samples' darkness,
-    ``rel`` (N, 3) from each sample to the ball's centre, ``cand`` (Q, 3) unit candidate
-    directions (the texels, flat indices ``cand_idx`` (Q,) of a map ``width`` wide) inside the
-    region of one column of A. Each candidate adds a point light's shadow (a column) to the
+    ``rel`` (N, 3) from each sample to the ball's centre; the candidates: the clipped texels
+    (unit directions ``dirs`` (T, 3), flat indices ``tex_idx`` (T,) of a map ``width`` wide)
+    whose ``tex_region`` (T,) is ``region``, the region of one column of A. Each candidate adds a point light's shadow (a column) to the
     model, fitted by least squares. The light is located where that explains the shadows far
     better than the regions alone (residual under ``max_residual`` of theirs) and only there:
     the candidates within ``tolerance`` of the best residual must lie within
@@ -383,12 +382,11 @@ def _locate_point(A: np.ndarray, b: np.ndarray, rel: np.ndarray, radius_m: float
     if compiled:
         from probelit.probe.recovery_kernels import locate_point
 
-        best, S = locate_point(np.ascontiguousarray(A, np.float64), np.ascontiguousarray(b, np.float64),
-                               np.ascontiguousarray(rel, np.float64), float(radius_m),
-                               np.ascontiguousarray(cand, np.float64), np.ascontiguousarray(cand_idx, np.int64),
-                               int(width), int(stride), float(max_residual), float(tolerance),
-                               float(max_spread_deg))
+        best, S = locate_point(A, b, rel, float(radius_m), dirs, tex_idx, tex_region, int(region), int(width),
+                               int(stride), float(max_residual), float(tolerance), float(max_spread_deg))
         return None if best < 0 else (S, int(best))
+    mine = np.flatnonzero(tex_region == region)
+    cand, cand_idx = dirs[mine], tex_idx[mine]
     N, J = A.shape
     if N <= J + 1 or len(cand) == 0:
         return None
@@ -432,7 +430,7 @@ def _locate_point(A: np.ndarray, b: np.ndarray, rel: np.ndarray, radius_m: float
             near = np.flatnonzero(~tried & (cand @ cand[best] >= np.cos(1.5 * step)))
             tried[near] = True
             res[near] = residuals(near)
-    return S, best
+    return mine[S], int(mine[best])
 
 
 def _shadow_disc_samples(frame_linear_rgb, camera: Camera, pose: Pose, d: np.ndarray, c: np.ndarray, r: float,
@@ -692,11 +690,8 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
         looks = np.argsort(-omega)[:8]  # the largest regions, at most 8 looks
         dvecs = (dir_sums / np.maximum(np.linalg.norm(dir_sums, axis=1, keepdims=True), 1e-12))[looks]  # (<= 8, 3)
         parts = _region_parts(idx, w, tex_dirs, wflat * profile, lab, looks, compiled=compiled)
-        if locate_in_regions:
-            slot = np.full(n, -1, np.int64)
-            slot[looks] = np.arange(len(looks))
-            cand_t = np.flatnonzero(slot[lab] >= 0)  # the looked-up regions' texels
-            point_search = {"dirs": tex_dirs[cand_t], "look": slot[lab[cand_t]], "idx": idx[cand_t], "width": w}
+        if locate_in_regions:  # candidates: the clipped texels, of region looks[k] for look k
+            point_search = {"dirs": tex_dirs, "idx": idx, "region": lab, "regions": looks, "width": w}
             shares = shadow_shares(dvecs, parts, point_search=point_search)
         else:
             shares = shadow_shares(dvecs, parts)
@@ -726,7 +721,7 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
         if measured[c]:
             # the region's light located at S (see _locate_point): S becomes a region of its own
             # and takes the point's share of the region's light plus its own part of the rest
-            tS = cand_t[S]
+            tS = S
             lab = lab.copy()
             lab[tS] = n
             irr_S = (wflat.take(tS)[:, None] * part.take(tS, axis=0)).sum(0)  # (3,)

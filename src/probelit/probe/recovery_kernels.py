@@ -635,10 +635,24 @@ def _set_within(res, cand, tolerance, max_residual, R0, cos_spread):
 
 
 @njit(**_JIT)
-def locate_point(A, b, rel, radius, cand, cand_idx, width, stride, max_residual, tolerance, max_spread_deg):
-    """As :func:`probelit.probe.paper._locate_point`: (best candidate, set S (M,) int64) where
-    the ball's shadow locates a point light among the candidate directions ``cand`` (Q, 3)
-    (texels ``cand_idx`` of a map ``width`` wide); best = -1 where it does not."""
+def locate_point(A, b, rel, radius, dirs, tex_idx, tex_region, region, width, stride, max_residual, tolerance,
+                 max_spread_deg):
+    """As :func:`probelit.probe.paper._locate_point`: (best texel, set S (M,) int64, both
+    indices into the texels ``dirs`` (T, 3), ``tex_idx`` (T,) of a map ``width`` wide) where the
+    ball's shadow locates a point light among the texels whose ``tex_region`` is ``region``;
+    best = -1 where it does not."""
+    mine = np.flatnonzero(tex_region == region)
+    cand = dirs[mine]
+    cand_idx = tex_idx[mine]
+    best, S = _locate_in(A, b, rel, radius, cand, cand_idx, width, stride, max_residual, tolerance, max_spread_deg)
+    if best < 0:
+        return -1, S
+    return mine[best], mine[S]
+
+
+@njit(**_JIT)
+def _locate_in(A, b, rel, radius, cand, cand_idx, width, stride, max_residual, tolerance, max_spread_deg):
+    """:func:`locate_point` on the region's texels (indices into ``cand`` (Q, 3))."""
     N, J = A.shape
     Q = cand.shape[0]
     none = np.zeros(0, np.int64)
