@@ -264,6 +264,13 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     All K shadow discs' samples (K, S) are transformed and projected in one call each (a
     frame's clipped regions are looked up together: per-call overhead dominates the work), and
     the shares are fitted jointly, so that overlapping shadows are not counted twice.
+    ``point_search`` (a dict: "dirs" (T, 3), "idx" (T,), "region" (T,) of the clipped texels,
+    "regions" (K,) the region of each direction, "width" of the map), where given: where in its
+    region the strongest light seen is (:func:`_locate_point`: a lamp inside a larger clipped
+    patch); where it is located and its own shadow gives at least ``min_point_share`` of its
+    region's share, the shares are those of the fit with its column added, and
+    point_search["result"] is (k, texels (M,) where it is, its share of direction k's light);
+    else None.
     ``compiled``: the samples by :func:`probelit.probe.recovery_kernels.shadow_disc_samples` where the
     camera has no distortion (the same samples).
     """
@@ -358,9 +365,9 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
 
 
 def _locate_point(A: np.ndarray, b: np.ndarray, rel: np.ndarray, radius_m: float, dirs: np.ndarray,
-                  tex_idx: np.ndarray, tex_region: np.ndarray, region: int, width: int, *, max_residual: float = 0.5, tolerance: float = 0.25,
-                  max_spread_deg: float = 4.0, stride: int = 2,
-                  compiled: bool = True) -> tuple[np.ndarray, int] | None:
+                  tex_idx: np.ndarray, tex_region: np.ndarray, region: int, width: int, *,
+                  max_residual: float = 0.5, tolerance: float = 0.25, max_spread_deg: float = 4.0,
+                  stride: int = 2, compiled: bool = True) -> tuple[np.ndarray, int] | None:
     """Where in a clipped region its light is, from the ball's shadow: a lamp inside a larger
     clipped patch (a ceiling panel) with no neck between them is one region, and spreading the
     region's light over all of it puts the light off the lamp.
@@ -368,15 +375,15 @@ def _locate_point(A: np.ndarray, b: np.ndarray, rel: np.ndarray, radius_m: float
     ``A`` (N, J) the shadow design of the lights looked up, ``b`` (N,) the samples' darkness,
     ``rel`` (N, 3) from each sample to the ball's centre; the candidates: the clipped texels
     (unit directions ``dirs`` (T, 3), flat indices ``tex_idx`` (T,) of a map ``width`` wide)
-    whose ``tex_region`` (T,) is ``region``, the region of one column of A. Each candidate adds a point light's shadow (a column) to the
-    model, fitted by least squares. The light is located where that explains the shadows far
-    better than the regions alone (residual under ``max_residual`` of theirs) and only there:
-    the candidates within ``tolerance`` of the best residual must lie within
-    ``max_spread_deg`` of their mean direction (a compact region, or samples that cannot tell,
-    give a wide set: nothing is located). The candidates on every ``stride``-th row and column
-    are tried first, then the others round the best where that passes; the set is of the
-    candidates tried. Returns (indices into ``cand`` of
-    that set, the index of the best candidate) or None. ``compiled``:
+    whose ``tex_region`` (T,) is ``region``, the region of one column of A. Each candidate
+    adds a point light's shadow (a column) to the model, fitted by least squares. The light is
+    located where that explains the shadows far better than the regions alone (residual under
+    ``max_residual`` of theirs) and only there: the candidates within ``tolerance`` of the best
+    residual must lie within ``max_spread_deg`` of their mean direction (a compact lamp, or
+    samples that cannot tell, give a wide set: nothing is located). The candidates on every
+    ``stride``-th row and column are tried first, then the others round the best where that
+    passes; the set is of the candidates tried. Returns (the set, the best candidate), as
+    indices into the texels, or None. ``compiled``:
     :func:`probelit.probe.recovery_kernels.locate_point` (the same result).
     """
     if compiled:
@@ -406,10 +413,10 @@ def _locate_point(A: np.ndarray, b: np.ndarray, rel: np.ndarray, radius_m: float
         ok = (hh > 1e-9 * N) & (hr > 0)
         return np.where(ok, R0 - np.where(ok, hr * hr / np.maximum(hh, 1e-300), 0.0), np.inf)
 
-    def spread_ok(S: np.ndarray, limit_deg: float) -> tuple[bool, np.ndarray]:
+    def spread_ok(S: np.ndarray, limit_deg: float) -> bool:  # the set lies within limit_deg of its mean
         m = cand[S].sum(0)
         m /= max(float(np.linalg.norm(m)), 1e-12)
-        return float((cand[S] @ m).min()) >= np.cos(np.radians(limit_deg)), m
+        return float((cand[S] @ m).min()) >= np.cos(np.radians(limit_deg))
 
     res = np.full(len(cand), np.inf)
     tried = ((cand_idx // width) % stride == 0) & ((cand_idx % width) % stride == 0)
@@ -423,8 +430,7 @@ def _locate_point(A: np.ndarray, b: np.ndarray, rel: np.ndarray, radius_m: float
             return None
         S = np.flatnonzero(res <= res[best] + tolerance * res[best])
         # (the sparse candidates' set is judged half a stride wider: the best may lie between them)
-        ok, m = spread_ok(S, max_spread_deg + (0.5 * np.degrees(step) if stage == 0 else 0.0))
-        if not ok:
+        if not spread_ok(S, max_spread_deg + (0.5 * np.degrees(step) if stage == 0 else 0.0)):
             return None
         if stage == 0:  # the other candidates round the best
             near = np.flatnonzero(~tried & (cand @ cand[best] >= np.cos(1.5 * step)))
@@ -623,6 +629,10 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     blob appearing beside it.
     One factor per channel then makes the map's +Z irradiance match the paper exactly.
 
+    ``locate_in_regions``: ``shadow_shares`` takes a ``point_search`` dict (as
+    :func:`ball_shadow_shares`); where it locates the strongest measured region's light in a part
+    of it, that part is a region of its own with that light's share of the region's.
+
     Returns the new map, the mean factor applied to the clipped texels per channel (1 where
     nothing is missing or nothing is clipped in the upper hemisphere), and the irradiance the
     map predicted before. ``compiled``: the per-texel sums and gains by the kernels
@@ -721,10 +731,9 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
         if measured[c]:
             # the region's light located at S (see _locate_point): S becomes a region of its own
             # and takes the point's share of the region's light plus its own part of the rest
-            tS = S
             lab = lab.copy()
-            lab[tS] = n
-            irr_S = (wflat.take(tS)[:, None] * part.take(tS, axis=0)).sum(0)  # (3,)
+            lab[S] = n
+            irr_S = (wflat.take(S)[:, None] * part.take(S, axis=0)).sum(0)  # (3,)
             frac = np.clip(irr_S / np.maximum(part_irr3[c], 1e-12), 0.0, 1.0)
             extra_S = extra[c] * (alpha + (1.0 - alpha) * frac)
             extra = np.concatenate([extra, extra_S[None]])

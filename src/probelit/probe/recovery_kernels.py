@@ -691,7 +691,7 @@ def _locate_in(A, b, rel, radius, cand, cand_idx, width, stride, max_residual, t
     At = np.ascontiguousarray(A.T)
     _point_residuals(At, rel, r2, cand, Ginv, r0, R0, np.flatnonzero(tried), res)
     step = stride * 2 * math.pi / width
-    best, S, m, ok = _set_within(res, cand, tolerance, np.inf, R0, math.cos(math.radians(max_spread_deg) + 0.5 * step))
+    best, S, _, ok = _set_within(res, cand, tolerance, np.inf, R0, math.cos(math.radians(max_spread_deg) + 0.5 * step))
     if not ok:
         return -1, none
     reach = math.cos(1.5 * step)  # the other candidates round the best
@@ -707,7 +707,7 @@ def _locate_in(A, b, rel, radius, cand, cand_idx, width, stride, max_residual, t
             near[n_near] = q
             n_near += 1
     _point_residuals(At, rel, r2, cand, Ginv, r0, R0, near, res)
-    best, S, m, ok = _set_within(res, cand, tolerance, max_residual, R0, math.cos(math.radians(max_spread_deg)))
+    best, S, _, ok = _set_within(res, cand, tolerance, max_residual, R0, math.cos(math.radians(max_spread_deg)))
     if not ok:
         return -1, none
     return best, S
