@@ -2,9 +2,9 @@
 
 A ~20k-triangle model (Keenan Crane's spot subdivided once, or an icosphere when the shared
 data is absent) with everything on: pbr (or seed) shading, the prefiltered environment
-rebuilt every frame (set_lighting), soft self-shadows (PCSS) from two lights, msaa=4 (FXAA on
-llvmpipe, see Renderer's ``aa``; ``--aa msaa`` forces hardware MSAA), per-vertex AO (baked at
-load), and read-back of the object's rectangle and of the whole layer. The shadow maps are
+rebuilt every frame (set_lighting), soft self-shadows from two lights (PCSS for the strongest,
+PCF for the second), msaa=4 (FXAA on llvmpipe, see Renderer's ``aa``; ``--aa msaa`` forces
+hardware MSAA), per-vertex AO (baked at load), and read-back of the object's rectangle and of the whole layer. The shadow maps are
 cached while the lights stay put (their redraw time is printed separately). Prints the
 median frame time / FPS over N frames (default 200) at 640x480 and 1280x720, and the median
 time of each part, so it is clear where the time goes. Targets (2-core machine, llvmpipe):

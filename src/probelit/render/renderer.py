@@ -6,7 +6,8 @@ units; 1.0 = sensor clip) with alpha = coverage, resolved from MSAA, at the came
 row 0 = the top image row (see :mod:`probelit.render.camera`). The compositing stage applies
 the camera response afterwards.
 
-Per frame: a depth pre-pass, one shaded pass of the model into an RGBA16F target (multisampled
+Per frame: a depth pre-pass where the model's depth complexity makes it pay (see
+``depth_prepass``), one shaded pass of the model into an RGBA16F target (multisampled
 on a GPU, resolved by a blit; on llvmpipe, which shades every MSAA sample, a 1x target plus an
 FXAA pass over the object's rectangle instead: see ``aa``), and, for a camera with distortion,
 a distortion pass (rendered undistorted, then warped with a map computed once). Per lighting

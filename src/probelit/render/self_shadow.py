@@ -2,8 +2,10 @@
 
 Each map's orthographic projection is fitted to the model's bounding sphere along the light
 direction (depth range 2 rho). The fragment shader (shading_common.glsl, ``shadow_factor``)
-does PCSS: a blocker search on the raw depth, then hardware-compared PCF over a disc whose
-radius is the penumbra of a light of the light's angular radius. Bias: slope-scaled polygon
+does PCSS for the strongest light: a blocker search on the raw depth, then hardware-compared
+PCF over a disc whose radius is the penumbra of a light of the light's angular radius; a
+weaker shadowed light gets the PCF alone, with the penumbra of an occluder at half the search
+distance (``shadow_factor_pcf``; Renderer's ``pcss_lights``). Bias: slope-scaled polygon
 offset when drawing, plus a normal offset of 1.5 texels at look-up.
 
 A wide light's map is coarser (:func:`shadow_map_level`): its penumbrae span many texels,
