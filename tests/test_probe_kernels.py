@@ -110,6 +110,53 @@ def test_compiled_ball_location_matches_the_reference(frames):
         assert b < 0.6 * fast.sharpness and abs(a - b) < 0.03
 
 
+def test_compiled_ball_samples_equal_cv2_remap_to_the_bit(frames):
+    """The fused sampling kernel against cv2.remap of the frame (then scaled) and the reference
+    path's clipped flags: the same samples to the bit, the same flags; also on footprints that
+    cross the frame's edge or lie outside it (cv2's BORDER_CONSTANT taps)."""
+    from probelit.probe.capture import _remap_weights, sample_ball
+
+    cam, rig, fr = frames
+    scale = np.array([1.25, 1.1, 1.4])
+    for lin, pose in fr:
+        _, fast = _maps_pair(cam, rig, lin, pose)
+        s = BallSampler.from_maps(fast)
+        rad, crgb, cany = sample_ball(lin, s, scale, 0.999)
+        ref = cv2.remap(lin, s.map1, s.map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        ref[fast.valid] *= scale.astype(np.float32)
+        assert np.array_equal(rad, ref)
+        _, crgb_ref, cany_ref = sample_ball(lin, s, scale, 0.999, compiled=False)
+        assert np.array_equal(crgb, crgb_ref) and np.array_equal(cany, cany_ref) and cany.any()
+    # random footprints over a small frame, edges and outside included
+    rng = np.random.default_rng(3)
+    frame = rng.random((20, 30, 3)).astype(np.float32)
+    frame[5:8, 10:14] = 1.0  # clipped
+    h, w = 40, 50
+    m1 = np.stack([rng.integers(-3, 33, (h, w)), rng.integers(-3, 23, (h, w))], -1).astype(np.int16)
+    m2 = rng.integers(0, 1024, (h, w)).astype(np.uint16)
+    m2[::3] &= 31 << 5  # x fraction 0
+    m2[::4] &= 31  # y fraction 0
+    box = np.array([0, 0, 30, 20], np.int64)
+    rad, crgb, cany = kernels.sample_and_clip_flags(frame, box, m1, m2, _remap_weights(), 0.999, scale)
+    ref = cv2.remap(frame, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    inside = (m1[..., 0] >= 0) & (m1[..., 1] >= 0)
+    ref[inside] *= scale.astype(np.float32)
+    assert np.array_equal(rad, ref) and (~inside).any()
+    # the flags: the clipped channels of the footprint's pixels with non-zero weight (footprints
+    # in the box, as the maps' are; -1: invalid)
+    m1 = np.where(m1 > 0, np.minimum(m1, np.array([29, 19], np.int16)), np.int16(-1))
+    rad, crgb, cany = kernels.sample_and_clip_flags(frame, box, m1, m2, _remap_weights(), 0.999, scale)
+    inside = (m1[..., 0] >= 0) & (m1[..., 1] >= 0)
+    fx, fy = (m2 & 31) > 0, (m2 >> 5) > 0
+    pad = np.zeros((24, 34, 3), bool)
+    pad[:20, :30] = frame >= np.float32(0.999)
+    x, y = np.clip(m1[..., 0], 0, None), np.clip(m1[..., 1], 0, None)
+    want = pad[y, x] | (pad[y, x + 1] & fx[..., None]) | (pad[y + 1, x] & fy[..., None]) \
+        | (pad[y + 1, x + 1] & (fx & fy)[..., None])
+    want &= inside[..., None]
+    assert np.array_equal(crgb, want) and np.array_equal(cany, want.any(-1)) and cany.any()
+
+
 def test_compiled_fill_matches_the_reference_pyramid():
     """Kernel fill (box pyramid) against OpenCV's Gaussian pyramid on a smooth field with a
     blind cone and a hole across the seam: both close to the field, and to each other."""

@@ -81,25 +81,23 @@ def sample_ball(frame: np.ndarray, sampler: BallSampler, scale: np.ndarray,
     region ``maps.box_px`` is written, then zeroed again: the scaled frame, and per pixel the
     clipped flags of its 2 x 2 block to the lower right packed in 4 bits, which a nearest
     look-up at each footprint's top-left pixel reads and the texel's ``taps`` select.
-    ``compiled``: instead, one remap of the frame itself and one kernel
-    (:func:`probelit.probe.kernels.scale_and_clip_flags`) that scales the samples and reads the
-    footprints' pixels for the flags (the same result; the tests compare the two).
+    ``compiled``: instead, one kernel (:func:`probelit.probe.kernels.sample_and_clip_flags`)
+    that samples the frame itself as cv2.remap does (to the bit), scales the samples and reads
+    the footprints' pixels for the flags (the same result; the tests compare the two).
     """
     maps = sampler.maps
     H, W = frame.shape[:2]
     h, w = maps.valid.shape
     x0, y0, x1, y1 = maps.box_px
     if compiled:
-        from probelit.probe.kernels import scale_and_clip_flags
+        from probelit.probe.kernels import sample_and_clip_flags
 
         if x1 <= x0 or y1 <= y0:
             x0, y0, x1, y1 = 0, 0, W, H
-        radiance = cv2.remap(frame, sampler.map1, sampler.map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
         s = np.broadcast_to(np.asarray(scale, np.float64), (3,))
         box = np.array([x0, y0, x1, y1], np.int64)
-        clipped_rgb, clipped = scale_and_clip_flags(frame, box, sampler.map1, sampler.taps, float(clip_level),
-                                                    np.ascontiguousarray(s), radiance)
-        return radiance, clipped_rgb, clipped
+        return sample_and_clip_flags(np.ascontiguousarray(frame), box, sampler.map1, sampler.map2, _remap_weights(),
+                                     float(clip_level), np.ascontiguousarray(s))
     if x1 <= x0 or y1 <= y0:
         if not maps.valid.any():
             z = np.zeros((h, w, 3), bool)
@@ -124,6 +122,19 @@ def sample_ball(frame: np.ndarray, sampler: BallSampler, scale: np.ndarray,
     hits = cv2.bitwise_and(packed, sampler.taps)
     clipped = cv2.inRange(hits, (0, 0, 0), (0, 0, 0)) == 0  # any channel
     return radiance, hits != 0, clipped
+
+
+@lru_cache(maxsize=1)
+def _remap_weights() -> np.ndarray:
+    """(1024, 4) float32, read-only: cv2.remap's INTER_LINEAR weights per fraction index (y
+    fraction * 32 + x fraction, in 1/32 pixel) for the top-left, top-right, bottom-left and
+    bottom-right pixel, as cv2 builds them in float (1 - f, f per axis, their products: exact)."""
+    t = np.arange(32, dtype=np.float32) * np.float32(1.0 / 32)
+    tab = np.stack([np.float32(1.0) - t, t], 1)  # (32, 2) per axis
+    w = (tab[:, None, :, None] * tab[None, :, None, :]).reshape(1024, 4)  # [fy, fx, ky, kx]
+    w = np.ascontiguousarray(w, np.float32)
+    w.setflags(write=False)
+    return w
 
 
 @lru_cache(maxsize=2)
@@ -251,7 +262,6 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     seen = maps.valid  # shown by the ball, in the frame, outside the blind spot and the camera's reflection
     clock("maps")
     frame = np.asarray(frame_linear_rgb, np.float32)
-    # (cv2's SIMD remap on fixed-point maps beats a compiled per-texel loop here: kept.)
     radiance, clipped_rgb, clipped = sample_ball(frame, sampler, 1.0 / view.reflectance, clip_level, compiled)
     clock("remap")
     env = fill_holes(radiance, seen, lowres=lowres, invalid_is_zero=True, compiled=compiled, in_place=True)

@@ -427,48 +427,74 @@ def edge_profiles(gray, outline, normals, t, band):
 
 
 @njit(**_JIT)
-def scale_and_clip_flags(frame, box, m1, taps, clip_level, scale, radiance):
-    """Per texel of the fixed-point map ``m1`` (h, w, 2) int16 (footprint top-left pixel x, y;
-    -1 where invalid) with ``taps`` (h, w, 3) uint8 (bits 1, 2, 4, 8: top-left, top-right,
-    bottom-left, bottom-right pixel with non-zero bilinear weight), which channels of the
-    footprint's weighted pixels of ``frame`` (H, W, 3) float32 are at or above ``clip_level``:
-    returns ``clipped_rgb`` (h, w, 3) bool and ``clipped`` (h, w) bool (any channel). Every
-    footprint lies in the frame region ``box`` (x0, y0, x1, y1), end exclusive. Scales
-    ``radiance`` (h, w, 3) float32 (the remapped samples) by ``scale`` (3,) in place."""
+def _remap_tap(frame, y, x, ch):
+    """frame[y, x, ch], 0 outside the frame (cv2.remap's BORDER_CONSTANT tap)."""
+    if x < 0 or y < 0 or x >= frame.shape[1] or y >= frame.shape[0]:
+        return np.float32(0.0)
+    return frame[y, x, ch]
+
+
+@njit(**_JIT)
+def sample_and_clip_flags(frame, box, m1, m2, wtab, clip_level, scale):
+    """The ball's samples and clipped flags in one pass over the texels of the fixed-point map
+    ``m1`` (h, w, 2) int16 (footprint top-left pixel x, y; -1 where invalid), ``m2`` (h, w)
+    uint16 (fraction index: y fraction * 32 + x fraction, in 1/32 pixel).
+
+    Samples: what cv2.remap(frame, m1, m2, INTER_LINEAR, BORDER_CONSTANT) gives, to the bit
+    (its 1/32-pixel weights ``wtab`` (1024, 4) float32 for the top-left, top-right, bottom-left
+    and bottom-right pixel, summed in that order; taps outside the frame read 0), times
+    ``scale`` (3,) where the footprint lies in the frame region ``box`` (x0, y0, x1, y1), end
+    exclusive, that holds every valid footprint. Flags: per channel, whether a footprint pixel
+    with non-zero weight is at or above ``clip_level``. ``frame`` (H, W, 3) float32. Returns
+    radiance (h, w, 3) float32, clipped_rgb (h, w, 3) bool and clipped (h, w) bool (any
+    channel)."""
     h, w = m1.shape[:2]
+    H, W = frame.shape[0], frame.shape[1]
     x0, y0, x1, y1 = box[0], box[1], box[2], box[3]
     clip = np.float32(clip_level)
-    # The region's pixels' clipped channels as 3 bits (few pixels: the ball's square).
     code = np.zeros((y1 - y0 + 1, x1 - x0 + 1), np.uint8)
     for y in range(y0, y1):
         for x in range(x0, x1):
             code[y - y0, x - x0] = ((frame[y, x, 0] >= clip) | ((frame[y, x, 1] >= clip) << 1)
                                     | ((frame[y, x, 2] >= clip) << 2))
     s0, s1, s2 = np.float32(scale[0]), np.float32(scale[1]), np.float32(scale[2])
+    radiance = np.zeros((h, w, 3), np.float32)
     crgb = np.zeros((h, w, 3), np.bool_)
     cany = np.zeros((h, w), np.bool_)
     for y in range(h):
         for x in range(w):
-            px, py = m1[y, x, 0] - x0, m1[y, x, 1] - y0
+            sx, sy = np.int64(m1[y, x, 0]), np.int64(m1[y, x, 1])
+            fi = np.int64(m2[y, x])
+            w0, w1, w2, w3 = wtab[fi, 0], wtab[fi, 1], wtab[fi, 2], wtab[fi, 3]
+            if sx >= 0 and sy >= 0 and sx < W - 1 and sy < H - 1:
+                for ch in range(3):
+                    radiance[y, x, ch] = (frame[sy, sx, ch] * w0 + frame[sy, sx + 1, ch] * w1
+                                          + frame[sy + 1, sx, ch] * w2 + frame[sy + 1, sx + 1, ch] * w3)
+            elif sx < W and sx + 1 >= 0 and sy < H and sy + 1 >= 0:  # the footprint crosses the frame's edge
+                for ch in range(3):
+                    radiance[y, x, ch] = (_remap_tap(frame, sy, sx, ch) * w0 + _remap_tap(frame, sy, sx + 1, ch) * w1
+                                          + _remap_tap(frame, sy + 1, sx, ch) * w2
+                                          + _remap_tap(frame, sy + 1, sx + 1, ch) * w3)
+            px, py = sx - x0, sy - y0
             if px < 0 or py < 0:
                 continue  # invalid texel (its sample is 0)
             radiance[y, x, 0] *= s0
             radiance[y, x, 1] *= s1
             radiance[y, x, 2] *= s2
-            bits = taps[y, x, 0]
+            fx, fy = (fi & 31) != 0, (fi >> 5) != 0
             c = code[py, px]
-            if bits & 2:
+            if fx:
                 c |= code[py, px + 1]
-            if bits & 4:
+            if fy:
                 c |= code[py + 1, px]
-            if bits & 8:
-                c |= code[py + 1, px + 1]
+                if fx:
+                    c |= code[py + 1, px + 1]
             if c:
                 cany[y, x] = True
                 crgb[y, x, 0] = (c & 1) != 0
                 crgb[y, x, 1] = (c & 2) != 0
                 crgb[y, x, 2] = (c & 4) != 0
-    return crgb, cany
+    return radiance, crgb, cany
 
 
 # --- hole fill: push-pull on a coarse grid -------------------------------------------------
