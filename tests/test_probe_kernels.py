@@ -51,11 +51,12 @@ def test_compiled_maps_carry_cv2_fixed_point_form(frames):
     cam, rig, fr = frames
     _, fast = _maps_pair(cam, rig, *fr[0])
     m1, m2 = cv2.convertMaps(fast.map_xy, None, cv2.CV_16SC2)
-    f1, f2, taps = fast.fixed_point
+    f1, f2 = fast.fixed_point
     assert np.array_equal(m1, f1) and np.array_equal(m2, f2)
-    assert np.array_equal(np.repeat(_taps_of_fraction_index().take(m2)[..., None], 3, axis=2), taps)
     s = BallSampler.from_maps(fast)
-    assert s.map1 is f1 and s.taps is taps
+    assert s.map1 is f1 and s.map2 is f2
+    assert np.array_equal(np.repeat(_taps_of_fraction_index().take(m2)[..., None], 3, axis=2), s.taps)
+    assert s.taps[~fast.valid].max() == 1  # invalid: fraction 0, the top-left pixel only
     # without the float map: the same fixed-point maps, and the float map rebuilt from them
     lin, pose = fr[0]
     obs = locate_probe(lin, cam, rig, pose)

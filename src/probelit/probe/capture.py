@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import cv2
 import numpy as np
@@ -39,23 +39,27 @@ class BallSampler:
     ``map1`` (h, w, 2) int16, ``map2`` (h, w) uint16: cv2.remap's own fixed-point form of the
     float map (integer pixel of the footprint's top-left, and the 1/32-pixel fraction index);
     a remap converts float maps to it on every call anyway, so this gives the same samples for
-    less work. ``taps`` (h, w, 3) uint8: per texel, bits 1, 2, 4, 8 set for the footprint's
-    top-left, top-right, bottom-left and bottom-right pixel where its bilinear weight is not 0
-    (the same in the three channels).
+    less work. ``taps`` (h, w, 3) uint8, worked out from ``map2`` on first use (only the NumPy
+    path reads it; the compiled one reads the same bits from the fraction index): per texel,
+    bits 1, 2, 4, 8 set for the footprint's top-left, top-right, bottom-left and bottom-right
+    pixel where its bilinear weight is not 0 (the same in the three channels).
     """
 
     maps: EquirectMaps
     map1: np.ndarray
     map2: np.ndarray
-    taps: np.ndarray
+
+    @cached_property
+    def taps(self) -> np.ndarray:
+        taps = _taps_of_fraction_index().take(self.map2)
+        return cv2.merge([taps, taps, taps])
 
     @staticmethod
     def from_maps(maps: EquirectMaps) -> "BallSampler":
         if maps.fixed_point is not None:  # the compiled maps come with it
             return BallSampler(maps, *maps.fixed_point)
         m1, m2 = cv2.convertMaps(maps.float_map, None, cv2.CV_16SC2)
-        taps = _taps_of_fraction_index().take(m2)
-        return BallSampler(maps, m1, m2, cv2.merge([taps, taps, taps]))
+        return BallSampler(maps, m1, m2)
 
 
 @lru_cache(maxsize=1)

@@ -72,21 +72,14 @@ def _solve_one(dx, dy, dz, xg, R, c, r, v0, ab, K):
 
 
 @njit(**_JIT)
-def _fixed_point(mx, my, m1, m2, taps, y, x):
+def _fixed_point(mx, my, m1, m2, y, x):
     """Write texel (y, x) of map (mx, my) in cv2's CV_16SC2 form: integer pixel and 1/32-pixel
-    fraction index, coordinates rounded to the nearest 1/32 (half to even, as cv2's cvRound);
-    and its taps bits 1, 2, 4, 8 (top-left, top-right, bottom-left, bottom-right with non-zero
-    bilinear weight)."""
+    fraction index, coordinates rounded to the nearest 1/32 (half to even, as cv2's cvRound)."""
     ix = int(np.rint(mx * np.float32(32.0)))
     iy = int(np.rint(my * np.float32(32.0)))
     m1[y, x, 0] = ix >> 5
     m1[y, x, 1] = iy >> 5
     m2[y, x] = ((iy & 31) << 5) | (ix & 31)
-    fx, fy = (ix & 31) > 0, (iy & 31) > 0
-    b = 1 + 2 * fx + 4 * fy + 8 * (fx and fy)
-    taps[y, x, 0] = b
-    taps[y, x, 1] = b
-    taps[y, x, 2] = b
 
 
 @njit(**_JIT)
@@ -130,8 +123,7 @@ def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma
     (H, W) bool, confidence (H, W) float32 (0 where invalid), and
     the box (4,) float64: min x, min y, max x, max y of the valid texels' pixels (NaN if none),
     and cv2's fixed-point form of the map (what cv2.convertMaps(map_xy, None, CV_16SC2) gives):
-    map1 (H, W, 2) int16, map2 (H, W) uint16, with the sampler's taps (H, W, 3) uint8
-    (:class:`probelit.probe.capture.BallSampler`).
+    map1 (H, W, 2) int16, map2 (H, W) uint16 (:class:`probelit.probe.capture.BallSampler`).
     """
     n_low = hp * wp
     u = np.empty(n_low)
@@ -170,7 +162,6 @@ def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma
     valid = np.empty((H, W), np.bool_)
     m1 = np.empty((H, W, 2), np.int16)  # cv2's fixed-point form of xy, as cv2.convertMaps
     m2 = np.empty((H, W), np.uint16)
-    taps = np.empty((H, W, 3), np.uint8)
     # Bilinear upsampling as cv2.resize INTER_LINEAR: full-res texel x sits at x + k of the
     # upsampled padded grid, source coordinate (x + k + 0.5) / k - 0.5 (never at an edge).
     # Separable: per-column taps once (a floor per texel costs more than the lerps).
@@ -212,18 +203,17 @@ def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma
                 if write_xy:
                     xy[y, x, 0], xy[y, x, 1] = mx, my
                 cf[y, x] = rc[x0] + fx * (rc[x0 + 1] - rc[x0])
-                _fixed_point(mx, my, m1, m2, taps, y, x)
-            else:  # as cv2.convertMaps gives (-1, -1): fraction 0, tap bit 1
+                _fixed_point(mx, my, m1, m2, y, x)
+            else:  # as cv2.convertMaps gives (-1, -1): fraction 0
                 if write_xy:
                     xy[y, x, 0] = xy[y, x, 1] = np.float32(-1.0)
                 cf[y, x] = np.float32(0.0)
                 m1[y, x, 0] = m1[y, x, 1] = np.int16(-1)
                 m2[y, x] = np.uint16(0)
-                taps[y, x, 0] = taps[y, x, 1] = taps[y, x, 2] = np.uint8(1)
     box = np.array([lo_x, lo_y, hi_x, hi_y])
     if not lo_x <= hi_x:
         box[:] = np.nan
-    return xy, valid, cf, box, m1, m2, taps
+    return xy, valid, cf, box, m1, m2
 
 
 # --- offline unwrap: one remap with the blind spot zeroed ---------------------------------

@@ -355,7 +355,7 @@ class EquirectMaps:
     confidence: np.ndarray
     density_ref: float
     box_px: tuple[int, int, int, int] = (0, 0, 0, 0)
-    # (map1, map2, taps) of the sampler when the compiled path computed them with the map, else None
+    # (map1, map2) of the sampler when the compiled path computed them with the map, else None
     fixed_point: tuple | None = None
 
     @property
@@ -371,7 +371,7 @@ class EquirectMaps:
         """(H, W, 2) float32: ``map_xy``, or where the maps were built without it, the same
         from the fixed-point form (to 1/32 px), worked out on first use."""
         if self.map_xy is None:
-            m1, m2, _ = self.fixed_point
+            m1, m2 = self.fixed_point
             xy = m1.astype(np.float32) + np.stack([m2 & 31, m2 >> 5], -1).astype(np.float32) / 32.0
             self.map_xy = np.where(self.valid[..., None], xy, np.float32(-1.0))
         return self.map_xy
@@ -502,13 +502,13 @@ def _equirect_maps_compiled(view: BallView, grid: _EquirectGrid, width: int, hei
     cam = view.camera
     v0_m = view.view_dir_m.astype(np.float32)
     cos_gamma = equirect_cos_gamma(grid, v0_m)
-    xy, valid, cf, box, m1, m2, taps = kernels.equirect_maps_kernel(
+    xy, valid, cf, box, m1, m2 = kernels.equirect_maps_kernel(
         grid.low_rows, gamma_index(v0_m @ grid.low_rows), hp, wp, grid.full_rows, gamma_index(cos_gamma).reshape(-1),
         cos_gamma, height, width, k, grid.omega_low, R, c, r, v0_c, ab, K, cam.width, cam.height, density_ref,
         c_max, c_min, c_rim, rim_refine_deg < max_gamma_deg, max_gamma_deg < 180.0, min_gamma_deg > 0.0,
         bool(float_map))
     lo, hi = (None, None) if np.isnan(box[0]) else (box[:2], box[2:])
-    return EquirectMaps(xy if float_map else None, valid, cos_gamma, cf, density_ref, _footprint_box(cam, lo, hi), (m1, m2, taps))
+    return EquirectMaps(xy if float_map else None, valid, cos_gamma, cf, density_ref, _footprint_box(cam, lo, hi), (m1, m2))
 
 
 def _footprint_box(cam: Camera, lo: np.ndarray | None, hi: np.ndarray | None) -> tuple[int, int, int, int]:
