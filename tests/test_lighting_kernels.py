@@ -61,3 +61,26 @@ def test_compiled_light_merging_gives_the_reference_lights(shared_data):
             assert np.allclose(a.direction, b.direction, atol=1e-6)
             assert np.allclose(a.color, b.color, rtol=1e-6)
             assert abs(a.extent_rad - b.extent_rad) < 1e-6
+
+
+def test_compiled_map_check_agrees_with_the_reference():
+    """The one-pass check that a map needs cleaning (NaN, inf, negative) against the reference's
+    sum and min, and a map that needs it cleaned the same way either way."""
+    from probelit.lighting.estimate import _needs_cleaning, lighting_from_env
+
+    rng = np.random.default_rng(2)
+    base = rng.random((32, 64, 3)).astype(np.float32)
+    cases = [base, np.zeros_like(base), -np.zeros_like(base)]
+    for bad in (np.nan, np.inf, -np.inf, -1e-6):
+        m = base.copy()
+        m[5, 7, 1] = bad
+        cases.append(m)
+    for m in cases:
+        want = _needs_cleaning(m, compiled=False)
+        assert _needs_cleaning(m) == want == (not kernels.finite_nonnegative(m))
+    assert [_needs_cleaning(m) for m in cases] == [False] * 3 + [True] * 4
+    dirty = cases[3].copy()
+    dirty[1, 2] = -5.0
+    L = lighting_from_env(dirty)
+    clean = np.maximum(np.nan_to_num(dirty, nan=0.0, posinf=0.0, neginf=0.0), 0.0)
+    assert np.array_equal(L.sh, lighting_from_env(clean).sh) and np.array_equal(L.env.equirect, clean)

@@ -46,6 +46,18 @@ def observation_confidence(env: Environment | None, *, pose_stable: bool = True,
     return c
 
 
+def _needs_cleaning(eq: np.ndarray, compiled: bool = True) -> bool:
+    """Whether the map holds NaN, inf or negative values. ``compiled``: one pass by
+    :func:`probelit.lighting.kernels.finite_nonnegative` (C-contiguous maps); else a sum (NaN
+    and inf show in it) and a min. (A finite sum overflowing to inf also says yes there: the
+    cleaning leaves such a map as it is.)"""
+    if compiled and eq.flags.c_contiguous:
+        from probelit.lighting.kernels import finite_nonnegative
+
+        return not finite_nonnegative(eq)
+    return not np.isfinite(float(eq.sum())) or float(eq.min()) < 0.0
+
+
 def lighting_from_env(env: np.ndarray | Environment, *, method: str = "median_cut",
                       max_lights: int = 4, pose_stable: bool = True, work_width: int | None = None,
                       **light_kw) -> Lighting:
@@ -63,8 +75,8 @@ def lighting_from_env(env: np.ndarray | Environment, *, method: str = "median_cu
     eq = np.asarray(environment.equirect if environment is not None else env, np.float32)
     if eq.ndim != 3 or eq.shape[2] != 3 or eq.shape[1] != 2 * eq.shape[0]:
         raise ProbelitError(f"environment map of shape {eq.shape}: expected a 2:1 RGB equirect map")
-    # One pass detects NaN/inf; a copy is made only when the map needs cleaning.
-    if not np.isfinite(float(eq.sum())) or float(eq.min()) < 0.0:
+    # A copy is made only when the map needs cleaning.
+    if _needs_cleaning(eq):
         eq = np.maximum(np.nan_to_num(eq, nan=0.0, posinf=0.0, neginf=0.0), 0.0)
     work = eq
     if work_width and work_width < eq.shape[1]:

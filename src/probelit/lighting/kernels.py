@@ -289,6 +289,18 @@ def kept_light_sums(energy, solid, moment, energy_rgb, cos_merge, min_share, max
     return out, d_c[order[0]] < min_contrast * mean_radiance
 
 
+@njit(**_JIT)
+def finite_nonnegative(a):
+    """Whether every value of ``a`` (any shape, C-contiguous float) is finite and >= 0, in one
+    pass (branch-free: the whole array is read)."""
+    f = a.reshape(-1)
+    ok = True
+    for i in range(f.shape[0]):
+        v = f[i]
+        ok &= (v >= 0) & (v < np.inf)
+    return ok
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) the kernels through the code that calls them, on a
     small map (the argument types of real calls)."""
@@ -300,3 +312,4 @@ def warm_up() -> None:
     env[4:6, 10:12] = 100.0
     median_cut(env, 2)
     median_cut_lights(env)
+    finite_nonnegative(env)

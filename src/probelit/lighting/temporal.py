@@ -10,6 +10,7 @@ large, consistent change of irradiance, beyond the noise the filter has seen, on
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -42,7 +43,8 @@ def _irradiance_lum(sh: np.ndarray) -> np.ndarray:
 def irradiance_change(sh_new: np.ndarray, sh_ref: np.ndarray) -> float:
     """Relative change of SH irradiance: RMS over 14 normals of luminance differences / RMS of ref."""
     a, b = _irradiance_lum(sh_new), _irradiance_lum(sh_ref)
-    return float(np.sqrt(np.mean((a - b) ** 2)) / max(np.sqrt(np.mean(b ** 2)), 1e-12))
+    n = a.size  # (the means as sum / n: np.mean's own arithmetic, without its per-call cost)
+    return float(math.sqrt(float(((a - b) ** 2).sum()) / n) / max(math.sqrt(float((b ** 2).sum()) / n), 1e-12))
 
 
 def _blend_light(s: Light, r: Light, a: float) -> Light:

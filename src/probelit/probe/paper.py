@@ -676,7 +676,7 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     # core, deeper than a pixel from the unclipped; a window's fills its interior evenly.
     # Profile: depth (texels from the unclipped) in frame pixels, at most 1.
     if pixel_density is not None:
-        px_sr = np.maximum(np.asarray(pixel_density, np.float64).reshape(-1).take(idx), 1e-3)
+        px_sr = np.maximum(np.asarray(pixel_density).reshape(-1).take(idx).astype(np.float64), 1e-3)  # (taken first)
         pixel_texels = 1.0 / np.sqrt(px_sr) / (np.pi / h)  # one frame pixel's width, in map texels
         profile = np.clip((depth - 0.5) / pixel_texels, 1e-3, 1.0)
     else:
@@ -708,7 +708,7 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
         for c, share in zip(looks.tolist(), shares):
             if share is None:
                 continue
-            share3 = np.broadcast_to(np.asarray(share, np.float64), (3,))
+            share3 = np.asarray(share, np.float64)  # (3,) or a scalar: broadcast below
             extra[c] = np.maximum(share3 * paper3 - part_irr3[c], 0.0)
             seen.append(float(luminance((share3 * paper3).astype(np.float32))) >= 0.5 * part_irr[c])
     measured = np.isfinite(extra[:, 0])

@@ -19,7 +19,7 @@ Inverse (direction -> pixel), used to fill environment maps:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import cv2
 import numpy as np
@@ -49,17 +49,18 @@ class BallView:
         return BallView(camera, pose.R, np.asarray(c, np.float64).reshape(3), float(rig.probe.radius_m),
                         np.asarray(rig.probe.reflectance, np.float64))
 
-    @property
+    # (Worked out once per view: a frame asks for each several times.)
+    @cached_property
     def distance_ratio(self) -> float:
         """|c| / r: camera distance in ball radii (infinite for an orthographic view)."""
         return float(np.linalg.norm(self.center_c) / self.radius_m)
 
-    @property
+    @cached_property
     def view_dir_c(self) -> np.ndarray:
         """(3,) unit vector from the ball centre towards the camera, in C."""
         return -self.center_c / np.linalg.norm(self.center_c)
 
-    @property
+    @cached_property
     def view_dir_m(self) -> np.ndarray:
         """(3,) unit vector from the ball centre towards the camera, in M."""
         return self.R.T @ self.view_dir_c
