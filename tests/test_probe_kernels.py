@@ -158,6 +158,38 @@ def test_compiled_ball_samples_equal_cv2_remap_to_the_bit(frames):
     assert np.array_equal(crgb, want) and np.array_equal(cany, want.any(-1)) and cany.any()
 
 
+def test_edge_score_grid_samples_each_shifted_point_as_sample_clamped():
+    """The edge search's scores, with each shifted point's taps worked out once per axis, are
+    the means of :func:`_sample_clamped`'s samples, cell by cell, to the bit (points off the
+    image included)."""
+    from numba import njit
+
+    sample = kernels._sample_clamped
+
+    @njit
+    def per_cell(gx, gy, outline, normals, offs):  # the scores one cell at a time, one sample at a time
+        m, n = offs.shape[0], outline.shape[0]
+        score = np.zeros((m, m))
+        for ix in range(m):
+            for iy in range(m):
+                acc = 0.0
+                for i in range(n):
+                    x, y = outline[i, 0] + offs[ix], outline[i, 1] + offs[iy]
+                    acc += abs(sample(gx, x, y) * normals[i, 0] + sample(gy, x, y) * normals[i, 1])
+                score[ix, iy] = acc / max(n, 1)
+        return score
+
+    rng = np.random.default_rng(5)
+    for n in (12, 64):
+        gx, gy = rng.normal(size=(2, 30, 40)).astype(np.float32)
+        outline = np.stack([rng.uniform(-2, 42, n), rng.uniform(-2, 32, n)], 1)
+        normals = rng.normal(size=(n, 2))
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+        offs = np.arange(-4, 5) * 0.5
+        assert np.array_equal(kernels.edge_score_grid(gx, gy, outline, normals, offs),
+                              per_cell(gx, gy, outline, normals, offs))
+
+
 def test_compiled_fill_matches_the_reference_pyramid():
     """Kernel fill (box pyramid) against OpenCV's Gaussian pyramid on a smooth field with a
     blind cone and a hole across the seam: both close to the field, and to each other."""

@@ -368,18 +368,46 @@ def _sample_clamped(a, x, y):
 
 
 @njit(**_JIT)
+def _clamped_axis(v, n):
+    """A coordinate's bilinear taps along an axis of ``n`` pixels, clamped to it as in
+    :func:`_sample_clamped`: (lower, upper, fraction)."""
+    v = min(max(v, 0.0), n - 1.0)
+    i0 = int(v)
+    return i0, min(i0 + 1, n - 1), v - i0
+
+
+@njit(**_JIT)
 def edge_score_grid(gx, gy, outline, normals, offs):
     """(m, m) mean over the outline points (n, 2) px of |gradient . normal| with the outline
     shifted by (offs[ix], offs[iy]) (``offs`` (m,) px), index [ix, iy]; ``gx``, ``gy`` (H, W)
-    the image gradients, ``normals`` (n, 2) unit."""
+    the image gradients, ``normals`` (n, 2) unit. (The samples of :func:`_sample_clamped`, with
+    each shifted point's taps along x and along y worked out once, not once per grid cell.)"""
     m, n = offs.shape[0], outline.shape[0]
+    H, W = gx.shape
+    xa = np.empty((m, n), np.int64)
+    xb = np.empty((m, n), np.int64)
+    xf = np.empty((m, n))
+    ya = np.empty((m, n), np.int64)
+    yb = np.empty((m, n), np.int64)
+    yf = np.empty((m, n))
+    for j in range(m):
+        for i in range(n):
+            xa[j, i], xb[j, i], xf[j, i] = _clamped_axis(outline[i, 0] + offs[j], W)
+            ya[j, i], yb[j, i], yf[j, i] = _clamped_axis(outline[i, 1] + offs[j], H)
     score = np.zeros((m, m))
     for ix in range(m):
         for iy in range(m):
             acc = 0.0
             for i in range(n):
-                x, y = outline[i, 0] + offs[ix], outline[i, 1] + offs[iy]
-                acc += abs(_sample_clamped(gx, x, y) * normals[i, 0] + _sample_clamped(gy, x, y) * normals[i, 1])
+                x0, x1, fx = xa[ix, i], xb[ix, i], xf[ix, i]
+                y0, y1, fy = ya[iy, i], yb[iy, i], yf[iy, i]
+                top = gx[y0, x0] + fx * (gx[y0, x1] - gx[y0, x0])
+                bot = gx[y1, x0] + fx * (gx[y1, x1] - gx[y1, x0])
+                sx = top + fy * (bot - top)
+                top = gy[y0, x0] + fx * (gy[y0, x1] - gy[y0, x0])
+                bot = gy[y1, x0] + fx * (gy[y1, x1] - gy[y1, x0])
+                sy = top + fy * (bot - top)
+                acc += abs(sx * normals[i, 0] + sy * normals[i, 1])
             score[ix, iy] = acc / max(n, 1)
     return score
 
