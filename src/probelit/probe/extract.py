@@ -126,7 +126,7 @@ def refine_offset(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, se
 
     def parabola(sm, s0, sp):
         den = sm - 2 * s0 + sp
-        return 0.0 if den >= 0 else float(np.clip(0.5 * (sm - sp) / den, -0.5, 0.5))
+        return 0.0 if den >= 0 else float(min(max(0.5 * (sm - sp) / den, -0.5), 0.5))  # (np.clip: slower on scalars)
 
     dx = parabola(score[ix - 1, iy], score[ix, iy], score[ix + 1, iy])
     dy = parabola(score[ix, iy - 1], score[ix, iy], score[ix, iy + 1])

@@ -612,7 +612,7 @@ def _push_pull3(own, m, wrap, max_levels):
 @njit(**_JIT)
 def fill_holes_kernel(img, valid, k, wrap, cap_quantile, max_levels, in_place):
     """Fused :func:`probelit.probe.fill.fill_holes`: ``img`` (H, W, 3) float32, ``valid``
-    (H, W) bool, H and W multiples of ``k``. Means of the valid texels of each k x k block (a
+    (H, W) bool, both C-contiguous, H and W multiples of ``k``. Means of the valid texels of each k x k block (a
     block counts as seen when half its texels are valid), push-pull on that grid
     (:func:`_push_pull3`), capped per channel at the ``cap_quantile`` of the seen cells that
     border a hole, then bilinear back up into the hole texels only; valid texels are copied
@@ -622,17 +622,21 @@ def fill_holes_kernel(img, valid, k, wrap, cap_quantile, max_levels, in_place):
     own = np.zeros((h, w, 3), np.float32)
     seen = np.zeros((h, w), np.float32)
     half = 0.5 * k * k
+    fl = img.reshape(-1)  # (flat indexing: the block sums' loads without 3-d index arithmetic)
+    vf = valid.reshape(-1)
     for yy in range(h):
         for xx in range(w):
             n = 0
             r = g = b = np.float32(0.0)
             for y in range(yy * k, yy * k + k):
-                for x in range(xx * k, xx * k + k):
-                    if valid[y, x]:
+                t = y * W + xx * k
+                for x in range(k):
+                    if vf[t + x]:
                         n += 1
-                        r += img[y, x, 0]
-                        g += img[y, x, 1]
-                        b += img[y, x, 2]
+                        o = 3 * (t + x)
+                        r += fl[o]
+                        g += fl[o + 1]
+                        b += fl[o + 2]
             if n > 0:
                 inv = np.float32(1.0 / n)
                 own[yy, xx, 0], own[yy, xx, 1], own[yy, xx, 2] = r * inv, g * inv, b * inv
