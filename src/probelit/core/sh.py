@@ -26,7 +26,7 @@ def sh_basis_rows(directions) -> np.ndarray:
     arithmetic: for a handful of lights, NumPy's per-call cost would be most of the work."""
     out = np.empty((len(directions), 9))
     for i, d in enumerate(directions):
-        x, y, z = (float(v) for v in np.asarray(d, np.float32).reshape(3))
+        x, y, z = np.asarray(d, np.float32).reshape(3).tolist()  # Python floats, as float(v) gives
         out[i] = (0.282095, *_basis_terms(x, y, z))
     return out
 
