@@ -312,6 +312,34 @@ def test_a_region_clipped_in_one_channel_does_not_become_a_coloured_lamp():
     assert lamp_rgb.max() / lamp_rgb.min() < 1.1  # white, not yellow
 
 
+def test_a_broad_region_a_little_over_the_clip_keeps_part_of_the_missing_light():
+    """A small lamp far over the clip level and a broad patch of sky 1.6 x over it, neither
+    shadow seen: the size prior gives the lamp nearly all the paper's missing light, but the
+    patch, which clipped, is over the clip level too: it gets at least a third of the way to
+    its true irradiance (with the prior alone it stayed at the clip level), and the map's +Z
+    irradiance still equals the paper's."""
+    from probelit.probe.paper import recover_clipped_energy, upward_weights
+
+    h, w = 64, 128
+    d = equirect_directions(w, h)
+    env = np.full((h, w, 3), 0.05, np.float32)
+    lamp = d @ np.array([0.0, -0.6, 0.8]) > np.cos(np.radians(4))
+    sky = (d @ np.array([0.8, 0.4, 0.44]) / np.linalg.norm([0.8, 0.4, 0.44]) > np.cos(np.radians(25))) & ~lamp
+    clipped = lamp | sky
+    env[clipped] = 1.0
+    true = env.copy()
+    true[lamp] = 60.0
+    true[sky] = 1.6
+    wts = upward_weights(w, h)
+    paper = (wts[..., None] * true).sum((0, 1))
+    out, _, _ = recover_clipped_energy(env, np.repeat(clipped[..., None], 3, axis=2), paper)
+    assert np.allclose((wts[..., None] * out).sum((0, 1)), paper, rtol=1e-4)
+    E = lambda a, m: float((wts[m] * a[m][:, 0]).sum())  # noqa: E731
+    gained = (E(out, sky) - E(env, sky)) / (E(true, sky) - E(env, sky))
+    assert 1 / 3 < gained < 1.2, gained
+    assert E(out, lamp) > 0.9 * E(true, lamp)
+
+
 def test_a_warm_sun_and_a_white_lamp_keep_their_colours():
     """A white lamp high up and a warm low sun both clip in one 8-bit frame: the ball's shadow
     on the paper, read per channel, gives each its own colour, so each gets back its own
