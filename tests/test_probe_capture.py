@@ -318,20 +318,13 @@ def test_a_broad_region_a_little_over_the_clip_keeps_part_of_the_missing_light()
     patch, which clipped, is over the clip level too: it gets at least a third of the way to
     its true irradiance (with the prior alone it stayed at the clip level), and the map's +Z
     irradiance still equals the paper's."""
-    from probelit.probe.paper import recover_clipped_energy, upward_weights
+    from probelit.probe.paper import recover_clipped_energy
 
-    h, w = 64, 128
-    d = equirect_directions(w, h)
-    env = np.full((h, w, 3), 0.05, np.float32)
-    lamp = d @ np.array([0.0, -0.6, 0.8]) > np.cos(np.radians(4))
-    sky = (d @ np.array([0.8, 0.4, 0.44]) / np.linalg.norm([0.8, 0.4, 0.44]) > np.cos(np.radians(25))) & ~lamp
+    d = equirect_directions(128, 64)
+    lamp = _disc(d, (0.0, -0.6, 0.8), 4.0)
+    sky = _disc(d, (0.8, 0.4, 0.44), 25.0) & ~lamp
     clipped = lamp | sky
-    env[clipped] = 1.0
-    true = env.copy()
-    true[lamp] = 60.0
-    true[sky] = 1.6
-    wts = upward_weights(w, h)
-    paper = (wts[..., None] * true).sum((0, 1))
+    env, true, wts, paper = _clipped_scene(clipped, ((lamp, 60.0), (sky, 1.6)))
     out, _, _ = recover_clipped_energy(env, np.repeat(clipped[..., None], 3, axis=2), paper)
     assert np.allclose((wts[..., None] * out).sum((0, 1)), paper, rtol=1e-4)
     E = lambda a, m: float((wts[m] * a[m][:, 0]).sum())  # noqa: E731
@@ -371,6 +364,22 @@ def _disc(d: np.ndarray, centre, radius_deg: float) -> np.ndarray:
     return d @ (c / np.linalg.norm(c)) > np.cos(np.radians(radius_deg))
 
 
+def _clipped_scene(clipped: np.ndarray, true_values):
+    """A dim map (0.05) whose ``clipped`` (H, W) texels read 1.0, and its truth, where each
+    (mask, value) of ``true_values`` was that bright: (map, truth, upward weights, the +Z
+    irradiance the paper sees)."""
+    from probelit.probe.paper import upward_weights
+
+    h, w = clipped.shape
+    env = np.full((h, w, 3), 0.05, np.float32)
+    env[clipped] = 1.0
+    true = env.copy()
+    for mask, value in true_values:
+        true[mask] = value
+    wts = upward_weights(w, h)
+    return env, true, wts, (wts[..., None] * true).sum((0, 1))
+
+
 def test_split_at_cores_parts_two_blobs_joined_by_a_neck():
     import cv2
 
@@ -400,7 +409,7 @@ def test_a_lamp_merged_with_the_sun_gets_its_own_energy():
     found, where it is (as one region both shared one look between them and the light found
     sat between them)."""
     from probelit.lighting.estimate import lighting_from_env
-    from probelit.probe.paper import recover_clipped_energy, upward_weights
+    from probelit.probe.paper import recover_clipped_energy
 
     h, w = 128, 256
     d = equirect_directions(w, h)
@@ -418,13 +427,7 @@ def test_a_lamp_merged_with_the_sun_gets_its_own_energy():
     cols = ((np.arctan2(path[:, 1], path[:, 0]) + np.pi) / (2 * np.pi) * w).astype(int) % w
     neck[rows, cols] = True
     clipped = lamp | sun | neck
-    env = np.full((h, w, 3), 0.05, np.float32)
-    env[clipped] = 1.0
-    true = env.copy()
-    true[lamp] = 40.0
-    true[sun] = 6.0
-    wts = upward_weights(w, h)
-    paper = (wts[..., None] * true).sum((0, 1))
+    env, true, wts, paper = _clipped_scene(clipped, ((lamp, 40.0), (sun, 6.0)))
     E_lamp = (wts[lamp][:, None] * true[lamp]).sum(0)
     E_sun = (wts[sun][:, None] * true[sun]).sum(0)
 

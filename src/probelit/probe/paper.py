@@ -354,7 +354,6 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
                 both = x2[:-1].copy()
                 both[j] += x2[-1]
                 alpha = float(x2[-1] @ lum_w) / max(float(both[j] @ lum_w), 1e-12)
-                point_search["alpha"] = alpha
                 if alpha >= min_point_share:  # the located light is most of the region's (else: as it was)
                     shares = both
                     point_search["result"] = (int(look[j]), S, float(min(alpha, 1.0)))
@@ -732,7 +731,7 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
         floor = min_excess * part_irr3[~measured]  # (m, 3)
         floor *= np.minimum(1.0, rest / np.maximum(floor.sum(0), 1e-12))[None]
         extra[~measured] = floor + (rest - floor.sum(0))[None] * (p / max(p.sum(), 1e-12))[:, None]
-    if locate_in_regions and point_search is not None and point_search.get("result") is not None:
+    if point_search is not None and point_search.get("result") is not None:
         k, S, alpha = point_search["result"]
         c = int(looks[k])
         if measured[c]:

@@ -234,6 +234,7 @@ class Renderer:
         self.aa = "none" if self.msaa == 1 else ("fxaa" if software else "msaa") if aa == "auto" else aa
         self._progs: dict[tuple, moderngl.Program] = {}
         self._depth_prog = program(ctx, "depth.vert.glsl", "depth.frag.glsl")
+        self._overdraw_prog: moderngl.Program | None = None  # made on the first 'auto' set_model
         self.env = EnvironmentGPU(ctx, size=env_size, levels=env_levels, samples=env_samples)
         self.shadows = ShadowMaps(ctx, self._depth_prog, tile=max(shadow_size, 16)) if shadow_size > 0 else None
         # Targets: multisampled colour + depth, resolved into textures.
@@ -329,11 +330,12 @@ class Renderer:
         cam = Camera.from_fov(size, size, 40.0)
         lo, hi = self.model.bounds_m
         center, radius = (lo + hi) / 2, max(float(np.linalg.norm(hi - lo)) / 2, 1e-6)
-        prog = program(ctx, "depth.vert.glsl", "overdraw.frag.glsl")
+        if self._overdraw_prog is None:
+            self._overdraw_prog = program(ctx, "depth.vert.glsl", "overdraw.frag.glsl")
+        prog = self._overdraw_prog
         target = ctx.texture((size, size), 1, dtype="f4")
         fbo = ctx.framebuffer([target])
-        vaos = [(p, ctx.vertex_array(prog, [(p.vbo, "3f 40x", "in_pos")], index_buffer=p.ibo, index_element_size=4))
-                for p in self._parts]
+        vaos = [(p, p.vao(ctx, prog, depth_only=True)) for p in self._parts]
         fragments = covered = 0.0
         fbo.use()
         ctx.disable(moderngl.DEPTH_TEST)
@@ -355,9 +357,7 @@ class Renderer:
         ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
         ctx.front_face = "ccw"
         ctx.blend_func = moderngl.DEFAULT_BLENDING
-        for _, vao in vaos:
-            vao.release()
-        for obj in (fbo, target, prog):
+        for obj in (fbo, target):
             obj.release()
         return fragments / covered if covered else 1.0
 
