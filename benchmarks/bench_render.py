@@ -3,8 +3,9 @@
 A ~20k-triangle model (Keenan Crane's spot subdivided once, or an icosphere when the shared
 data is absent) with everything on: pbr (or seed) shading, the prefiltered environment
 rebuilt every frame (set_lighting), soft self-shadows from two lights (PCSS for the strongest,
-PCF for the second), msaa=4 (FXAA on llvmpipe, see Renderer's ``aa``; ``--aa msaa`` forces
-hardware MSAA), per-vertex AO (baked at load), and read-back of the object's rectangle and of the whole layer. The shadow maps are
+PCF for the second), msaa=4 (on llvmpipe the 4x-multisampled silhouette with one-sample
+shading, ``aa='coverage'``, see Renderer's ``aa``; ``--aa msaa`` forces hardware MSAA of the
+shaded pass, ``--aa fxaa`` the post-process), per-vertex AO (baked at load), and read-back of the object's rectangle and of the whole layer. The shadow maps are
 cached while the lights stay put (their redraw time is printed separately). Prints the
 median frame time / FPS over N frames (default 200) at 640x480 and 1280x720, and the median
 time of each part, so it is clear where the time goes. Targets (2-core machine, llvmpipe):
@@ -173,14 +174,14 @@ def run_full(width: int, height: int, shading: str, frames: int, model: Model, l
     comp.release()
     caster.release()
     r.release()
-    return {k: 1000 * float(np.median(v)) for k, v in parts.items()}
+    return {**{k: 1000 * float(np.median(v)) for k, v in parts.items()}, "aa": r.aa}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=200)
-    ap.add_argument("--aa", default="auto", choices=["auto", "msaa", "fxaa"],
-                    help="edge anti-aliasing for msaa=4 (auto: fxaa on llvmpipe, msaa on a GPU)")
+    ap.add_argument("--aa", default="auto", choices=["auto", "msaa", "coverage", "fxaa"],
+                    help="edge anti-aliasing for msaa=4 (auto: coverage on llvmpipe, msaa on a GPU)")
     ap.add_argument("--shading", nargs="+", default=["pbr", "seed"], choices=["pbr", "seed"])
     ap.add_argument("--stage", nargs="+", default=["render", "full"], choices=["render", "full"],
                     help="render: the render stage alone; full: the complete per-frame path "
@@ -198,7 +199,7 @@ def main() -> None:
                     os.makedirs(args.png, exist_ok=True)
                 f = run_full(w, h, shading, args.frames, model, lighting, args.aa, png)
                 fps = 1000 / f["frame"]
-                print(f"{shading:4s} {w}x{h}: {fps:6.1f} FPS complete path (target {target}: "
+                print(f"{shading:4s} {w}x{h} (aa {f['aa']}): {fps:6.1f} FPS complete path (target {target}: "
                       f"{'met' if fps >= target else 'MISSED'}): render {f['render']:.2f} ms, cached floor "
                       f"shadow + composite + read-back {f['shadow+composite']:.2f} ms, CPU {f['frame cpu']:.2f} ms")
             if "render" not in args.stage:

@@ -130,7 +130,7 @@ def _corners_from_alpha(alpha: np.ndarray, poly: np.ndarray) -> np.ndarray:
     return np.array(corners)
 
 
-@pytest.mark.parametrize("aa", ["fxaa", "msaa"])
+@pytest.mark.parametrize("aa", ["coverage", "fxaa", "msaa"])
 def test_marker_corners_within_half_pixel(aa):
     """The square's corners, located from the anti-aliased coverage, vs cv2.projectPoints."""
     cam = _camera()

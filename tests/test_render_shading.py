@@ -327,3 +327,62 @@ def test_depth_prepass_is_chosen_by_overdraw_and_does_not_change_the_image():
         r.release()
     assert layers[True][..., 3].sum() > 1000  # the stack is in view
     np.testing.assert_allclose(layers[False], layers[True], atol=2e-3)
+
+
+def _moved_poses(cam: Camera):
+    """Two views of the sphere that put it in different parts of the frame."""
+    _, pose = _camera_pose()
+    shifted = Pose.look_at(CENTER + np.array([0.12, -0.25, 0.1]), CENTER + np.array([0.03, 0.0, 0.02]))
+    return pose, shifted
+
+
+def test_coverage_aa_gives_the_msaa_silhouette():
+    """aa='coverage' (multisampled coverage, one-sample shading) against hardware MSAA with the
+    same sample count: the same alpha on every pixel, and at the partly covered pixels colour
+    within a few per cent of MSAA's (far closer than no anti-aliasing gets)."""
+    cam, _ = _camera_pose()
+    lighting = _env_lighting(_synthetic_env(), [Light(np.array([0.3, 0.2, 0.93]), np.ones(3), 1e-3)])
+    model = _sphere_model(Material.metallic_roughness((0.7, 0.6, 0.5, 1), 0.0, 0.5), subdivisions=3)
+    pose = _moved_poses(cam)[1]
+    layers = {}
+    for aa, msaa in (("coverage", 4), ("msaa", 4), ("none", 1)):
+        r = Renderer(cam, ao=False, shadow_size=256, msaa=msaa, aa="auto" if aa == "none" else aa)
+        r.set_model(model)
+        r.set_lighting(lighting)
+        layers[aa] = r.render(pose).read().copy()
+        r.release()
+    cov, ms, none = layers["coverage"], layers["msaa"], layers["none"]
+    edge = (ms[..., 3] > 0.01) & (ms[..., 3] < 0.99)
+    assert edge.sum() > 200 and (ms[..., 3] > 0.99).sum() > 3000
+    np.testing.assert_allclose(cov[..., 3], ms[..., 3], atol=1e-3)
+    err_cov = np.abs(cov[edge, :3] - ms[edge, :3]).mean()
+    err_none = np.abs(none[edge, :3] - ms[edge, :3]).mean()
+    scale = ms[edge, :3].mean()
+    assert err_cov < 0.05 * scale and err_cov < 0.25 * err_none, (err_cov / scale, err_none / scale)
+    inside = (ms[..., 3] > 0.999) & (cov[..., 3] > 0.999)
+    # Inside, both shade each pixel once: the same but for a few pixels where MSAA mixes two
+    # triangles' shading.
+    off = np.abs(cov[inside, :3] - ms[inside, :3]).max(-1) > 0.01 * scale
+    assert off.mean() < 1e-3, off.mean()
+
+
+@pytest.mark.parametrize("aa", ["coverage", "msaa", "fxaa"])
+def test_moving_object_leaves_nothing_behind(aa):
+    """Targets are cleared and resolved only inside the last and the current object rectangle:
+    after a frame elsewhere, the layer equals that of a renderer that only drew this frame."""
+    cam, _ = _camera_pose()
+    lighting = _env_lighting(_synthetic_env())
+    model = _sphere_model(Material.metallic_roughness((0.7, 0.6, 0.5, 1), 0.0, 0.5), subdivisions=3)
+    first, second = _moved_poses(cam)
+    out = []
+    for poses in ((first, second), (second,)):
+        r = Renderer(cam, ao=False, shadow_size=0, msaa=4, aa=aa)
+        r.set_model(model)
+        r.set_lighting(lighting)
+        for p in poses:
+            layer = r.render(p)
+        out.append(layer.read().copy())
+        r.release()
+    a0 = (out[0][..., 3] > 0)
+    assert a0.sum() > 1000
+    np.testing.assert_array_equal(out[0], out[1])

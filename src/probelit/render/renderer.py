@@ -7,9 +7,10 @@ row 0 = the top image row (see :mod:`probelit.render.camera`). The compositing s
 the camera response afterwards.
 
 Per frame: a depth pre-pass where the model's depth complexity makes it pay (see
-``depth_prepass``), one shaded pass of the model into an RGBA16F target (multisampled
-on a GPU, resolved by a blit; on llvmpipe, which shades every MSAA sample, a 1x target plus an
-FXAA pass over the object's rectangle instead: see ``aa``), and, for a camera with distortion,
+``depth_prepass``), one shaded pass of the model into an RGBA16F target (multisampled on a
+GPU, resolved by a blit; on llvmpipe, where a multisampled shaded pass costs about twice a
+one-sample one, a one-sample shaded pass plus a multisampled coverage-only pass, resolved
+together: see ``aa``), all of it only inside the object's rectangle, and, for a camera with distortion,
 a distortion pass (rendered undistorted, then warped with a map computed once). Per lighting
 change: the environment cubes are rebuilt (:mod:`probelit.render.env_gpu`) and the lights'
 shadow maps redrawn when a light moved more than SHADOW_REDRAW_DEG
@@ -42,6 +43,7 @@ from probelit.render.model import Material, Model
 from probelit.render.self_shadow import ShadowMaps, shadow_map_level
 
 SHADINGS = ("pbr", "seed")
+AA_MODES = ("auto", "msaa", "coverage", "fxaa")
 # Texture units.
 _U_SPECULAR, _U_DFG, _U_SHADOW, _U_SHADOW_RAW, _U_BASE, _U_MR = range(6)
 _FLOATS_PER_VERTEX = 13  # position 3, normal 3, uv 2, ao 1, colour 4
@@ -178,6 +180,26 @@ def _cull(ctx: moderngl.Context, on: bool) -> None:
     (ctx.enable if on else ctx.disable)(moderngl.CULL_FACE)
 
 
+def _xywh(rect) -> tuple[int, int, int, int]:
+    """(x0, y0, x1, y1), exclusive end -> GL's (x, y, width, height)."""
+    return rect[0], rect[1], rect[2] - rect[0], rect[3] - rect[1]
+
+
+def _bounding_rect(a, b):
+    """The rectangle holding rectangles ``a`` and ``b`` (each None, "all" or (x0, y0, x1, y1))."""
+    if a is None or b is None:
+        return b if a is None else a
+    if a == "all" or b == "all":
+        return "all"
+    return min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3])
+
+
+def _clear_rects(fbo: moderngl.Framebuffer, rects) -> None:
+    """Clear ``fbo`` (colour 0, depth 1) inside each of ``rects`` (None: nothing, "all": all)."""
+    for r in set(rects) - {None}:
+        fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0, viewport=None if r == "all" else _xywh(r))
+
+
 def _glsl_disc(n: int) -> str:
     """A GLSL ``vec3[n]`` constructor of golden-angle disc taps (x, y, radius), radius
     sqrt((i + 0.5) / n) <= 1: evenly spread over the unit disc (Vogel's spiral)."""
@@ -192,10 +214,12 @@ class Renderer:
     """Renders one model under one lighting for a camera; see the module docstring.
 
     Options: ``shading`` 'pbr' | 'seed'; ``msaa`` samples (1 = no anti-aliasing); ``aa`` how
-    edges are anti-aliased when ``msaa`` > 1: 'msaa' (hardware multisampling), 'fxaa' (a
-    post-process on the layer; same API, fractional coverage at the silhouette) or 'auto'
-    (default: fxaa on software rasterisers such as llvmpipe, which shade every MSAA sample and
-    make 4x MSAA about 4-5x slower, msaa on a GPU); ``env_size``/``env_levels``
+    edges are anti-aliased when ``msaa`` > 1: 'msaa' (hardware multisampling of the shaded
+    pass), 'coverage' (the silhouette multisampled: a coverage-only pass with ``msaa`` samples
+    a pixel gives the alpha, exactly MSAA's, and the one-sample shaded pass the colour; edges
+    of the model over itself are not smoothed), 'fxaa' (a post-process on the layer) or 'auto'
+    (default: coverage on software rasterisers such as llvmpipe, where a multisampled shaded
+    pass costs twice a one-sample one, msaa on a GPU); ``env_size``/``env_levels``
     /``env_samples`` of the prefiltered cube; ``shadow_size`` texels per light map (0 = no
     self-shadows); ``pcf_taps``; ``shadow_lights``: how many of the strongest lights cast
     self-shadows (the others light the model unshadowed: the estimator's third and fourth
@@ -228,10 +252,10 @@ class Renderer:
         ctx = self.ctx
         W, H = camera.width, camera.height
         self.msaa = max(1, min(int(msaa), ctx.max_samples))
-        if aa not in ("auto", "msaa", "fxaa"):
-            raise ProbelitError(f"aa {aa!r}: must be auto, msaa or fxaa")
+        if aa not in AA_MODES:
+            raise ProbelitError(f"aa {aa!r}: must be one of {', '.join(AA_MODES)}")
         software = any(k in ctx.info.get("GL_RENDERER", "").lower() for k in ("llvmpipe", "softpipe", "swrast"))
-        self.aa = "none" if self.msaa == 1 else ("fxaa" if software else "msaa") if aa == "auto" else aa
+        self.aa = "none" if self.msaa == 1 else ("coverage" if software else "msaa") if aa == "auto" else aa
         self._progs: dict[tuple, moderngl.Program] = {}
         self._depth_prog = program(ctx, "depth.vert.glsl", "depth.frag.glsl")
         self._overdraw_prog: moderngl.Program | None = None  # made on the first 'auto' set_model
@@ -251,6 +275,7 @@ class Renderer:
             self.ms_fbo = self.resolve_fbo
         self._distort = self._make_distortion() if camera.has_distortion else None
         self._fxaa = self._make_fxaa() if self.aa == "fxaa" else None
+        self._coverage = self._make_coverage() if self.aa == "coverage" else None
         self._parts: list[_PartGPU] = []
         self.model: Model | None = None
         self.lighting = None
@@ -277,14 +302,28 @@ class Renderer:
         return {"map": map_tex, "out": out, "fbo": fbo, "prog": prog, "vao": vao, "tri": tri}
 
     def _make_fxaa(self):
+        return self._make_post("fxaa.frag.glsl")
+
+    def _make_post(self, fragment: str, **defines) -> dict:
+        """A full-screen pass into a new RGBA16F layer texture (see :meth:`_post`)."""
         ctx, cam = self.ctx, self.camera
         out = ctx.texture((cam.width, cam.height), 4, dtype="f2")
         out.filter = (moderngl.LINEAR, moderngl.LINEAR)
         out.repeat_x = out.repeat_y = False
-        prog = program(ctx, "fullscreen.vert.glsl", "fxaa.frag.glsl")
+        prog = program(ctx, "fullscreen.vert.glsl", fragment, **defines)
         tri = ctx.buffer(np.array([-1, -1, 3, -1, -1, 3], np.float32).tobytes())
         return {"out": out, "fbo": ctx.framebuffer([out]), "prog": prog, "tri": tri,
                 "vao": ctx.vertex_array(prog, [(tri, "2f", "in_pos")])}
+
+    def _make_coverage(self) -> dict:
+        """aa = 'coverage': the multisampled coverage target, its program and the resolve pass."""
+        ctx, cam = self.ctx, self.camera
+        stage = self._make_post("coverage_resolve.frag.glsl", SAMPLES=self.msaa)
+        stage["coverage"] = ctx.texture((cam.width, cam.height), 1, samples=self.msaa, dtype="f1")
+        stage["coverage_fbo"] = ctx.framebuffer([stage["coverage"]])
+        stage["coverage_prog"] = program(ctx, "depth.vert.glsl", "coverage.frag.glsl")
+        stage["coverage_drawn"] = "all"
+        return stage
 
     def set_model(self, model: Model) -> None:
         """Upload ``model`` (in M) and, when AO is on, bake its per-vertex ambient occlusion."""
@@ -417,16 +456,12 @@ class Renderer:
         rect_und, rect = self._rects(pose)
         fbo = self.ms_fbo
         fbo.use()
-        if fbo is self.resolve_fbo:
-            # Only what the last frame drew (its object rectangle) and what this one draws need
-            # clearing: the rest of the target is still clear (a full-frame clear is a
-            # full-frame pass on a software rasteriser).
-            for r in {self._drawn_rect, rect_und} - {None}:
-                fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0, viewport=None if r == "all" else
-                          (r[0], r[1], r[2] - r[0], r[3] - r[1]))
-            self._drawn_rect = rect_und
-        else:
-            fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        # Only what the last frame drew (its object rectangle) and what this one draws need
+        # clearing and resolving: the rest of the target is still clear (a full-frame clear
+        # or resolve is a full-frame pass on a software rasteriser).
+        stale = _bounding_rect(self._drawn_rect, rect_und)
+        _clear_rects(fbo, (self._drawn_rect, rect_und))
+        self._drawn_rect = rect_und
         if rect_und is not None:
             ctx.enable(moderngl.DEPTH_TEST)
             ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
@@ -448,16 +483,24 @@ class Renderer:
                 self._bind_material(prog, part)
                 part.vao(ctx, prog).render(moderngl.TRIANGLES)
             ctx.depth_func = "<"
+            if self._coverage is not None:
+                self._draw_coverage(rect_und)
             ctx.disable(moderngl.CULL_FACE)
             ctx.front_face = "ccw"
             # Unbind the shadow maps' sampler objects: left bound, they override the filtering
             # (and depth compare) of any texture later used on these units by other stages.
             ctx.clear_samplers(_U_SHADOW, _U_SHADOW_RAW + 1)
-        if self.ms_fbo is not self.resolve_fbo:
+        if self.ms_fbo is not self.resolve_fbo and stale is not None:
+            # The blit obeys the scissor: resolve only the rectangles that changed.
+            self.resolve_fbo.scissor = None if stale == "all" else _xywh(stale)
+            self.resolve_fbo.use()
             ctx.copy_framebuffer(self.resolve_fbo, self.ms_fbo)
+            self.resolve_fbo.scissor = None
         layer_tex, layer_fbo = self.color, self.resolve_fbo
-        if self._fxaa is not None and rect_und is not None:
-            layer_tex, layer_fbo = self._post(self._fxaa, layer_tex, rect_und)
+        if rect_und is not None:
+            for stage in (self._fxaa, self._coverage):
+                if stage is not None:
+                    layer_tex, layer_fbo = self._post(stage, layer_tex, rect_und)
         if self._distort is not None:
             if rect is None:
                 self._distort["fbo"].scissor = None
@@ -468,8 +511,25 @@ class Renderer:
                 layer_tex, layer_fbo = self._post(self._distort, layer_tex, rect)
         return ObjectLayer(layer_tex, self.depth, rect, layer_fbo)
 
+    def _draw_coverage(self, rect) -> None:
+        """aa = 'coverage': the model's coverage of each sample inside ``rect``. No depth test:
+        the union of its faces is its silhouette (culling as in the shaded pass, which the
+        caller has set up)."""
+        ctx, stage = self.ctx, self._coverage
+        fbo = stage["coverage_fbo"]
+        fbo.use()
+        _clear_rects(fbo, (stage["coverage_drawn"], rect))
+        stage["coverage_drawn"] = rect
+        ctx.disable(moderngl.DEPTH_TEST)
+        prog = stage["coverage_prog"]
+        prog["u_mvp"].write(gl_bytes(self._mvp))
+        for part in self._parts:
+            _cull(ctx, part.closed)
+            part.vao(ctx, prog, depth_only=True).render(moderngl.TRIANGLES)
+
     def _post(self, stage: dict, source: moderngl.Texture, rect) -> tuple[moderngl.Texture, moderngl.Framebuffer]:
-        """Run a full-screen pass (fxaa or distortion) from ``source``, only inside ``rect``."""
+        """Run a full-screen pass (fxaa, coverage resolve or distortion) from ``source``, only
+        inside ``rect``."""
         ctx = self.ctx
         fbo = stage["fbo"]
         fbo.scissor = None
@@ -491,6 +551,9 @@ class Renderer:
         if "map" in stage:
             stage["map"].use(1)
             _set(prog, "u_map", 1)
+        if "coverage" in stage:
+            stage["coverage"].use(1)
+            _set(prog, "u_coverage", 1)
         stage["vao"].render(moderngl.TRIANGLES)
         fbo.scissor = None
         return stage["out"], fbo
