@@ -1,6 +1,6 @@
 #version 330
-// Post-process anti-aliasing of the object layer (FXAA, Lottes 2009, "console" variant), used
-// instead of MSAA where MSAA is slow (llvmpipe shades every sample). It works on the
+// Post-process anti-aliasing of the object layer (FXAA, Lottes 2009, "console" variant), the
+// cheapest of the renderer's aa modes (Renderer's aa = 'fxaa'). It works on the
 // premultiplied RGBA, with a luma dominated by coverage, so the silhouette gets a fractional
 // alpha as MSAA would give it, and colour and alpha are filtered together (premultiplied).
 in vec2 v_uv;
