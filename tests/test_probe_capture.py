@@ -333,6 +333,30 @@ def test_a_broad_region_a_little_over_the_clip_keeps_part_of_the_missing_light()
     assert E(out, lamp) > 0.9 * E(true, lamp)
 
 
+def test_an_unseen_lamp_and_sun_glow_split_by_their_rims():
+    """Two clipped regions of the same size and elevation, neither shadow seen: a lamp 40 x
+    over the clip level with a sharp edge over a dim surround, and a sun 3 x over it in its own
+    glow (the unclipped ring round it at 0.8 of the clip). The size prior alone rates them
+    alike and gave each the same factor (the lamp got 0.54 of its light, the sun 10 x
+    its excess); the sun's bright rim says it is only a little over the clip level, so the
+    lamp gets its light back within 10 % and the sun at most 1.5 x its true excess."""
+    from probelit.probe.paper import recover_clipped_energy
+
+    d = equirect_directions(128, 64)
+    lamp = _disc(d, (0.5, -0.4, 0.77), 6.0)
+    sun = _disc(d, (-0.5, 0.4, 0.77), 6.0)
+    glow = _disc(d, (-0.5, 0.4, 0.77), 14.0) & ~sun
+    clipped = lamp | sun
+    env, true, wts, _ = _clipped_scene(clipped, ((lamp, 40.0), (sun, 3.0)))
+    env[glow] = true[glow] = 0.8
+    paper = (wts[..., None] * true).sum((0, 1))
+    out, _, _ = recover_clipped_energy(env, np.repeat(clipped[..., None], 3, axis=2), paper)
+    assert np.allclose((wts[..., None] * out).sum((0, 1)), paper, rtol=1e-4)
+    E = lambda a, m: float((wts[m] * a[m][:, 0]).sum())  # noqa: E731
+    assert abs(E(out, lamp) / E(true, lamp) - 1.0) < 0.1, E(out, lamp) / E(true, lamp)
+    assert (E(out, sun) - E(env, sun)) / (E(true, sun) - E(env, sun)) < 1.5
+
+
 def test_a_warm_sun_and_a_white_lamp_keep_their_colours():
     """A white lamp high up and a warm low sun both clip in one 8-bit frame: the ball's shadow
     on the paper, read per channel, gives each its own colour, so each gets back its own

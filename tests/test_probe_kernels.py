@@ -497,3 +497,35 @@ def test_the_ball_shadow_locates_a_lamp_inside_a_clipped_panel(seed):
     A, b, rel, r, dirs, idx, region, _ = _panel_with_lamp_shadow(0.0, seed)
     assert _locate_point(A, b, rel, r, dirs, idx, region, 0, 256, compiled=True) is None
     assert _locate_point(A, b, rel, r, dirs, idx, region, 0, 256, compiled=False) is None
+
+
+def test_compiled_glow_factors_match_numpy():
+    """The size prior's rim factors (kernel) against NumPy's (cv2.dilate of the labels), on
+    clipped regions of several sizes and tints: at the map's top row and both side edges, two
+    regions a texel apart (a rim texel next to both counts for the larger label), one clipped
+    in one channel only, one whose rim is bright: the same factors to rounding."""
+    from probelit.probe import recovery_kernels
+    from probelit.probe.paper import _glow_factors, clipped_components
+
+    rng = np.random.default_rng(7)
+    h, w = 64, 256
+    env = (0.2 + 0.6 * rng.random((h, w, 3))).astype(np.float32)
+    crgb = np.zeros((h, w, 3), bool)
+    for r0, r1, c0, c1, ch in ((0, 3, 0, 5, (0, 1, 2)), (10, 16, 250, 256, (0, 1, 2)), (20, 26, 40, 48, (0, 1, 2)),
+                               (20, 26, 49, 55, (0, 1, 2)), (40, 44, 100, 104, (2,)), (50, 60, 150, 170, (0, 1, 2))):
+        for c in ch:
+            crgb[r0:r1, c0:c1, c] = True
+            env[r0:r1, c0:c1, c] = 1.25
+    env[49:61, 149:171] = np.maximum(env[49:61, 149:171], 1.1)  # a bright glow round the last one
+    env[50:60, 150:170] = 1.25
+    upper = crgb.any(-1)
+    n, labels = clipped_components(upper)
+    idx = np.flatnonzero(upper)
+    lab = (labels.reshape(-1).take(idx) - 1).astype(np.int32)
+    part = (env.reshape(-1, 3).take(idx, axis=0) * crgb.reshape(-1, 3).take(idx, axis=0)).astype(np.float64)
+    full = crgb.reshape(-1, 3).take(idx, axis=0).all(1)
+    for power in (1.0, 2.0):
+        ref = _glow_factors(env, upper, labels, n, lab, part, full, power)
+        got = recovery_kernels.glow_factors(idx, lab, upper, env, part, full, n, power, 0.6, 0.9)
+        np.testing.assert_allclose(got, ref, rtol=1e-12)
+    assert n == 6 and ref.min() < 0.1 and ref.max() == 1.0  # (the glow's region, the one-channel one)

@@ -727,8 +727,10 @@ def warm_up() -> None:
 
     env = np.full((16, 32, 3), 0.5, np.float32)
     env[2:4, 5:9] = 1.0
+    env[3:5, 20:23] = 1.0  # a second region: the prior's rim factors (recovery_kernels.glow_factors)
     clipped_rgb = np.zeros(env.shape, bool)
     clipped_rgb[2:4, 5:9] = True
+    clipped_rgb[3:5, 20:23] = True
     clipped_rgb[2, 5, 2] = False
     clipped = clipped_rgb.any(-1)
     light_directions(clipped)

@@ -593,7 +593,8 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
                            min_region_sr: float = 0.01, shadow_shares=None,
                            max_scale: float = 1e5, partial_max_gain: float = 1.0,
                            pixel_density: np.ndarray | None = None, split_cores: bool = True,
-                           locate_in_regions: bool = False, min_excess: float = 0.3, compiled: bool = True,
+                           locate_in_regions: bool = False, min_excess: float = 0.3, glow_prior: float = 2.0,
+                           compiled: bool = True,
                            in_place: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Put the energy that clipping took back into the clipped texels of ``env`` (H, W, 3), so
     that its +Z irradiance equals ``paper_E`` (3,).
@@ -624,6 +625,11 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
       clipped irradiance: it clipped, so it is over the clip level, and a broad region a
       little over it would otherwise get next to nothing (on the 20 benchmark and held-out
       maps, 8-bit: mean SH error 4.57 -> 4.49 % at 640x480, 3.73 -> 3.65 % at 1280x720).
+      Where two or more regions share that rest, a region clipped in all three channels whose
+      unclipped rim reads near the clip level is the top of a smooth glow (a sun's aureole, a
+      bright sky) and only a little over it, while a lamp's rim is its dark surround: its
+      prior is times (1 - rim / clip) ** ``glow_prior`` (:func:`_glow_factors`, kernel
+      ``recovery_kernels.glow_factors``; 0: off).
     A texel clipped in one or two channels only, the others under the clip level, is only a
     little over it (a bright sky, a tinted wall): its clipped channels are raised by at most
     ``partial_max_gain`` (x 2 by default), and what that leaves of a channel goes to the
@@ -726,6 +732,12 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     rest = np.maximum(missing3 - extra[measured].sum(0), 0.0)  # (3,) what the others share
     if (~measured).any():
         p = prior_irr[~measured]
+        if glow_prior > 0 and np.count_nonzero(~measured) >= 2:  # (one alone takes the whole rest)
+            if compiled:
+                glow = kernels.glow_factors(idx, lab, upper, env[:hu], part, full, n, float(glow_prior), *_GLOW_WHITE)
+            else:
+                glow = _glow_factors(env[:hu], upper, labels, n, lab, part, full, float(glow_prior))
+            p = p * glow[~measured]
         # Each gets at least min_excess of what its clipped texels show (it clipped: its true
         # radiance is over the clip level), as far as the rest reaches; the prior splits the rest.
         floor = min_excess * part_irr3[~measured]  # (m, 3)
@@ -753,6 +765,41 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     scale = apply_gains(out.reshape(-1, 3), idx, lab, part, wflat, full, np.ascontiguousarray(g),
                         np.asarray(missing, np.float64), float(max_scale), float(partial_max_gain))
     return out, scale, E_pred
+
+
+_GLOW_WHITE = (0.6, 0.9)  # the fractions of a region's texels clipped in all three channels over which
+# its rim factor goes from not applying to applying in full (see _glow_factors)
+
+
+def _glow_factors(env_upper: np.ndarray, upper: np.ndarray, labels: np.ndarray, n: int, lab: np.ndarray,
+                  part: np.ndarray, full: np.ndarray, power: float, white_from: float = _GLOW_WHITE[0],
+                  white_to: float = _GLOW_WHITE[1]) -> np.ndarray:
+    """(n,) factors on the size prior of the n clipped regions, from how bright their rims are.
+
+    A clipped region's rim (its unclipped 8-neighbours on ``env_upper`` (h, W, 3), the upper
+    rows; ``upper`` (h, W) the clipped mask, ``labels`` (h, W) its regions 1..n) tells how its
+    radiance falls off: near the clip level, the region is the top of a smooth profile (a
+    sun's aureole, bright sky), a little over the clip; a lamp's edge is sharp, its rim its
+    dark surround. The factor is (1 - rim / clip) ** ``power``, the rim's mean max-channel
+    radiance over the clip level (the largest value of the clipped channels ``part`` (N, 3)
+    of the texels of regions ``lab`` (N,) 0..n-1, ``full`` (N,) clipped in all three); the rim
+    level is at most 0.95 and 0 where a region has none. It applies in full to regions
+    whose texels clipped in all three channels (a fraction of ``white_to`` or more) and not at
+    all under ``white_from``: a tinted region (clipped in one or two channels, the city lights
+    of a night sky) is capped otherwise (``partial_max_gain``), and its rim says less.
+    (The 20 benchmark and held-out maps, 8-bit: immenstadter, whose two regions' shadows are
+    hidden, 7.6 -> 2.8 % SH error at 640x480 and 5.5 -> 0.8 % at 1280x720; none worse.)
+    """
+    clip = float(part.max())  # (the fully clipped texels' value: a partly clipped channel reads no more)
+    near = cv2.dilate(np.ascontiguousarray(labels[: upper.shape[0]], np.float32), np.ones((3, 3), np.uint8))
+    rim = (~upper) & (near > 0)  # unclipped texels next to a region (the largest label where two meet)
+    of = near[rim].astype(np.int64) - 1
+    level = np.bincount(of, env_upper[rim].max(axis=1), minlength=n)[:n]
+    count = np.bincount(of, minlength=n)[:n]
+    level = np.clip(level / np.maximum(count, 1) / max(clip, 1e-12), 0.0, 0.95)  # (no rim: 0, factor 1)
+    white = np.bincount(lab, full.astype(np.float64), minlength=n)[:n] / np.maximum(np.bincount(lab, minlength=n)[:n], 1)
+    weight = np.clip((white - white_from) / (white_to - white_from), 0.0, 1.0)
+    return (1.0 - level) ** (power * weight)
 
 
 def _clipped_texel_stats(env, clipped_rgb, idx, lab, n, wts, sa_grid, dirs_grid):

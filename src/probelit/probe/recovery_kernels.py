@@ -161,6 +161,60 @@ def apply_clipped_gains(out, idx, lab, part, wflat, full, g, missing, max_scale,
 
 
 @njit(**_JIT)
+def glow_factors(idx, lab, upper, env_upper, part, full, n, power, white_from, white_to):
+    """:func:`probelit.probe.paper._glow_factors` (the same factors to rounding): ``idx`` (N,)
+    the clipped texels' flat indices into ``upper`` (h, W) bool (the clipped mask of the upper
+    rows), ``lab`` (N,) their regions 0..n-1, ``env_upper`` (h, W, 3) float32, ``part`` (N, 3)
+    and ``full`` (N,) as :func:`clipped_texel_stats` gives them. A region's rim: the unclipped
+    8-neighbours (not across the map's edges) of its texels, each counted for the largest
+    region label next to it."""
+    h, W = upper.shape
+    N = idx.shape[0]
+    clip = 0.0
+    for t in range(N):
+        for ch in range(3):
+            clip = max(clip, part[t, ch])
+    near = np.zeros(h * W, np.int32)  # per unclipped texel, the largest region label (1..n) next to it
+    rim = np.empty(min(9 * N, h * W), np.int64)  # the rim texels, in the order first met
+    m = 0
+    for t in range(N):
+        i = idx[t]
+        r = i // W
+        c = i - r * W
+        label = lab[t] + 1
+        for rr in range(max(r - 1, 0), min(r + 2, h)):
+            for cc in range(max(c - 1, 0), min(c + 2, W)):
+                if not upper[rr, cc]:
+                    q = rr * W + cc
+                    if near[q] == 0:
+                        rim[m] = q
+                        m += 1
+                        near[q] = label
+                    elif label > near[q]:
+                        near[q] = label
+    level = np.zeros(n)
+    count = np.zeros(n)
+    flat = env_upper.reshape(h * W, 3)
+    for j in range(m):
+        q = rim[j]
+        k = near[q] - 1
+        level[k] += max(float(flat[q, 0]), float(flat[q, 1]), float(flat[q, 2]))
+        count[k] += 1.0
+    white = np.zeros(n)
+    size = np.zeros(n)
+    for t in range(N):
+        size[lab[t]] += 1.0
+        if full[t]:
+            white[lab[t]] += 1.0
+    out = np.empty(n)
+    for k in range(n):
+        lv = min(max(level[k] / max(count[k], 1.0) / max(clip, 1e-12), 0.0), 0.95)
+        wt = min(max((white[k] / max(size[k], 1.0) - white_from) / (white_to - white_from), 0.0), 1.0)
+        out[k] = (1.0 - lv) ** (power * wt)
+    return out
+
+
+@njit(**_JIT)
 def _ball_hides(rx, ry, rz, dx, dy, dz, r2):
     """Whether a ball whose centre is at (rx, ry, rz) from a point, radius sqrt(``r2``), hides
     the unit direction (dx, dy, dz) from it (as ``paper._hidden_by_ball``)."""
