@@ -357,6 +357,29 @@ def test_an_unseen_lamp_and_sun_glow_split_by_their_rims():
     assert (E(out, sun) - E(env, sun)) / (E(true, sun) - E(env, sun)) < 1.5
 
 
+def test_a_region_under_two_pixels_deep_does_not_take_the_lamps_light():
+    """Two clipped regions at the same elevation, neither shadow seen: a lamp 40 x over the
+    clip level, a blob some 6 frame pixels wide, and a speck a pixel wide that barely clipped
+    (1.05 x). The size prior alone gave the speck, so much smaller, most of the missing light
+    (the lamp got 0.43 of its light, the speck 560 x its own); a source far over the clip clips
+    a pixel or more all round itself (the blur), so the speck is barely over: the lamp gets
+    its light within 10 % and the speck stays within 3 x of its true irradiance."""
+    from probelit.probe.paper import recover_clipped_energy
+
+    h, w = 128, 256
+    d = equirect_directions(w, h)
+    lamp = _disc(d, (0.6, -0.5, 0.62), 8.0)
+    speck = _disc(d, (-0.6, 0.5, 0.62), 1.6)
+    clipped = lamp | speck
+    env, true, wts, paper = _clipped_scene(clipped, ((lamp, 40.0), (speck, 1.05)))
+    density = np.full((h, w), (h / (2 * np.pi)) ** 2, np.float32)  # a frame pixel 2 texels wide
+    out, _, _ = recover_clipped_energy(env, np.repeat(clipped[..., None], 3, axis=2), paper, pixel_density=density)
+    assert np.allclose((wts[..., None] * out).sum((0, 1)), paper, rtol=1e-4)
+    E = lambda a, m: float((wts[m] * a[m][:, 0]).sum())  # noqa: E731
+    assert abs(E(out, lamp) / E(true, lamp) - 1.0) < 0.1, E(out, lamp) / E(true, lamp)
+    assert E(out, speck) < 3.0 * E(true, speck), E(out, speck) / E(true, speck)
+
+
 def test_a_warm_sun_and_a_white_lamp_keep_their_colours():
     """A white lamp high up and a warm low sun both clip in one 8-bit frame: the ball's shadow
     on the paper, read per channel, gives each its own colour, so each gets back its own

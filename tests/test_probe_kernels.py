@@ -505,7 +505,7 @@ def test_compiled_glow_factors_match_numpy():
     regions a texel apart (a rim texel next to both counts for the larger label), one clipped
     in one channel only, one whose rim is bright: the same factors to rounding."""
     from probelit.probe import recovery_kernels
-    from probelit.probe.paper import _glow_factors, clipped_components
+    from probelit.probe.paper import _depth, _glow_factors, clipped_components
 
     rng = np.random.default_rng(7)
     h, w = 64, 256
@@ -526,6 +526,26 @@ def test_compiled_glow_factors_match_numpy():
     full = crgb.reshape(-1, 3).take(idx, axis=0).all(1)
     for power in (1.0, 2.0):
         ref = _glow_factors(env, upper, labels, n, lab, part, full, power)
-        got = recovery_kernels.glow_factors(idx, lab, upper, env, part, full, n, power, 0.6, 0.9)
+        got = recovery_kernels.glow_factors(idx, lab, _depth(upper, idx), upper, env, part, full, n, power, 0.6, 0.9)
         np.testing.assert_allclose(got, ref, rtol=1e-12)
     assert n == 6 and ref.min() < 0.1 and ref.max() == 1.0  # (the glow's region, the one-channel one)
+
+
+def test_compiled_thin_factors_match_numpy():
+    """The size prior's depth factors (kernel) against NumPy's: regions deep and shallow, one
+    with no texel clipped in all three channels (left at 1): the same factors."""
+    from probelit.probe import recovery_kernels
+    from probelit.probe.paper import _thin_factors
+
+    rng = np.random.default_rng(3)
+    N, n = 500, 5
+    lab = rng.integers(0, n, N).astype(np.int32)
+    depth = rng.random(N).astype(np.float32) * np.array([1.0, 3.0, 6.0, 9.0, 4.0], np.float32)[lab]
+    pixel_texels = 1.0 + rng.random(N)
+    full = rng.random(N) < 0.7
+    full[lab == 4] = False
+    for power in (1.0, 4.0):
+        ref = _thin_factors(depth, lab, pixel_texels, full, n, power, 2.0)
+        got = recovery_kernels.thin_factors(depth, lab, pixel_texels, full, n, power, 2.0)
+        np.testing.assert_allclose(got, ref, rtol=1e-12)
+    assert ref[4] == 1.0 and ref[0] < 0.05 and ref[3] == 1.0

@@ -161,13 +161,15 @@ def apply_clipped_gains(out, idx, lab, part, wflat, full, g, missing, max_scale,
 
 
 @njit(**_JIT)
-def glow_factors(idx, lab, upper, env_upper, part, full, n, power, white_from, white_to):
+def glow_factors(idx, lab, depth, upper, env_upper, part, full, n, power, white_from, white_to):
     """:func:`probelit.probe.paper._glow_factors` (the same factors to rounding): ``idx`` (N,)
     the clipped texels' flat indices into ``upper`` (h, W) bool (the clipped mask of the upper
-    rows), ``lab`` (N,) their regions 0..n-1, ``env_upper`` (h, W, 3) float32, ``part`` (N, 3)
-    and ``full`` (N,) as :func:`clipped_texel_stats` gives them. A region's rim: the unclipped
-    8-neighbours (not across the map's edges) of its texels, each counted for the largest
-    region label next to it."""
+    rows), ``lab`` (N,) their regions 0..n-1, ``depth`` (N,) their distances to the unclipped
+    (:func:`clipped_regions`: only those under 1.5 texels can have an unclipped neighbour),
+    ``env_upper`` (h, W, 3) float32, ``part`` (N, 3) and ``full`` (N,) as
+    :func:`clipped_texel_stats` gives them. A region's rim: the unclipped 8-neighbours (not
+    across the map's edges) of its texels, each counted for the largest region label next to
+    it."""
     h, W = upper.shape
     N = idx.shape[0]
     clip = 0.0
@@ -175,9 +177,11 @@ def glow_factors(idx, lab, upper, env_upper, part, full, n, power, white_from, w
         for ch in range(3):
             clip = max(clip, part[t, ch])
     near = np.zeros(h * W, np.int32)  # per unclipped texel, the largest region label (1..n) next to it
-    rim = np.empty(min(9 * N, h * W), np.int64)  # the rim texels, in the order first met
+    rim = np.empty(min(9 * N, h * W), np.int32)  # the rim texels, in the order first met
     m = 0
     for t in range(N):
+        if depth[t] > 1.5:  # inside its region
+            continue
         i = idx[t]
         r = i // W
         c = i - r * W
@@ -211,6 +215,26 @@ def glow_factors(idx, lab, upper, env_upper, part, full, n, power, white_from, w
         lv = min(max(level[k] / max(count[k], 1.0) / max(clip, 1e-12), 0.0), 0.95)
         wt = min(max((white[k] / max(size[k], 1.0) - white_from) / (white_to - white_from), 0.0), 1.0)
         out[k] = (1.0 - lv) ** (power * wt)
+    return out
+
+
+@njit(**_JIT)
+def thin_factors(depth, lab, pixel_texels, full, n, power, min_px):
+    """:func:`probelit.probe.paper._thin_factors` (the same factors): ``depth`` (N,) each
+    clipped texel's distance (texels) to the unclipped, ``lab`` (N,) its region 0..n-1,
+    ``pixel_texels`` (N,) a frame pixel's width there in texels, ``full`` (N,) clipped in all
+    three channels."""
+    deepest = np.zeros(n)
+    white = np.zeros(n, np.bool_)
+    for t in range(depth.shape[0]):
+        k = lab[t]
+        deepest[k] = max(deepest[k], (float(depth[t]) - 0.5) / pixel_texels[t])
+        if full[t]:
+            white[k] = True
+    out = np.ones(n)
+    for k in range(n):
+        if white[k]:
+            out[k] = min(max(deepest[k] / min_px, 0.05), 1.0) ** power
     return out
 
 
