@@ -380,6 +380,47 @@ def test_a_region_under_two_pixels_deep_does_not_take_the_lamps_light():
     assert E(out, speck) < 3.0 * E(true, speck), E(out, speck) / E(true, speck)
 
 
+def test_a_tinted_regions_light_goes_to_its_white_core():
+    """A lamp inside a large region of sky clipped in blue only, with a white streak two texels
+    wide running 30 degrees from it, no shadow seen: the sky's blue is capped, the rest goes to
+    the texels clipped in all three channels, and the deeper of those (the lamp's middle) get
+    more than the streak: the lamp gets at least 0.6 of its light (spread over lamp and streak
+    alike it got 0.47), and the map's +Z irradiance still equals the paper's."""
+    from probelit.probe.paper import recover_clipped_energy, upward_weights
+
+    h, w = 128, 256
+    d = equirect_directions(w, h)
+    el, az = np.radians(40.0), np.radians(30.0)
+    c = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    c2 = np.array([np.cos(el) * np.cos(az + 0.52), np.cos(el) * np.sin(az + 0.52), np.sin(el)])
+    lamp = _disc(d, c, 4.0)
+    path = c[None] * (1 - np.linspace(0, 1, 80)[:, None]) + c2[None] * np.linspace(0, 1, 80)[:, None]
+    path /= np.linalg.norm(path, axis=1, keepdims=True)
+    rows = np.clip((np.arccos(path[:, 2]) / np.pi * h).astype(int), 0, h - 2)
+    cols = ((np.arctan2(path[:, 1], path[:, 0]) + np.pi) / (2 * np.pi) * w).astype(int) % w
+    streak = np.zeros((h, w), bool)
+    streak[rows, cols] = streak[rows + 1, cols] = True
+    streak &= ~lamp
+    sky = _disc(d, c, 14.0)
+    for p in path[::10]:
+        sky |= _disc(d, p, 8.0)
+    sky &= ~lamp & ~streak
+    env = np.full((h, w, 3), 0.05, np.float32)
+    env[lamp | streak] = 1.0
+    env[sky] = (0.5, 0.6, 1.0)
+    clipped = np.zeros((h, w, 3), bool)
+    clipped[lamp | streak] = True
+    clipped[sky, 2] = True
+    true = env.copy()
+    true[lamp] = 60.0
+    wts = upward_weights(w, h)
+    paper = (wts[..., None] * true).sum((0, 1))
+    out, _, _ = recover_clipped_energy(env, clipped, paper)
+    assert np.allclose((wts[..., None] * out).sum((0, 1)), paper, rtol=1e-4)
+    got = float((wts[lamp] * out[lamp][:, 0]).sum() / (wts[lamp] * true[lamp][:, 0]).sum())
+    assert got > 0.6, got
+
+
 def test_a_warm_sun_and_a_white_lamp_keep_their_colours():
     """A white lamp high up and a warm low sun both clip in one 8-bit frame: the ball's shadow
     on the paper, read per channel, gives each its own colour, so each gets back its own

@@ -549,3 +549,30 @@ def test_compiled_thin_factors_match_numpy():
         got = recovery_kernels.thin_factors(depth, lab, pixel_texels, full, n, power, 2.0)
         np.testing.assert_allclose(got, ref, rtol=1e-12)
     assert ref[4] == 1.0 and ref[0] < 0.05 and ref[3] == 1.0
+
+
+def test_compiled_core_weights_match_numpy():
+    """The tinted unmeasured regions' core weights (kernel) against NumPy's: one region
+    re-weighted, one mostly white (left), one measured (left), one with no white texel; and
+    none re-weighted (both give back ``part`` itself)."""
+    from probelit.probe import recovery_kernels
+    from probelit.probe.paper import _core_weighted_part
+
+    rng = np.random.default_rng(5)
+    N, m = 400, 4
+    lab = rng.integers(0, m, N).astype(np.int32)
+    full = rng.random(N) < np.array([0.3, 0.9, 0.3, 0.0])[lab]
+    part = np.where(full[:, None], 1.25, rng.random((N, 3)) * (rng.random((N, 3)) < 0.5) * 1.25)
+    wflat = rng.random(N) * 1e-3
+    depth = (rng.random(N) * 5).astype(np.float32)
+    unmeasured = np.array([True, True, False, True])
+    ref = _core_weighted_part(part, wflat, full, depth, lab, unmeasured, 0.6, 2.0)
+    got = recovery_kernels.core_weighted_part(part, wflat, full, depth, lab, unmeasured, 0.6, 2.0)
+    np.testing.assert_allclose(got, ref, rtol=1e-12)
+    changed = np.flatnonzero(np.any(ref != part, axis=1))
+    assert len(changed) and np.all(lab[changed] == 0) and np.all(full[changed])
+    on = (lab == 0) & full
+    np.testing.assert_allclose((wflat[on] * ref[on].mean(1)).sum(), (wflat[on] * part[on].mean(1)).sum(), rtol=1e-12)
+    none = np.zeros(m, bool)
+    assert _core_weighted_part(part, wflat, full, depth, lab, none, 0.6, 2.0) is part
+    assert recovery_kernels.core_weighted_part(part, wflat, full, depth, lab, none, 0.6, 2.0) is part

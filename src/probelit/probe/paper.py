@@ -594,7 +594,8 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
                            max_scale: float = 1e5, partial_max_gain: float = 1.0,
                            pixel_density: np.ndarray | None = None, split_cores: bool = True,
                            locate_in_regions: bool = False, min_excess: float = 0.3, glow_prior: float = 2.0,
-                           thin_prior: float = 4.0, thin_px: float = 2.0, compiled: bool = True,
+                           thin_prior: float = 4.0, thin_px: float = 2.0, core_power: float = 2.0,
+                           compiled: bool = True,
                            in_place: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Put the energy that clipping took back into the clipped texels of ``env`` (H, W, 3), so
     that its +Z irradiance equals ``paper_E`` (3,).
@@ -639,6 +640,12 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     ``partial_max_gain`` (x 2 by default), and what that leaves of a channel goes to the
     texels clipped in all three, so that the lamp keeps its colour instead of a blue or yellow
     blob appearing beside it.
+    Within a region its extra goes to its texels in proportion to what they show, except in a
+    region the prior decided (no shadow measured) whose texels are mostly clipped in one or two
+    channels only (under 60 % in all three: a tinted sky, a night's city lights): its light is
+    in its cores clipped in all three, and there the texels deeper from the unclipped get more,
+    as depth ** ``core_power`` (:func:`_core_weighted_part`, kernel
+    ``recovery_kernels.core_weighted_part``; 0: off).
     One factor per channel then makes the map's +Z irradiance match the paper exactly.
 
     ``locate_in_regions``: ``shadow_shares`` takes a ``point_search`` dict (as
@@ -767,6 +774,11 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
             part_irr3 = np.concatenate([part_irr3, irr_S[None]])
             part_irr3[c] = part_irr3[c] - irr_S
             n += 1
+    if core_power > 0 and not measured.all():
+        unmeasured = np.zeros(n, bool)  # (n: with a located point's region, measured)
+        unmeasured[: len(measured)] = ~measured
+        core_of = kernels.core_weighted_part if compiled else _core_weighted_part
+        part = core_of(part, wflat, full, depth, lab, unmeasured, _GLOW_WHITE[0], float(core_power))
     g = extra / np.maximum(part_irr3, 1e-12)  # (n, 3) per-region factor on its clipped texels (minus one)
     out = env if in_place else env.copy()
     apply_gains = kernels.apply_clipped_gains if compiled else _apply_clipped_gains
@@ -829,6 +841,35 @@ def _thin_factors(depth: np.ndarray, lab: np.ndarray, pixel_texels: np.ndarray, 
     np.maximum.at(deepest, lab, (np.asarray(depth, np.float64) - 0.5) / pixel_texels)
     white = np.bincount(lab[full], minlength=n)[:n] > 0
     return np.where(white, np.clip(deepest / min_px, 0.05, 1.0) ** power, 1.0)
+
+
+def _core_weighted_part(part: np.ndarray, wflat: np.ndarray, full: np.ndarray, depth: np.ndarray, lab: np.ndarray,
+                        unmeasured: np.ndarray, white_below: float, power: float) -> np.ndarray:
+    """``part`` (N, 3), the clipped channels' radiance of the clipped texels, the gains scale,
+    re-weighted inside the regions whose light the prior placed (``unmeasured`` (m,) bool, per
+    region 0..m-1 of ``lab`` (N,)) and whose texels clipped in all three channels (``full``
+    (N,)) are some but under ``white_below`` of theirs: a tinted region, whose light is in its
+    white cores (its one- and two-channel texels are capped, ``partial_max_gain``). Its white
+    texels' weights go as ``depth`` (N,, texels to the unclipped) ** ``power`` (the blur's
+    profile: the deeper, the brighter), scaled so that their +Z irradiance per unit gain
+    (``wflat`` (N,) times the mean channel) stays the region's. Returns ``part`` itself where no
+    region is re-weighted. (On the 20 benchmark and held-out maps, 8-bit: night, whose horizon
+    regions are city lights a few texels wide in regions tens of degrees wide, 6.7 -> 4.8 % SH
+    error at 640x480 and 7.0 -> 6.2 % at 1280x720; no other map moves by over 0.1 point.)
+    """
+    m = len(unmeasured)
+    size = np.bincount(lab, minlength=m)[:m]
+    white = np.bincount(lab[full], minlength=m)[:m]
+    sel = unmeasured & (white > 0) & (white < white_below * size)
+    if not sel.any():
+        return part
+    on = sel[lab] & full
+    q = np.where(on, np.maximum(np.asarray(depth, np.float64), 1e-3) ** power, 1.0)
+    pl = wflat * (part[:, 0] + part[:, 1] + part[:, 2]) / 3.0
+    num = np.bincount(lab, pl * on, minlength=m)[:m]
+    den = np.bincount(lab, pl * q * on, minlength=m)[:m]
+    f = np.where(on, q * (num / np.maximum(den, 1e-30))[lab], 1.0)
+    return part * f[:, None]
 
 
 def _clipped_texel_stats(env, clipped_rgb, idx, lab, n, wts, sa_grid, dirs_grid):

@@ -239,6 +239,47 @@ def thin_factors(depth, lab, pixel_texels, full, n, power, min_px):
 
 
 @njit(**_JIT)
+def core_weighted_part(part, wflat, full, depth, lab, unmeasured, white_below, power):
+    """:func:`probelit.probe.paper._core_weighted_part` (the same weights to rounding): ``part``
+    (N, 3) the clipped channels' radiance, ``wflat`` (N,) weights, ``full`` (N,) clipped in all
+    three, ``depth`` (N,) texels to the unclipped, ``lab`` (N,) regions 0..m-1,
+    ``unmeasured`` (m,) bool. Returns ``part`` itself where no region is weighted."""
+    N, m = lab.shape[0], unmeasured.shape[0]
+    white = np.zeros(m)
+    size = np.zeros(m)
+    for t in range(N):
+        size[lab[t]] += 1.0
+        if full[t]:
+            white[lab[t]] += 1.0
+    sel = np.zeros(m, np.bool_)
+    any_sel = False
+    for k in range(m):
+        if unmeasured[k] and white[k] > 0.0 and white[k] < white_below * size[k]:
+            sel[k] = True
+            any_sel = True
+    if not any_sel:
+        return part
+    num = np.zeros(m)
+    den = np.zeros(m)
+    q = np.ones(N)
+    for t in range(N):
+        k = lab[t]
+        if sel[k] and full[t]:
+            q[t] = max(float(depth[t]), 1e-3) ** power
+            pl = wflat[t] * (part[t, 0] + part[t, 1] + part[t, 2]) / 3.0
+            num[k] += pl
+            den[k] += pl * q[t]
+    out = part.copy()
+    for t in range(N):
+        k = lab[t]
+        if sel[k] and full[t]:
+            f = q[t] * num[k] / max(den[k], 1e-30)
+            for ch in range(3):
+                out[t, ch] = part[t, ch] * f
+    return out
+
+
+@njit(**_JIT)
 def _ball_hides(rx, ry, rz, dx, dy, dz, r2):
     """Whether a ball whose centre is at (rx, ry, rz) from a point, radius sqrt(``r2``), hides
     the unit direction (dx, dy, dz) from it (as ``paper._hidden_by_ball``)."""
