@@ -176,8 +176,12 @@ def glow_factors(idx, lab, depth, upper, env_upper, part, full, n, power, white_
     for t in range(N):
         for ch in range(3):
             clip = max(clip, part[t, ch])
-    near = np.zeros(h * W, np.int32)  # per unclipped texel, the largest region label (1..n) next to it
-    rim = np.empty(min(9 * N, h * W), np.int32)  # the rim texels, in the order first met
+    if N == 0:
+        return np.ones(n)
+    r0 = max(idx[0] // W - 1, 0)  # the band of rows the regions and their rims lie in (idx ascending)
+    r1 = min(idx[N - 1] // W + 2, h)
+    near = np.zeros((r1 - r0) * W, np.int32)  # per unclipped texel, the largest region label (1..n) next to it
+    rim = np.empty(min(9 * N, (r1 - r0) * W), np.int32)  # the rim texels (in the band), in the order first met
     m = 0
     for t in range(N):
         if depth[t] > 1.5:  # inside its region
@@ -189,7 +193,7 @@ def glow_factors(idx, lab, depth, upper, env_upper, part, full, n, power, white_
         for rr in range(max(r - 1, 0), min(r + 2, h)):
             for cc in range(max(c - 1, 0), min(c + 2, W)):
                 if not upper[rr, cc]:
-                    q = rr * W + cc
+                    q = (rr - r0) * W + cc
                     if near[q] == 0:
                         rim[m] = q
                         m += 1
@@ -198,7 +202,7 @@ def glow_factors(idx, lab, depth, upper, env_upper, part, full, n, power, white_
                         near[q] = label
     level = np.zeros(n)
     count = np.zeros(n)
-    flat = env_upper.reshape(h * W, 3)
+    flat = env_upper.reshape(h * W, 3)[r0 * W:]
     for j in range(m):
         q = rim[j]
         k = near[q] - 1
