@@ -497,3 +497,82 @@ def test_the_ball_shadow_locates_a_lamp_inside_a_clipped_panel(seed):
     A, b, rel, r, dirs, idx, region, _ = _panel_with_lamp_shadow(0.0, seed)
     assert _locate_point(A, b, rel, r, dirs, idx, region, 0, 256, compiled=True) is None
     assert _locate_point(A, b, rel, r, dirs, idx, region, 0, 256, compiled=False) is None
+
+
+def test_compiled_glow_factors_match_numpy():
+    """The size prior's rim factors (kernel) against NumPy's (cv2.dilate of the labels), on
+    clipped regions of several sizes and tints: at the map's top row and both side edges, two
+    regions a texel apart (a rim texel next to both counts for the larger label), one clipped
+    in one channel only, one whose rim is bright: the same factors to rounding."""
+    from probelit.probe import recovery_kernels
+    from probelit.probe.paper import _depth, _glow_factors, clipped_components
+
+    rng = np.random.default_rng(7)
+    h, w = 64, 256
+    env = (0.2 + 0.6 * rng.random((h, w, 3))).astype(np.float32)
+    crgb = np.zeros((h, w, 3), bool)
+    for r0, r1, c0, c1, ch in ((0, 3, 0, 5, (0, 1, 2)), (10, 16, 250, 256, (0, 1, 2)), (20, 26, 40, 48, (0, 1, 2)),
+                               (20, 26, 49, 55, (0, 1, 2)), (40, 44, 100, 104, (2,)), (50, 60, 150, 170, (0, 1, 2))):
+        for c in ch:
+            crgb[r0:r1, c0:c1, c] = True
+            env[r0:r1, c0:c1, c] = 1.25
+    env[49:61, 149:171] = np.maximum(env[49:61, 149:171], 1.1)  # a bright glow round the last one
+    env[50:60, 150:170] = 1.25
+    upper = crgb.any(-1)
+    n, labels = clipped_components(upper)
+    idx = np.flatnonzero(upper)
+    lab = (labels.reshape(-1).take(idx) - 1).astype(np.int32)
+    part = (env.reshape(-1, 3).take(idx, axis=0) * crgb.reshape(-1, 3).take(idx, axis=0)).astype(np.float64)
+    full = crgb.reshape(-1, 3).take(idx, axis=0).all(1)
+    for power in (1.0, 2.0):
+        ref = _glow_factors(env, upper, labels, n, lab, part, full, power)
+        got = recovery_kernels.glow_factors(idx, lab, _depth(upper, idx), upper, env, part, full, n, power, 0.6, 0.9)
+        np.testing.assert_allclose(got, ref, rtol=1e-12)
+    assert n == 6 and ref.min() < 0.1 and ref.max() == 1.0  # (the glow's region, the one-channel one)
+
+
+def test_compiled_thin_factors_match_numpy():
+    """The size prior's depth factors (kernel) against NumPy's: regions deep and shallow, one
+    with no texel clipped in all three channels (left at 1): the same factors."""
+    from probelit.probe import recovery_kernels
+    from probelit.probe.paper import _thin_factors
+
+    rng = np.random.default_rng(3)
+    N, n = 500, 5
+    lab = rng.integers(0, n, N).astype(np.int32)
+    depth = rng.random(N).astype(np.float32) * np.array([1.0, 3.0, 6.0, 9.0, 4.0], np.float32)[lab]
+    pixel_texels = 1.0 + rng.random(N)
+    full = rng.random(N) < 0.7
+    full[lab == 4] = False
+    for power in (1.0, 4.0):
+        ref = _thin_factors(depth, lab, pixel_texels, full, n, power, 2.0)
+        got = recovery_kernels.thin_factors(depth, lab, pixel_texels, full, n, power, 2.0)
+        np.testing.assert_allclose(got, ref, rtol=1e-12)
+    assert ref[4] == 1.0 and ref[0] < 0.05 and ref[3] == 1.0
+
+
+def test_compiled_core_weights_match_numpy():
+    """The tinted unmeasured regions' core weights (kernel) against NumPy's: one region
+    re-weighted, one mostly white (left), one measured (left), one with no white texel; and
+    none re-weighted (both give back ``part`` itself)."""
+    from probelit.probe import recovery_kernels
+    from probelit.probe.paper import _core_weighted_part
+
+    rng = np.random.default_rng(5)
+    N, m = 400, 4
+    lab = rng.integers(0, m, N).astype(np.int32)
+    full = rng.random(N) < np.array([0.3, 0.9, 0.3, 0.0])[lab]
+    part = np.where(full[:, None], 1.25, rng.random((N, 3)) * (rng.random((N, 3)) < 0.5) * 1.25)
+    wflat = rng.random(N) * 1e-3
+    depth = (rng.random(N) * 5).astype(np.float32)
+    unmeasured = np.array([True, True, False, True])
+    ref = _core_weighted_part(part, wflat, full, depth, lab, unmeasured, 0.6, 2.0)
+    got = recovery_kernels.core_weighted_part(part, wflat, full, depth, lab, unmeasured, 0.6, 2.0)
+    np.testing.assert_allclose(got, ref, rtol=1e-12)
+    changed = np.flatnonzero(np.any(ref != part, axis=1))
+    assert len(changed) and np.all(lab[changed] == 0) and np.all(full[changed])
+    on = (lab == 0) & full
+    np.testing.assert_allclose((wflat[on] * ref[on].mean(1)).sum(), (wflat[on] * part[on].mean(1)).sum(), rtol=1e-12)
+    none = np.zeros(m, bool)
+    assert _core_weighted_part(part, wflat, full, depth, lab, none, 0.6, 2.0) is part
+    assert recovery_kernels.core_weighted_part(part, wflat, full, depth, lab, none, 0.6, 2.0) is part

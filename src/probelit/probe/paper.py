@@ -593,7 +593,9 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
                            min_region_sr: float = 0.01, shadow_shares=None,
                            max_scale: float = 1e5, partial_max_gain: float = 1.0,
                            pixel_density: np.ndarray | None = None, split_cores: bool = True,
-                           locate_in_regions: bool = False, min_excess: float = 0.3, compiled: bool = True,
+                           locate_in_regions: bool = False, min_excess: float = 0.3, glow_prior: float = 2.0,
+                           thin_prior: float = 4.0, thin_px: float = 2.0, core_power: float = 2.0,
+                           compiled: bool = True,
                            in_place: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Put the energy that clipping took back into the clipped texels of ``env`` (H, W, 3), so
     that its +Z irradiance equals ``paper_E`` (3,).
@@ -624,11 +626,26 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
       clipped irradiance: it clipped, so it is over the clip level, and a broad region a
       little over it would otherwise get next to nothing (on the 20 benchmark and held-out
       maps, 8-bit: mean SH error 4.57 -> 4.49 % at 640x480, 3.73 -> 3.65 % at 1280x720).
+      Where two or more regions share that rest, a region clipped in all three channels whose
+      unclipped rim reads near the clip level is the top of a smooth glow (a sun's aureole, a
+      bright sky) and only a little over it, while a lamp's rim is its dark surround: its
+      prior is times (1 - rim / clip) ** ``glow_prior`` (:func:`_glow_factors`, kernel
+      ``recovery_kernels.glow_factors``; 0: off). And, with ``pixel_density``, a region with
+      texels clipped in all three channels but under ``thin_px`` frame pixels deep barely
+      clipped (the camera's blur spreads a source far over the clip level a pixel or more
+      beyond itself all round): times (depth / ``thin_px``) ** ``thin_prior``
+      (:func:`_thin_factors`, kernel ``recovery_kernels.thin_factors``; 0: off).
     A texel clipped in one or two channels only, the others under the clip level, is only a
     little over it (a bright sky, a tinted wall): its clipped channels are raised by at most
     ``partial_max_gain`` (x 2 by default), and what that leaves of a channel goes to the
     texels clipped in all three, so that the lamp keeps its colour instead of a blue or yellow
     blob appearing beside it.
+    Within a region its extra goes to its texels in proportion to what they show, except in a
+    region the prior decided (no shadow measured) whose texels are mostly clipped in one or two
+    channels only (under 60 % in all three: a tinted sky, a night's city lights): its light is
+    in its cores clipped in all three, and there the texels deeper from the unclipped get more,
+    as depth ** ``core_power`` (:func:`_core_weighted_part`, kernel
+    ``recovery_kernels.core_weighted_part``; 0: off).
     One factor per channel then makes the map's +Z irradiance match the paper exactly.
 
     ``locate_in_regions``: ``shadow_shares`` takes a ``point_search`` dict (as
@@ -726,6 +743,16 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     rest = np.maximum(missing3 - extra[measured].sum(0), 0.0)  # (3,) what the others share
     if (~measured).any():
         p = prior_irr[~measured]
+        if glow_prior > 0 and np.count_nonzero(~measured) >= 2:  # (one alone takes the whole rest)
+            if compiled:
+                glow = kernels.glow_factors(idx, lab, depth, upper, env[:hu], part, full, n, float(glow_prior),
+                                            *_GLOW_WHITE)
+            else:
+                glow = _glow_factors(env[:hu], upper, labels, n, lab, part, full, float(glow_prior))
+            p = p * glow[~measured]
+            if thin_prior > 0 and pixel_density is not None:
+                thin_of = kernels.thin_factors if compiled else _thin_factors
+                p = p * thin_of(depth, lab, pixel_texels, full, n, float(thin_prior), float(thin_px))[~measured]
         # Each gets at least min_excess of what its clipped texels show (it clipped: its true
         # radiance is over the clip level), as far as the rest reaches; the prior splits the rest.
         floor = min_excess * part_irr3[~measured]  # (m, 3)
@@ -747,12 +774,102 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
             part_irr3 = np.concatenate([part_irr3, irr_S[None]])
             part_irr3[c] = part_irr3[c] - irr_S
             n += 1
+    if core_power > 0 and not measured.all():
+        unmeasured = np.zeros(n, bool)  # (n: with a located point's region, measured)
+        unmeasured[: len(measured)] = ~measured
+        core_of = kernels.core_weighted_part if compiled else _core_weighted_part
+        part = core_of(part, wflat, full, depth, lab, unmeasured, _GLOW_WHITE[0], float(core_power))
     g = extra / np.maximum(part_irr3, 1e-12)  # (n, 3) per-region factor on its clipped texels (minus one)
     out = env if in_place else env.copy()
     apply_gains = kernels.apply_clipped_gains if compiled else _apply_clipped_gains
     scale = apply_gains(out.reshape(-1, 3), idx, lab, part, wflat, full, np.ascontiguousarray(g),
                         np.asarray(missing, np.float64), float(max_scale), float(partial_max_gain))
     return out, scale, E_pred
+
+
+_GLOW_WHITE = (0.6, 0.9)  # the fractions of a region's texels clipped in all three channels over which
+# its rim factor goes from not applying to applying in full (see _glow_factors)
+
+
+def _glow_factors(env_upper: np.ndarray, upper: np.ndarray, labels: np.ndarray, n: int, lab: np.ndarray,
+                  part: np.ndarray, full: np.ndarray, power: float, white_from: float = _GLOW_WHITE[0],
+                  white_to: float = _GLOW_WHITE[1]) -> np.ndarray:
+    """(n,) factors on the size prior of the n clipped regions, from how bright their rims are.
+
+    A clipped region's rim (its unclipped 8-neighbours on ``env_upper`` (h, W, 3), the upper
+    rows; ``upper`` (h, W) the clipped mask, ``labels`` (h, W) its regions 1..n) tells how its
+    radiance falls off: near the clip level, the region is the top of a smooth profile (a
+    sun's aureole, bright sky), a little over the clip; a lamp's edge is sharp, its rim its
+    dark surround. The factor is (1 - rim / clip) ** ``power``, the rim's mean max-channel
+    radiance over the clip level (the largest value of the clipped channels ``part`` (N, 3)
+    of the texels of regions ``lab`` (N,) 0..n-1, ``full`` (N,) clipped in all three); the rim
+    level is at most 0.95 and 0 where a region has none. It applies in full to regions
+    whose texels clipped in all three channels (a fraction of ``white_to`` or more) and not at
+    all under ``white_from``: a tinted region (clipped in one or two channels, the city lights
+    of a night sky) is capped otherwise (``partial_max_gain``), and its rim says less.
+    (The 20 benchmark and held-out maps, 8-bit: immenstadter, whose two regions' shadows are
+    hidden, 7.6 -> 2.8 % SH error at 640x480 and 5.5 -> 0.8 % at 1280x720; none worse.)
+    """
+    clip = float(part.max())  # (the fully clipped texels' value: a partly clipped channel reads no more)
+    near = cv2.dilate(np.ascontiguousarray(labels[: upper.shape[0]], np.float32), np.ones((3, 3), np.uint8))
+    rim = (~upper) & (near > 0)  # unclipped texels next to a region (the largest label where two meet)
+    of = near[rim].astype(np.int64) - 1
+    level = np.bincount(of, env_upper[rim].max(axis=1), minlength=n)[:n]
+    count = np.bincount(of, minlength=n)[:n]
+    level = np.clip(level / np.maximum(count, 1) / max(clip, 1e-12), 0.0, 0.95)  # (no rim: 0, factor 1)
+    white = np.bincount(lab, full.astype(np.float64), minlength=n)[:n] / np.maximum(np.bincount(lab, minlength=n)[:n], 1)
+    weight = np.clip((white - white_from) / (white_to - white_from), 0.0, 1.0)
+    return (1.0 - level) ** (power * weight)
+
+
+def _thin_factors(depth: np.ndarray, lab: np.ndarray, pixel_texels: np.ndarray, full: np.ndarray, n: int,
+                  power: float, min_px: float) -> np.ndarray:
+    """(n,) factors on the size prior of the n clipped regions, from how deep they are.
+
+    The camera's blur spreads a source's light about a pixel beyond it: one far over the clip
+    level clips a blob that reaches a pixel or more beyond the source all round, so a region
+    whose deepest texel (``depth`` (N,) texels to the unclipped, less half a texel) lies under
+    ``min_px`` frame pixels (``pixel_texels`` (N,) a pixel's width in texels there) from the
+    unclipped barely clipped: (deepest / ``min_px``) ** ``power``, at least 0.05 ** ``power``.
+    Only regions with a texel clipped in all three channels (``full`` (N,)); one clipped in
+    one or two channels only is capped (``partial_max_gain``) and hands its light on anyway.
+    ``lab`` (N,) the texels' regions 0..n-1. (On the 20 benchmark and held-out maps, 8-bit:
+    night at 640x480, whose small horizon regions took the light of the large ones, 13.6 ->
+    6.7 % SH error; no other map moves.)
+    """
+    deepest = np.zeros(n)
+    np.maximum.at(deepest, lab, (np.asarray(depth, np.float64) - 0.5) / pixel_texels)
+    white = np.bincount(lab[full], minlength=n)[:n] > 0
+    return np.where(white, np.clip(deepest / min_px, 0.05, 1.0) ** power, 1.0)
+
+
+def _core_weighted_part(part: np.ndarray, wflat: np.ndarray, full: np.ndarray, depth: np.ndarray, lab: np.ndarray,
+                        unmeasured: np.ndarray, white_below: float, power: float) -> np.ndarray:
+    """``part`` (N, 3), the clipped channels' radiance of the clipped texels, the gains scale,
+    re-weighted inside the regions whose light the prior placed (``unmeasured`` (m,) bool, per
+    region 0..m-1 of ``lab`` (N,)) and whose texels clipped in all three channels (``full``
+    (N,)) are some but under ``white_below`` of theirs: a tinted region, whose light is in its
+    white cores (its one- and two-channel texels are capped, ``partial_max_gain``). Its white
+    texels' weights go as ``depth`` (N,, texels to the unclipped) ** ``power`` (the blur's
+    profile: the deeper, the brighter), scaled so that their +Z irradiance per unit gain
+    (``wflat`` (N,) times the mean channel) stays the region's. Returns ``part`` itself where no
+    region is re-weighted. (On the 20 benchmark and held-out maps, 8-bit: night, whose horizon
+    regions are city lights a few texels wide in regions tens of degrees wide, 6.7 -> 4.8 % SH
+    error at 640x480 and 7.0 -> 6.2 % at 1280x720; no other map moves by over 0.1 point.)
+    """
+    m = len(unmeasured)
+    size = np.bincount(lab, minlength=m)[:m]
+    white = np.bincount(lab[full], minlength=m)[:m]
+    sel = unmeasured & (white > 0) & (white < white_below * size)
+    if not sel.any():
+        return part
+    on = sel[lab] & full
+    q = np.where(on, np.maximum(np.asarray(depth, np.float64), 1e-3) ** power, 1.0)
+    pl = wflat * (part[:, 0] + part[:, 1] + part[:, 2]) / 3.0
+    num = np.bincount(lab, pl * on, minlength=m)[:m]
+    den = np.bincount(lab, pl * q * on, minlength=m)[:m]
+    f = np.where(on, q * (num / np.maximum(den, 1e-30))[lab], 1.0)
+    return part * f[:, None]
 
 
 def _clipped_texel_stats(env, clipped_rgb, idx, lab, n, wts, sa_grid, dirs_grid):

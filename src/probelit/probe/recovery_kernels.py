@@ -161,6 +161,129 @@ def apply_clipped_gains(out, idx, lab, part, wflat, full, g, missing, max_scale,
 
 
 @njit(**_JIT)
+def glow_factors(idx, lab, depth, upper, env_upper, part, full, n, power, white_from, white_to):
+    """:func:`probelit.probe.paper._glow_factors` (the same factors to rounding): ``idx`` (N,)
+    the clipped texels' flat indices into ``upper`` (h, W) bool (the clipped mask of the upper
+    rows), ``lab`` (N,) their regions 0..n-1, ``depth`` (N,) their distances to the unclipped
+    (:func:`clipped_regions`: only those under 1.5 texels can have an unclipped neighbour),
+    ``env_upper`` (h, W, 3) float32, ``part`` (N, 3) and ``full`` (N,) as
+    :func:`clipped_texel_stats` gives them. A region's rim: the unclipped 8-neighbours (not
+    across the map's edges) of its texels, each counted for the largest region label next to
+    it."""
+    h, W = upper.shape
+    N = idx.shape[0]
+    clip = 0.0
+    for t in range(N):
+        for ch in range(3):
+            clip = max(clip, part[t, ch])
+    if N == 0:
+        return np.ones(n)
+    r0 = max(idx[0] // W - 1, 0)  # the band of rows the regions and their rims lie in (idx ascending)
+    r1 = min(idx[N - 1] // W + 2, h)
+    near = np.zeros((r1 - r0) * W, np.int32)  # per unclipped texel, the largest region label (1..n) next to it
+    rim = np.empty(min(9 * N, (r1 - r0) * W), np.int32)  # the rim texels (in the band), in the order first met
+    m = 0
+    for t in range(N):
+        if depth[t] > 1.5:  # inside its region
+            continue
+        i = idx[t]
+        r = i // W
+        c = i - r * W
+        label = lab[t] + 1
+        for rr in range(max(r - 1, 0), min(r + 2, h)):
+            for cc in range(max(c - 1, 0), min(c + 2, W)):
+                if not upper[rr, cc]:
+                    q = (rr - r0) * W + cc
+                    if near[q] == 0:
+                        rim[m] = q
+                        m += 1
+                        near[q] = label
+                    elif label > near[q]:
+                        near[q] = label
+    level = np.zeros(n)
+    count = np.zeros(n)
+    flat = env_upper.reshape(h * W, 3)[r0 * W:]
+    for j in range(m):
+        q = rim[j]
+        k = near[q] - 1
+        level[k] += max(float(flat[q, 0]), float(flat[q, 1]), float(flat[q, 2]))
+        count[k] += 1.0
+    white = np.zeros(n)
+    size = np.zeros(n)
+    for t in range(N):
+        size[lab[t]] += 1.0
+        if full[t]:
+            white[lab[t]] += 1.0
+    out = np.empty(n)
+    for k in range(n):
+        lv = min(max(level[k] / max(count[k], 1.0) / max(clip, 1e-12), 0.0), 0.95)
+        wt = min(max((white[k] / max(size[k], 1.0) - white_from) / (white_to - white_from), 0.0), 1.0)
+        out[k] = (1.0 - lv) ** (power * wt)
+    return out
+
+
+@njit(**_JIT)
+def thin_factors(depth, lab, pixel_texels, full, n, power, min_px):
+    """:func:`probelit.probe.paper._thin_factors` (the same factors): ``depth`` (N,) each
+    clipped texel's distance (texels) to the unclipped, ``lab`` (N,) its region 0..n-1,
+    ``pixel_texels`` (N,) a frame pixel's width there in texels, ``full`` (N,) clipped in all
+    three channels."""
+    deepest = np.zeros(n)
+    white = np.zeros(n, np.bool_)
+    for t in range(depth.shape[0]):
+        k = lab[t]
+        deepest[k] = max(deepest[k], (float(depth[t]) - 0.5) / pixel_texels[t])
+        if full[t]:
+            white[k] = True
+    out = np.ones(n)
+    for k in range(n):
+        if white[k]:
+            out[k] = min(max(deepest[k] / min_px, 0.05), 1.0) ** power
+    return out
+
+
+@njit(**_JIT)
+def core_weighted_part(part, wflat, full, depth, lab, unmeasured, white_below, power):
+    """:func:`probelit.probe.paper._core_weighted_part` (the same weights to rounding): ``part``
+    (N, 3) the clipped channels' radiance, ``wflat`` (N,) weights, ``full`` (N,) clipped in all
+    three, ``depth`` (N,) texels to the unclipped, ``lab`` (N,) regions 0..m-1,
+    ``unmeasured`` (m,) bool. Returns ``part`` itself where no region is weighted."""
+    N, m = lab.shape[0], unmeasured.shape[0]
+    white = np.zeros(m)
+    size = np.zeros(m)
+    for t in range(N):
+        size[lab[t]] += 1.0
+        if full[t]:
+            white[lab[t]] += 1.0
+    sel = np.zeros(m, np.bool_)
+    any_sel = False
+    for k in range(m):
+        if unmeasured[k] and white[k] > 0.0 and white[k] < white_below * size[k]:
+            sel[k] = True
+            any_sel = True
+    if not any_sel:
+        return part
+    num = np.zeros(m)
+    den = np.zeros(m)
+    q = np.ones(N)
+    for t in range(N):
+        k = lab[t]
+        if sel[k] and full[t]:
+            q[t] = max(float(depth[t]), 1e-3) ** power
+            pl = wflat[t] * (part[t, 0] + part[t, 1] + part[t, 2]) / 3.0
+            num[k] += pl
+            den[k] += pl * q[t]
+    out = part.copy()
+    for t in range(N):
+        k = lab[t]
+        if sel[k] and full[t]:
+            f = q[t] * num[k] / max(den[k], 1e-30)
+            for ch in range(3):
+                out[t, ch] = part[t, ch] * f
+    return out
+
+
+@njit(**_JIT)
 def _ball_hides(rx, ry, rz, dx, dy, dz, r2):
     """Whether a ball whose centre is at (rx, ry, rz) from a point, radius sqrt(``r2``), hides
     the unit direction (dx, dy, dz) from it (as ``paper._hidden_by_ball``)."""
