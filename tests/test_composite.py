@@ -248,3 +248,34 @@ def test_real_photo_object_on_its_marker_with_a_contact_shadow():
     assert untouched.mean() > 0.6 and np.array_equal(out[untouched], frame[untouched])
     cv2.imwrite("/tmp/probelit_test_real_composite.png", out)
     pipe.release()
+
+
+def test_a_coverage_layer_is_resolved_while_compositing_as_on_read():
+    """aa='coverage' hands the compositor the one-sample shaded pass and the multisampled
+    coverage: compositing with it gives the frame that compositing the layer resolved by the
+    renderer's own pass gives (to 1 code), with the silhouette anti-aliased."""
+    from probelit.render.model import Model
+    from probelit.render.renderer import Renderer
+
+    cam = Camera(np.array([[280.0, 0, 160], [0, 280.0, 120], [0, 0, 1]]), np.zeros(5), 320, 240)
+    pose = Pose.look_at([0.18, -0.22, 0.25], [0.0, 0.0, 0.02])
+    sphere = trimesh.creation.icosphere(3, 0.025)
+    sphere.apply_translation((0, 0, 0.025))
+    model = Model.from_trimesh(sphere)
+    sh = np.zeros((9, 3))
+    sh[0] = 0.5 / 0.282095
+    r = Renderer(cam, msaa=4, shadow_size=0, aa="coverage")
+    r.set_model(model)
+    r.set_lighting(Lighting(sh=sh, lights=[]))
+    comp = Compositor(cam)
+    frame = np.full((240, 320, 3), 40, np.uint8)
+    layer = r.render(pose)
+    assert layer.coverage is not None
+    fused = comp.composite(frame, pose, layer, None)
+    resolved = comp.composite(frame, pose, r.render(pose).resolved(), None)
+    assert np.abs(fused.astype(int) - resolved).max() <= 1
+    alpha = layer.read()[..., 3]  # (resolves it)
+    edge = (alpha > 0.05) & (alpha < 0.95)
+    assert edge.sum() > 50 and np.any(fused[edge] != fused[alpha > 0.99][0])
+    comp.release()
+    r.release()

@@ -94,15 +94,17 @@ class Compositor:
         self._fbo = ctx.framebuffer([self._out])
         self._cells_key = None  # (floor shadow, its cells' vertex buffer and arrays)
 
-    def _program(self, has_layer: bool, has_shadow: bool, mesh: bool) -> moderngl.Program:
-        """The differential program for one pass (see differential_fs.glsl's variants)."""
-        key = (has_layer, has_shadow, mesh)
+    def _program(self, has_layer: bool, has_shadow: bool, mesh: bool, coverage_samples: int = 0) -> moderngl.Program:
+        """The differential program for one pass (see differential_fs.glsl's variants);
+        ``coverage_samples`` > 0: the layer is resolved here from its multisampled coverage."""
+        key = (has_layer, has_shadow, mesh, coverage_samples)
         if key not in self._progs:
             vs = "differential_floor_vs.glsl" if mesh else "differential_vs.glsl"
             self._progs[key] = program(self.ctx, vs, "differential_fs.glsl", directory=_HERE,
                                        HAS_LAYER=int(has_layer), HAS_SHADOW=int(has_shadow),
                                        RAYS=int(self._rays is not None), ENCODE_LUT=int(not self._srgb),
-                                       FLOOR_UV=int(mesh))
+                                       FLOOR_UV=int(mesh), COVERAGE=int(coverage_samples > 0),
+                                       COVERAGE_SAMPLES=max(int(coverage_samples), 1))
         return self._progs[key]
 
     def _full_quad(self, prog: moderngl.Program) -> moderngl.VertexArray:
@@ -178,13 +180,19 @@ class Compositor:
             for tex in (self._frame, self._out):
                 tex.write(data, viewport=(x0, y0, x1 - x0, y1 - y0))
         layer = self._layer_texture(object_layer)
+        coverage = getattr(object_layer, "coverage", None) if layer is not None else None
+        if coverage is not None and (self._rays is not None or coverage.size != layer.size):
+            object_layer.resolved()  # (a renderer's layer for this camera never gets here)
+            layer, coverage = self._layer_texture(object_layer), None
         self._frame.use(0)
         if self._rays is not None:
             self._rays.use(1)
         (layer or self._dummy).use(2)
         (floor_shadow.texture if floor_shadow is not None else self._dummy).use(3)
         self._lut.use(4)
-        self.ctx.clear_samplers(0, 5)  # a sampler object left on a unit would override our textures' filters
+        if coverage is not None:
+            coverage.use(5)
+        self.ctx.clear_samplers(0, 6)  # a sampler object left on a unit would override our textures' filters
         self.ctx.enable_only(moderngl.NOTHING)
         if self._srgb:
             self.ctx.enable_direct(_GL_FRAMEBUFFER_SRGB)
@@ -208,7 +216,8 @@ class Compositor:
         else:
             passes = boxes
         if passes:
-            prog = self._program(layer is not None, floor_shadow is not None, mesh=False)
+            prog = self._program(layer is not None, floor_shadow is not None, mesh=False,
+                                 coverage_samples=coverage.samples if coverage is not None else 0)
             self._bind(prog, pose, floor_shadow)
             for x0, y0, x1, y1 in passes:
                 self._fbo.scissor = (x0, y0, x1 - x0, y1 - y0)
@@ -223,7 +232,8 @@ class Compositor:
         return out
 
     def _bind(self, prog: moderngl.Program, pose: Pose, floor_shadow) -> None:
-        for name, unit in (("u_frame", 0), ("u_rays", 1), ("u_layer", 2), ("u_ratio", 3), ("u_lut", 4)):
+        for name, unit in (("u_frame", 0), ("u_rays", 1), ("u_layer", 2), ("u_ratio", 3), ("u_lut", 4),
+                           ("u_coverage", 5)):
             if name in prog:
                 prog[name].value = unit
         Rcm = pose.R.T

@@ -9,6 +9,9 @@
 //               else from the pixel through u_pix_to_m (no distortion: a homography);
 //   FLOOR_UV    the floor-shadow look-up position comes interpolated from the vertex shader
 //               (the shadow's cells drawn on z = 0: exact, perspective-correct);
+//   COVERAGE    the layer is the renderer's one-sample shaded pass with its multisampled
+//               coverage (aa = 'coverage'): resolved here (coverage_resolve.glsl), which
+//               spares the renderer a pass over the object's rectangle;
 //   ENCODE_LUT  decode and encode with the camera response u_lut (nearest code by search),
 //               else the sRGB curve: the frame is an sRGB texture and the target an sRGB
 //               framebuffer, so GL decodes on fetch and encodes on write.
@@ -25,6 +28,10 @@ uniform mat3 u_cam_to_m;     // rotation C -> M (R^T)
 uniform mat3 u_pix_to_m;     // R^T K^-1: pixel (u, v, 1) -> ray direction in M
 uniform vec3 u_eye;          // camera centre in M, metres
 uniform vec4 u_rect;         // floor shadow square x0, y0, x1, y1 in M
+#if COVERAGE
+uniform sampler2DMS u_coverage;  // R8, COVERAGE_SAMPLES a pixel: 1 where the model covers a sample
+#endif
+#include "coverage_resolve.glsl"
 
 #if FLOOR_UV
 in vec2 v_floor_uv;          // position in the floor shadow square, [0, 1]^2
@@ -80,7 +87,9 @@ void main() {
             ratio = texture(u_ratio, uv).rgb;
     }
 #endif
-#if HAS_LAYER
+#if HAS_LAYER && COVERAGE
+    vec4 obj = coverage_resolved(u_layer, u_coverage, px);
+#elif HAS_LAYER
     vec4 obj = texelFetch(u_layer, px, 0);
 #else
     vec4 obj = vec4(0.0);

@@ -70,13 +70,15 @@ def program(ctx: moderngl.Context, vertex: str, fragment: str, geometry: str | N
 
 
 def _resolve_includes(src: str, directory: Path | None = None, depth: int = 0) -> str:
-    """Replace ``#include "name.glsl"`` lines with that file's text (GLSL has no includes)."""
+    """Replace ``#include "name.glsl"`` lines with that file's text (GLSL has no includes),
+    looked up in ``directory``, then next to this module (the renderer's shared GLSL)."""
     out = []
     for line in src.splitlines():
         stripped = line.strip()
         if stripped.startswith("#include") and depth < 4:
             name = stripped.split('"')[1]
-            out.append(_resolve_includes(load_shader_source(name, directory), directory, depth + 1))
+            where = directory if directory is not None and (directory / name).is_file() else None
+            out.append(_resolve_includes(load_shader_source(name, where), where, depth + 1))
         else:
             out.append(line)
     return "\n".join(out) + "\n"

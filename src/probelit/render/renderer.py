@@ -25,7 +25,8 @@ the lights' cones replaced by the ambient SH radiance, so no light is counted tw
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Callable
 
 import cv2
 import moderngl
@@ -58,19 +59,38 @@ class ObjectLayer:
     undistorted render; None when the camera has distortion and no resolve depth exists).
     ``rect``: (x0, y0, x1, y1) pixel bounds (exclusive end) that hold the whole object, or None
     when it is off-screen.
+
+    ``coverage`` (aa = 'coverage' without lens distortion): the layer is not resolved yet.
+    ``texture`` is then the one-sample shaded pass (alpha 1 where a pixel's centre is covered)
+    and ``coverage`` the model's multisampled coverage (R8, ``coverage.samples`` a pixel); the
+    layer is their resolve (``coverage_resolve.glsl``), which the compositor does as it
+    composites (a pass over the object's rectangle saved), and :meth:`resolved`, :meth:`read`
+    and :meth:`read_rect` otherwise.
     """
 
     texture: moderngl.Texture
     depth: moderngl.Texture | None
     rect: tuple[int, int, int, int] | None
     _fbo: moderngl.Framebuffer
+    coverage: moderngl.Texture | None = None
+    _resolve: Callable[[], tuple[moderngl.Texture, moderngl.Framebuffer]] | None = field(default=None, repr=False)
 
     @property
     def size(self) -> tuple[int, int]:
         return self.texture.size
 
+    def resolved(self) -> "ObjectLayer":
+        """This layer with ``texture`` the resolved premultiplied RGBA (itself when it has no
+        ``coverage``); runs the resolve pass once."""
+        if self.coverage is None:
+            return self
+        tex, fbo = self._resolve()
+        self.texture, self._fbo, self.coverage, self._resolve = tex, fbo, None, None
+        return self
+
     def read(self) -> np.ndarray:
         """(H, W, 4) float32: premultiplied RGB + coverage, row 0 = top of the image."""
+        self.resolved()
         w, h = self.texture.size
         data = self._fbo.read(viewport=(0, 0, w, h), components=4, dtype="f4")
         return np.frombuffer(data, np.float32).reshape(h, w, 4)
@@ -80,6 +100,7 @@ class ObjectLayer:
         :meth:`read`. An empty (0, 0, 4) array when the object is off-screen."""
         if self.rect is None:
             return np.zeros((0, 0, 4), np.float32), (0, 0)
+        self.resolved()
         x0, y0, x1, y1 = self.rect
         data = self._fbo.read(viewport=(x0, y0, x1 - x0, y1 - y0), components=4, dtype="f4")
         return np.frombuffer(data, np.float32).reshape(y1 - y0, x1 - x0, 4), (x0, y0)
@@ -318,7 +339,7 @@ class Renderer:
     def _make_coverage(self) -> dict:
         """aa = 'coverage': the multisampled coverage target, its program and the resolve pass."""
         ctx, cam = self.ctx, self.camera
-        stage = self._make_post("coverage_resolve.frag.glsl", SAMPLES=self.msaa)
+        stage = self._make_post("coverage_resolve.frag.glsl", COVERAGE_SAMPLES=self.msaa)
         stage["coverage"] = ctx.texture((cam.width, cam.height), 1, samples=self.msaa, dtype="f1")
         stage["coverage_fbo"] = ctx.framebuffer([stage["coverage"]])
         stage["coverage_prog"] = program(ctx, "depth.vert.glsl", "coverage.frag.glsl")
@@ -497,10 +518,14 @@ class Renderer:
             ctx.copy_framebuffer(self.resolve_fbo, self.ms_fbo)
             self.resolve_fbo.scissor = None
         layer_tex, layer_fbo = self.color, self.resolve_fbo
+        coverage = None
         if rect_und is not None:
-            for stage in (self._fxaa, self._coverage):
-                if stage is not None:
-                    layer_tex, layer_fbo = self._post(stage, layer_tex, rect_und)
+            if self._fxaa is not None:
+                layer_tex, layer_fbo = self._post(self._fxaa, layer_tex, rect_und)
+            elif self._coverage is not None and self._distort is None:
+                coverage = self._coverage["coverage"]  # resolved by the compositor (or on read)
+            elif self._coverage is not None:  # resolved before the distortion warps it
+                layer_tex, layer_fbo = self._post(self._coverage, layer_tex, rect_und)
         if self._distort is not None:
             if rect is None:
                 self._distort["fbo"].scissor = None
@@ -509,6 +534,9 @@ class Renderer:
                 layer_tex, layer_fbo = self._distort["out"], self._distort["fbo"]
             else:
                 layer_tex, layer_fbo = self._post(self._distort, layer_tex, rect)
+        if coverage is not None:
+            return ObjectLayer(layer_tex, self.depth, rect, layer_fbo, coverage,
+                               lambda: self._post(self._coverage, self.color, rect_und))
         return ObjectLayer(layer_tex, self.depth, rect, layer_fbo)
 
     def _draw_coverage(self, rect) -> None:
