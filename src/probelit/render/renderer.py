@@ -10,7 +10,8 @@ Per frame: a depth pre-pass where the model's depth complexity makes it pay (see
 ``depth_prepass``), one shaded pass of the model into an RGBA16F target (multisampled on a
 GPU, resolved by a blit; on llvmpipe, where a multisampled shaded pass costs about twice a
 one-sample one, a one-sample shaded pass plus a multisampled coverage-only pass, resolved
-together: see ``aa``), all of it only inside the object's rectangle, and, for a camera with distortion,
+together by the compositor as it composites: see ``aa`` and :class:`ObjectLayer`), all of it
+only inside the object's rectangle, and, for a camera with distortion,
 a distortion pass (rendered undistorted, then warped with a map computed once). Per lighting
 change: the environment cubes are rebuilt (:mod:`probelit.render.env_gpu`) and the lights'
 shadow maps redrawn when a light moved more than SHADOW_REDRAW_DEG
