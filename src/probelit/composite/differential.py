@@ -156,7 +156,8 @@ class Compositor:
         """The composited BGR uint8 frame (H, W, 3).
 
         ``pose`` marker-to-camera; ``object_layer`` the renderer's ObjectLayer (``.texture``
-        premultiplied linear RGBA at frame size, row 0 = top) or an (H, W, 4) float array;
+        premultiplied linear RGBA at frame size, row 0 = top; one with ``.coverage`` is
+        resolved here as it is composited) or an (H, W, 4) float array;
         ``floor_shadow`` a :class:`probelit.render.floor_shadow.FloorShadow`. Either may be None.
         """
         frame = np.ascontiguousarray(frame_bgr, np.uint8)
