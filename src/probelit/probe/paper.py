@@ -564,14 +564,16 @@ def split_at_cores(n: int, labels: np.ndarray, dt_s: np.ndarray, idx: np.ndarray
     if not split[1:].any():
         return n, labels
     # each texel of a split region goes to its nearest core, found on the band of rows that
-    # holds the split regions (cv2 numbers the cores its own way: map its labels to ours)
+    # holds the split regions: cv2 labels each texel with its nearest core texel (per-pixel
+    # labels: a third of the time of its own component labelling, the same nearest texels),
+    # mapped to that texel's core
     h, width = labels.shape
     mv = np.flatnonzero(split[lab_s])
     rows, cols = idx[mv] // width, idx[mv] % width
     r0, r1 = max(int(rows.min()) - 1, 0), min(int(rows.max()) + 2, h)
     c0, c1 = max(int(cols.min()) - 1, 0), min(int(cols.max()) + 2, width)  # (the whole width across the seam)
     _, near = cv2.distanceTransformWithLabels((~core[r0:r1, c0:c1]).view(np.uint8), cv2.DIST_L2, 3,
-                                              labelType=cv2.DIST_LABEL_CCOMP)
+                                              labelType=cv2.DIST_LABEL_PIXEL)
     cr, cc = core_idx // width, core_idx % width
     inside = (cr >= r0) & (cr < r1) & (cc >= c0) & (cc < c1)
     ours = np.zeros(int(near.max()) + 1, np.int64)
