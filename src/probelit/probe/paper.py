@@ -827,9 +827,16 @@ def _glow_factors(env_upper: np.ndarray, upper: np.ndarray, labels: np.ndarray, 
     level = np.bincount(of, env_upper[rim].max(axis=1), minlength=n)[:n]
     count = np.bincount(of, minlength=n)[:n]
     level = np.clip(level / np.maximum(count, 1) / max(clip, 1e-12), 0.0, 0.95)  # (no rim: 0, factor 1)
-    white = np.bincount(lab, full.astype(np.float64), minlength=n)[:n] / np.maximum(np.bincount(lab, minlength=n)[:n], 1)
+    size, white = _region_white_counts(lab, full, n)
+    white = white / np.maximum(size, 1)
     weight = np.clip((white - white_from) / (white_to - white_from), 0.0, 1.0)
     return (1.0 - level) ** (power * weight)
+
+
+def _region_white_counts(lab: np.ndarray, full: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(n,) texels and (n,) texels clipped in all three channels (``full`` (N,) bool) of each
+    of the n regions ``lab`` (N,) 0..n-1 (kernel twin: ``recovery_kernels._region_white_counts``)."""
+    return np.bincount(lab, minlength=n)[:n], np.bincount(lab[full], minlength=n)[:n]
 
 
 def _tinted_lamp_prior(prior_irr: np.ndarray, part: np.ndarray, wflat: np.ndarray, full: np.ndarray, lab: np.ndarray,
@@ -853,8 +860,7 @@ def _tinted_lamp_prior(prior_irr: np.ndarray, part: np.ndarray, wflat: np.ndarra
     6.2 -> 4.6 % at 1280x720; no other map moves: their tinted regions' white fractions are
     0.26 or under.)
     """
-    size = np.bincount(lab, minlength=n)[:n]
-    white = np.bincount(lab, full, minlength=n)[:n]  # (bool weights: 0/1)
+    size, white = _region_white_counts(lab, full, n)
     lamps = (white >= min_white * size) & (white < white_below * size) & (white > 0)
     if not lamps.any():
         return prior_irr
@@ -898,8 +904,7 @@ def _core_weighted_part(part: np.ndarray, wflat: np.ndarray, full: np.ndarray, d
     error at 640x480 and 7.0 -> 6.2 % at 1280x720; no other map moves by over 0.1 point.)
     """
     m = len(unmeasured)
-    size = np.bincount(lab, minlength=m)[:m]
-    white = np.bincount(lab[full], minlength=m)[:m]
+    size, white = _region_white_counts(lab, full, m)
     sel = unmeasured & (white > 0) & (white < white_below * size)
     if not sel.any():
         return part

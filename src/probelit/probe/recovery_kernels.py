@@ -161,6 +161,19 @@ def apply_clipped_gains(out, idx, lab, part, wflat, full, g, missing, max_scale,
 
 
 @njit(**_JIT)
+def _region_white_counts(lab, full, n):
+    """(n,) texels and (n,) texels clipped in all three channels (``full`` (N,) bool) of each
+    of the n regions ``lab`` (N,) 0..n-1, as floats (``paper._region_white_counts``)."""
+    size = np.zeros(n)
+    white = np.zeros(n)
+    for t in range(lab.shape[0]):
+        size[lab[t]] += 1.0
+        if full[t]:
+            white[lab[t]] += 1.0
+    return size, white
+
+
+@njit(**_JIT)
 def glow_factors(idx, lab, depth, upper, env_upper, part, full, n, power, white_from, white_to):
     """:func:`probelit.probe.paper._glow_factors` (the same factors to rounding): ``idx`` (N,)
     the clipped texels' flat indices into ``upper`` (h, W) bool (the clipped mask of the upper
@@ -208,12 +221,7 @@ def glow_factors(idx, lab, depth, upper, env_upper, part, full, n, power, white_
         k = near[q] - 1
         level[k] += max(float(flat[q, 0]), float(flat[q, 1]), float(flat[q, 2]))
         count[k] += 1.0
-    white = np.zeros(n)
-    size = np.zeros(n)
-    for t in range(N):
-        size[lab[t]] += 1.0
-        if full[t]:
-            white[lab[t]] += 1.0
+    size, white = _region_white_counts(lab, full, n)
     out = np.empty(n)
     for k in range(n):
         lv = min(max(level[k] / max(count[k], 1.0) / max(clip, 1e-12), 0.0), 0.95)
@@ -249,12 +257,7 @@ def core_weighted_part(part, wflat, full, depth, lab, unmeasured, white_below, p
     three, ``depth`` (N,) texels to the unclipped, ``lab`` (N,) regions 0..m-1,
     ``unmeasured`` (m,) bool. Returns ``part`` itself where no region is weighted."""
     N, m = lab.shape[0], unmeasured.shape[0]
-    white = np.zeros(m)
-    size = np.zeros(m)
-    for t in range(N):
-        size[lab[t]] += 1.0
-        if full[t]:
-            white[lab[t]] += 1.0
+    size, white = _region_white_counts(lab, full, m)
     sel = np.zeros(m, np.bool_)
     any_sel = False
     for k in range(m):
