@@ -296,7 +296,7 @@ class Renderer:
         else:
             self.ms_fbo = self.resolve_fbo
         self._distort = self._make_distortion() if camera.has_distortion else None
-        self._fxaa = self._make_fxaa() if self.aa == "fxaa" else None
+        self._fxaa = self._make_post("fxaa.frag.glsl") if self.aa == "fxaa" else None
         self._coverage = self._make_coverage() if self.aa == "coverage" else None
         self._parts: list[_PartGPU] = []
         self.model: Model | None = None
@@ -315,16 +315,9 @@ class Renderer:
         und = cv2.undistortPoints(pts, cam.K, cam.dist, P=cam.K).reshape(H, W, 2).astype(np.float32)
         map_tex = ctx.texture((W, H), 2, np.ascontiguousarray(und).tobytes(), dtype="f4")
         map_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
-        out = ctx.texture((W, H), 4, dtype="f2")
-        out.repeat_x = out.repeat_y = False
-        fbo = ctx.framebuffer([out])
-        prog = program(ctx, "fullscreen.vert.glsl", "distort.frag.glsl")
-        tri = ctx.buffer(np.array([-1, -1, 3, -1, -1, 3], np.float32).tobytes())
-        vao = ctx.vertex_array(prog, [(tri, "2f", "in_pos")])
-        return {"map": map_tex, "out": out, "fbo": fbo, "prog": prog, "vao": vao, "tri": tri}
-
-    def _make_fxaa(self):
-        return self._make_post("fxaa.frag.glsl")
+        stage = self._make_post("distort.frag.glsl")
+        stage["map"] = map_tex
+        return stage
 
     def _make_post(self, fragment: str, **defines) -> dict:
         """A full-screen pass into a new RGBA16F layer texture (see :meth:`_post`)."""
@@ -569,10 +562,9 @@ class Renderer:
             if last == "all":
                 fbo.clear(0.0, 0.0, 0.0, 0.0)
             elif last is not None and last != rect:
-                fbo.clear(0.0, 0.0, 0.0, 0.0, viewport=(last[0], last[1], last[2] - last[0], last[3] - last[1]))
+                fbo.clear(0.0, 0.0, 0.0, 0.0, viewport=_xywh(last))
             stage["drawn"] = rect
-            x0, y0, x1, y1 = rect
-            fbo.scissor = (x0, y0, x1 - x0, y1 - y0)
+            fbo.scissor = _xywh(rect)
             fbo.use()
         source.use(0)
         prog = stage["prog"]
