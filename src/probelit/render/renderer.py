@@ -26,8 +26,8 @@ the lights' cones replaced by the ambient SH radiance, so no light is counted tw
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import cv2
 import moderngl
@@ -80,7 +80,7 @@ class ObjectLayer:
     def size(self) -> tuple[int, int]:
         return self.texture.size
 
-    def resolved(self) -> "ObjectLayer":
+    def resolved(self) -> ObjectLayer:
         """This layer with ``texture`` the resolved premultiplied RGBA (itself when it has no
         ``coverage``); runs the resolve pass once."""
         if self.coverage is None:
