@@ -396,6 +396,36 @@ def test_compiled_clipped_regions_match_opencv():
     assert recovery_kernels.clipped_regions(neck, 0.5, 1.5)[4] and not recovery_kernels.clipped_regions(masks[-1], 0.5, 1.5)[4]
 
 
+def test_compiled_split_at_cores_matches_numpy():
+    """split_at_cores' kernels (the cores, then each texel to its nearest core) against its
+    NumPy and OpenCV reference: the same count and the same labels, numbering included, on
+    random blobs (several of which split, one across the seam) and two blobs joined by a neck."""
+    from probelit.probe.paper import split_at_cores
+
+    rng = np.random.default_rng(11)
+    masks = []
+    for p in (0.5, 0.53, 0.56, 0.6):
+        for _ in range(3):
+            m = cv2.GaussianBlur(rng.random((64, 256)), (0, 0), 2.5) > p
+            m[20:30, :5] = m[20:30, -5:] = True  # across the seam
+            masks.append(m)
+    neck = np.zeros((64, 256), bool)
+    neck[10:22, 20:32] = neck[12:20, 50:62] = True
+    neck[15:17, 32:50] = True
+    masks.append(neck)
+    n_split = 0
+    for m in masks:
+        n, lab, idx, depth, _ = recovery_kernels.clipped_regions(m, 0.5, 1.5)
+        n_ref, lab_ref = split_at_cores(n, lab, depth, idx, compiled=False)
+        n_k, lab_k = split_at_cores(n, lab, depth, idx, compiled=True)
+        assert n_k == n_ref and np.array_equal(lab_k, lab_ref)
+        n_split += n_ref > n
+    assert n_split >= 8  # (most of the masks split somewhere: the comparison is not vacuous)
+    n, lab, idx, depth, _ = recovery_kernels.clipped_regions(neck, 0.5, 1.5)
+    n_k, lab_k = split_at_cores(n, lab, depth, idx)
+    assert (n, n_k) == (1, 2) and lab_k[16, 25] != lab_k[16, 55]
+
+
 def test_compiled_nonnegative_least_squares_matches_scipy():
     """Three-channel NNLS (kernel: normal equations, then Lawson-Hanson where a channel goes
     negative) against scipy's nnls, on random sparse designs, some with an empty column."""

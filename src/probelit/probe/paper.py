@@ -357,9 +357,10 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
                 if alpha >= min_point_share:  # the located light is most of the region's (else: as it was)
                     shares = both
                     point_search["result"] = (int(look[j]), S, float(min(alpha, 1.0)))
+    shares = np.clip(shares, 0.0, 1.0)
     for j, k in enumerate(look.tolist()):
         if counts[j] >= min_samples:
-            out[k] = np.clip(shares[j], 0.0, 1.0)
+            out[k] = shares[j]
     return out
 
 
@@ -534,7 +535,7 @@ def _depth(mask: np.ndarray, idx: np.ndarray) -> np.ndarray:
 
 
 def split_at_cores(n: int, labels: np.ndarray, dt_s: np.ndarray, idx: np.ndarray, *, core_fraction: float = 0.5,
-                   min_core: float = 1.5) -> tuple[int, np.ndarray]:
+                   min_core: float = 1.5, compiled: bool = True) -> tuple[int, np.ndarray]:
     """Split clipped regions that have several cores: a lamp whose glow runs into the sun's is
     one connected region on the map but two blobs joined by a thin neck.
 
@@ -543,9 +544,22 @@ def split_at_cores(n: int, labels: np.ndarray, dt_s: np.ndarray, idx: np.ndarray
     ``dt_s`` (N,) their distances (texels) to the nearest unclipped texel (:func:`_depth`).
     A region's cores are its connected parts at least ``core_fraction`` of its largest
     distance to the unclipped (and ``min_core`` texels) away from it; a region with two or more
-    is split, each texel going to its nearest core. Returns the new (count, labels),
-    regions numbered 1..count (the input itself when nothing splits, most frames).
+    is split, each texel going to its nearest core (cv2's labelled distance transform). Returns
+    the new (count, labels), regions numbered 1..count: the unsplit ones in their order, then
+    the split parts in their cores' raster order (the input itself when nothing splits, most
+    frames). ``compiled``: the cores and the new labels by the kernels
+    :func:`probelit.probe.recovery_kernels.region_cores` and ``assign_to_cores`` (the same labels).
     """
+    if compiled:
+        from probelit.probe import recovery_kernels as kernels
+
+        nc, core, core_labels, region_of_core, split, r0, r1, c0, c1 = kernels.region_cores(
+            labels, n, idx, dt_s, float(core_fraction), float(min_core))
+        if nc < 2 or r1 == 0:
+            return n, labels
+        _, near = cv2.distanceTransformWithLabels((~core[r0:r1, c0:c1]).view(np.uint8), cv2.DIST_L2, 3,
+                                                  labelType=cv2.DIST_LABEL_PIXEL)
+        return kernels.assign_to_cores(labels, n, idx, core_labels, nc, region_of_core, split, near, r0, c0)
     lab_s = labels.reshape(-1).take(idx)
     reach = np.zeros(n + 1, np.float32)
     np.maximum.at(reach, lab_s, dt_s)  # (n + 1,) each region's depth
@@ -558,8 +572,12 @@ def split_at_cores(n: int, labels: np.ndarray, dt_s: np.ndarray, idx: np.ndarray
     nc, cl = clipped_components(core)  # joined across the seam, as the regions are
     if nc < 2:
         return n, labels
+    cl_at = cl.reshape(-1).take(core_idx)
+    rank = np.zeros(nc + 1, np.int64)  # the cores renumbered in raster order of their first texel
+    rank[1 + np.argsort(np.unique(cl_at, return_index=True)[1])] = np.arange(1, nc + 1)
+    cl_at = rank[cl_at]
     region_of_core = np.zeros(nc + 1, np.int64)
-    region_of_core[cl.reshape(-1).take(core_idx)] = lab_s[is_core]
+    region_of_core[cl_at] = lab_s[is_core]
     split = np.bincount(region_of_core[1:], minlength=n + 1) >= 2  # (n + 1,) regions with 2+ cores
     if not split[1:].any():
         return n, labels
@@ -577,7 +595,7 @@ def split_at_cores(n: int, labels: np.ndarray, dt_s: np.ndarray, idx: np.ndarray
     cr, cc = core_idx // width, core_idx % width
     inside = (cr >= r0) & (cr < r1) & (cc >= c0) & (cc < c1)
     ours = np.zeros(int(near.max()) + 1, np.int64)
-    ours[near[cr[inside] - r0, cc[inside] - c0]] = cl.reshape(-1).take(core_idx[inside])
+    ours[near[cr[inside] - r0, cc[inside] - c0]] = cl_at[inside]
     nearest = ours[near[rows - r0, cols - c0]]  # (M,) core id 1..nc
     new = lab_s.copy()
     ok = region_of_core[nearest] == lab_s[mv]  # (a core of its own region)
@@ -686,13 +704,13 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     if compiled:
         n, labels, idx, depth, has_split = kernels.clipped_regions(upper, 0.5, 1.5)
         if split_cores and has_split:
-            n, labels = split_at_cores(n, labels, depth, idx)
+            n, labels = split_at_cores(n, labels, depth, idx, compiled=True)
     else:
         n, labels = clipped_components(upper)
         idx = np.flatnonzero(upper)  # (N,) flat texel indices (np.take below: cheaper than [idx])
         depth = _depth(upper, idx)  # (N,) texels to the unclipped
         if split_cores:
-            n, labels = split_at_cores(n, labels, depth, idx)
+            n, labels = split_at_cores(n, labels, depth, idx, compiled=False)
     lab = labels.reshape(-1).take(idx) - 1
     grid_dirs, grid_sa = _map_grid(w, h)
     texel_stats = kernels.clipped_texel_stats if compiled else _clipped_texel_stats
@@ -732,12 +750,13 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
             shares = shadow_shares(dvecs, parts, point_search=point_search)
         else:
             shares = shadow_shares(dvecs, parts)
-        for c, share in zip(looks.tolist(), shares):
-            if share is None:
-                continue
-            share3 = np.asarray(share, np.float64)  # (3,) or a scalar: broadcast below
-            extra[c] = np.maximum(share3 * paper3 - part_irr3[c], 0.0)
-            seen.append(float(luminance((share3 * paper3).astype(np.float32))) >= 0.5 * part_irr[c])
+        got = [(c, share) for c, share in zip(looks.tolist(), shares) if share is not None]
+        if got:
+            cs = np.array([c for c, _ in got])
+            # (m, 3) the floor's light from each, per channel (a share is (3,) or a scalar)
+            lit = np.array([np.broadcast_to(np.asarray(share, np.float64), (3,)) for _, share in got]) * paper3
+            extra[cs] = np.maximum(lit - part_irr3[cs], 0.0)
+            seen = (luminance(lit.astype(np.float32)) >= 0.5 * part_irr[cs]).tolist()
     measured = np.isfinite(extra[:, 0])
     if measured.any() and (not any(seen) or (
             measured.all() and float(luminance(extra.sum(0).astype(np.float32))) < 0.1 * missing_lum)):

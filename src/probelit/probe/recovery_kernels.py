@@ -645,6 +645,105 @@ def clipped_regions(upper, core_fraction, min_core):
 
 
 @njit(**_JIT)
+def region_cores(labels, n, idx, depth, core_fraction, min_core):
+    """The cores of :func:`probelit.probe.paper.split_at_cores`: ``labels`` (h, W) int32 the n
+    regions, ``idx`` (N,) the clipped texels' flat indices (ascending), ``depth`` (N,) their
+    distances to the unclipped. A region's cores are its connected parts (8-connected, joined
+    across the seam) at least ``core_fraction`` of its largest depth and ``min_core`` deep,
+    numbered 1..nc in raster order of their first texel. Returns (nc, core (h, W) bool,
+    core_labels (h, W) int32, region_of_core (nc + 1,) int64, split (n + 1,) bool: regions
+    with two or more cores, and the box r0, r1, c0, c1 of the split regions' texels with a
+    texel either side, clamped to the map); nc is 0 when fewer than two texels are cores."""
+    h, W = labels.shape
+    N = idx.shape[0]
+    labels_flat = labels.reshape(-1)
+    lab = np.empty(N, np.int64)  # each clipped texel's region
+    for t in range(N):
+        lab[t] = labels_flat[idx[t]]
+    reach = np.zeros(n + 1, np.float32)
+    for t in range(N):
+        reach[lab[t]] = max(reach[lab[t]], depth[t])
+    core = np.zeros((h, W), np.bool_)
+    core_flat = core.reshape(-1)
+    n_core = 0
+    for t in range(N):
+        if depth[t] >= max(np.float32(core_fraction) * reach[lab[t]], np.float32(min_core)):
+            core_flat[idx[t]] = True
+            n_core += 1
+    split = np.zeros(n + 1, np.bool_)
+    core_labels = np.zeros((h, W), np.int32)
+    if n_core < 2:
+        return 0, core, core_labels, np.zeros(1, np.int64), split, 0, 0, 0, 0
+    r0, r1 = idx[0] // W, idx[N - 1] // W + 1
+    nc, band = _flood_regions(core[r0:r1], True)
+    core_labels[r0:r1] = band
+    region_of_core = np.zeros(nc + 1, np.int64)
+    count = np.zeros(n + 1, np.int64)
+    core_labels_flat = core_labels.reshape(-1)
+    for t in range(N):
+        c = core_labels_flat[idx[t]]
+        if c > 0 and region_of_core[c] == 0:
+            region_of_core[c] = lab[t]
+            count[lab[t]] += 1
+    for reg in range(1, n + 1):
+        split[reg] = count[reg] >= 2
+    y0, y1, x0, x1 = h, -1, W, -1
+    for t in range(N):
+        if split[lab[t]]:
+            y, x = idx[t] // W, idx[t] % W
+            y0, y1, x0, x1 = min(y0, y), max(y1, y), min(x0, x), max(x1, x)
+    if y1 < 0:
+        return nc, core, core_labels, region_of_core, split, 0, 0, 0, 0
+    return (nc, core, core_labels, region_of_core, split, max(y0 - 1, 0), min(y1 + 2, h), max(x0 - 1, 0),
+            min(x1 + 2, W))
+
+
+@njit(**_JIT)
+def assign_to_cores(labels, n, idx, core_labels, nc, region_of_core, split, near, r0, c0):
+    """The split labels of :func:`probelit.probe.paper.split_at_cores`: each texel of a split
+    region goes to its nearest core, ``near`` (r1 - r0, c1 - c0) int32 the nearest core texel's
+    label of each texel of the box from ``r0``, ``c0`` (cv2.distanceTransformWithLabels,
+    DIST_LABEL_PIXEL), where that core is one of its own region's; the regions are then
+    numbered 1..count, the unsplit ones first in their order, then the split parts in their
+    cores' order. Returns (count, labels (h, W) int32)."""
+    h, W = labels.shape
+    N = idx.shape[0]
+    bh, bw = near.shape
+    n_near = 0
+    for y in range(bh):
+        for x in range(bw):
+            n_near = max(n_near, near[y, x])
+    ours = np.zeros(n_near + 1, np.int64)  # a core texel's label -> its core
+    for y in range(bh):
+        for x in range(bw):
+            c = core_labels[r0 + y, c0 + x]
+            if c > 0:
+                ours[near[y, x]] = c
+    new = np.empty(N, np.int64)
+    labels_flat = labels.reshape(-1)
+    for t in range(N):
+        reg = labels_flat[idx[t]]
+        new[t] = reg
+        if split[reg]:
+            c = ours[near[idx[t] // W - r0, idx[t] % W - c0]]
+            if region_of_core[c] == reg:
+                new[t] = n + c
+    lut = np.zeros(n + nc + 1, np.int32)
+    for t in range(N):
+        lut[new[t]] = 1
+    count = 0
+    for v in range(1, n + nc + 1):
+        if lut[v]:
+            count += 1
+            lut[v] = count
+    out = np.zeros((h, W), np.int32)
+    out_flat = out.reshape(-1)
+    for t in range(N):
+        out_flat[idx[t]] = lut[new[t]]
+    return count, out
+
+
+@njit(**_JIT)
 def hidden_known_irradiance(known, dirs, wts, d, dist, radius):
     """:func:`probelit.probe.paper.hidden_irradiance`: (J, 3) +Z irradiance of the coarse map
     ``known`` (N, 3) float32 (texel directions ``dirs`` (N, 3), weights ``wts`` (N,)
