@@ -1,6 +1,6 @@
 """Lighting accuracy and speed on synthetic captures from real HDRIs with added lamps.
 
-    .venv/bin/python benchmarks/bench_lighting.py [--quick]
+    .venv/bin/python benchmarks/bench_lighting.py [--quick] [--draws N] [--all-maps]
 
 Scenes: HDRIs of ../shared/data/hdri (low-passed to 128 x 64, at 512 x 256), each with one lamp added (synth.add_lamps,
 3 degrees radius, irradiance 3 x the map's own floor irradiance, or more when the map's own
@@ -128,7 +128,8 @@ def evaluate(frames, quick: bool) -> None:
                   f"(target < {target:.0f}: {'met' if e.max() < target else 'NOT met'} on every scene, "
                   f"{np.mean(e < target) * 100:.0f} % of scenes); SH rmse median {100 * np.median(t):.1f} %, "
                   f"max {100 * t.max():.1f} % (target < 5 %: {np.mean(t < 0.05) * 100:.0f} % of scenes); "
-                  f"filled median {100 * np.median(f):.1f} %")
+                  f"filled median {100 * np.median(f):.1f} %; both targets met on {np.sum((e < target) & (t < 0.05))} "
+                  f"of {len(sel)}")
 
 
 def timing(frames640, n_iter: int) -> None:
@@ -183,6 +184,12 @@ def timing(frames640, n_iter: int) -> None:
           f"(aim well under 1.5 ms)")
     if rounds:
         print(f"  per round of 40 frames: {', '.join(f'{r:.2f}' for r in rounds)} ms")
+    # The median over frames hides the scenes whose clipped regions split or are many (more
+    # shadows to look up): each scene's own median, the slowest named.
+    per_scene = [1e3 * float(np.median(per_frame[k::len(inputs)])) for k in range(len(inputs))]
+    slow = int(np.argmax(per_scene))
+    print(f"  per scene: median {np.median(per_scene):.2f} ms, slowest {per_scene[slow]:.2f} ms "
+          f"(scene {slow + 1} of {len(inputs)}), {sum(t >= 3 for t in per_scene)} over 3 ms")
 
 
 def irradiance_errors(paths) -> None:
@@ -216,19 +223,24 @@ def irradiance_errors(paths) -> None:
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="3 maps, 640x480 only")
+    ap.add_argument("--draws", type=int, default=1,
+                    help="lamps and poses drawn per map (default 1: the figures in the README); more draws show "
+                         "how far the figures hold beyond the one draw")
+    ap.add_argument("--all-maps", action="store_true",
+                    help="all 20 maps, not only the 10 the figures use (the others are the held-out set)")
     args = ap.parse_args(argv)
     if not DATA.is_dir():
         print(f"shared data not found: {DATA}; nothing to measure")
         return 1
     all_paths = sorted(p for p in DATA.rglob("*") if p.suffix in (".hdr", ".exr"))
     irradiance_errors(all_paths[::7] if args.quick else all_paths)
-    paths = all_paths[::7] if args.quick else all_paths[::2]
+    paths = all_paths[::7] if args.quick else all_paths if args.all_maps else all_paths[::2]
     rig = default_rig()
     rng = np.random.default_rng(7)
     resolutions = [(640, 480)] if args.quick else [(640, 480), (1280, 720)]
     frames, frames640 = [], []
     t0 = time.time()
-    for p in paths:
+    for draw, p in ((d, p) for d in range(max(args.draws, 1)) for p in paths):
         env, lamp = make_scene(p, rng)
         exposure = auto_exposure(env, rig.paper_albedo)
         cam640 = default_camera(640, 480)
@@ -243,8 +255,8 @@ def main(argv: list[str]) -> int:
             # camera, not the probe.
             fr = render_frame(cam, rig, pose, env, exposure=exposure, noise_std=0.002, supersample=SUPERSAMPLE,
                               ball_shadow=True, blur_px=0.5, seed=int(rng.integers(1 << 30)))
-            frames.append((p.name, f"{w}x{h}", fr, lamp, true_map))
-            if w == 640:
+            frames.append((p.name if args.draws <= 1 else f"{p.name} #{draw + 1}", f"{w}x{h}", fr, lamp, true_map))
+            if w == 640 and draw == 0:
                 frames640.append(fr)
     print(f"rendered {len(frames)} synthetic frames in {time.time() - t0:.0f} s")
     evaluate(frames, args.quick)

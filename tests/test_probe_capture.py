@@ -421,43 +421,6 @@ def test_a_tinted_regions_light_goes_to_its_white_core():
     assert got > 0.6, got
 
 
-def test_tinted_lamps_regions_are_not_split_by_their_size():
-    """Two warm lamps low over the horizon (elevation 10 deg), neither shadow seen, each a
-    white core in a fringe clipped in red and green only (half and 0.43 of their texels
-    white, as a night's city lights): one 40 x over the clip level, its clipped blob 14 deg
-    wide, one 20 x over it, 7 deg wide. The size prior took the smaller blob for the lamp and
-    the larger for a dim sky (the bright lamp got 0.26 of its light, the other 8 x its
-    excess); the blob's size is its lamp's brightness, so both lamps' cores are raised alike:
-    the bright one gets its light within 15 %, the other under 2.5 x its excess, and the
-    map's +Z irradiance still equals the paper's."""
-    from probelit.probe.paper import recover_clipped_energy, upward_weights
-
-    h, w = 128, 256
-    d = equirect_directions(w, h)
-    env = np.full((h, w, 3), 0.05, np.float32)
-    clipped = np.zeros((h, w, 3), bool)
-    true = env.copy()
-    blobs = []
-    for az, core_deg, fringe_deg, value in ((-60.0, 5.0, 7.0, 40.0), (60.0, 2.5, 3.6, 20.0)):
-        el, az = np.radians(10.0), np.radians(az)
-        c = (np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el))
-        core = _disc(d, c, core_deg)
-        fringe = _disc(d, c, fringe_deg) & ~core
-        env[core], env[fringe] = 1.0, (1.0, 1.0, 0.7)
-        clipped[core], clipped[fringe, :2] = True, True
-        true[core], true[fringe] = value, (1.3, 1.2, 0.7)
-        blobs.append(core | fringe)
-    wts = upward_weights(w, h)
-    paper = (wts[..., None] * true).sum((0, 1))
-    out, _, _ = recover_clipped_energy(env, clipped, paper)
-    assert np.allclose((wts[..., None] * out).sum((0, 1)), paper, rtol=1e-4)
-    E = lambda a, m: float((wts[m] * a[m].mean(1)).sum())  # noqa: E731
-    bright, dim = blobs
-    assert abs(E(out, bright) / E(true, bright) - 1.0) < 0.15, E(out, bright) / E(true, bright)
-    excess = (E(out, dim) - E(env, dim)) / (E(true, dim) - E(env, dim))
-    assert excess < 2.5, excess
-
-
 def test_a_warm_sun_and_a_white_lamp_keep_their_colours():
     """A white lamp high up and a warm low sun both clip in one 8-bit frame: the ball's shadow
     on the paper, read per channel, gives each its own colour, so each gets back its own

@@ -385,7 +385,7 @@ def test_compiled_clipped_regions_match_opencv():
         n_ref, lab_ref = clipped_components(m)
         idx_ref = np.flatnonzero(m)
         depth_ref = _depth(m, idx_ref)
-        n_split, _ = split_at_cores(n_ref, lab_ref, depth_ref, idx_ref)
+        n_split, _ = split_at_cores(n_ref, lab_ref, depth_ref, idx_ref, core_fraction=0.5)
         n, lab, idx, depth, has_split = recovery_kernels.clipped_regions(m, 0.5, 1.5)
         assert n == n_ref and np.array_equal(idx, idx_ref)
         assert np.abs(depth - depth_ref).max() < 1e-5

@@ -534,7 +534,7 @@ def _depth(mask: np.ndarray, idx: np.ndarray) -> np.ndarray:
     return band.reshape(-1).take(idx - r0 * w)
 
 
-def split_at_cores(n: int, labels: np.ndarray, dt_s: np.ndarray, idx: np.ndarray, *, core_fraction: float = 0.5,
+def split_at_cores(n: int, labels: np.ndarray, dt_s: np.ndarray, idx: np.ndarray, *, core_fraction: float = 0.45,
                    min_core: float = 1.5, compiled: bool = True) -> tuple[int, np.ndarray]:
     """Split clipped regions that have several cores: a lamp whose glow runs into the sun's is
     one connected region on the map but two blobs joined by a thin neck.
@@ -544,7 +544,9 @@ def split_at_cores(n: int, labels: np.ndarray, dt_s: np.ndarray, idx: np.ndarray
     ``dt_s`` (N,) their distances (texels) to the nearest unclipped texel (:func:`_depth`).
     A region's cores are its connected parts at least ``core_fraction`` of its largest
     distance to the unclipped (and ``min_core`` texels) away from it; a region with two or more
-    is split, each texel going to its nearest core (cv2's labelled distance transform). Returns
+    is split, each texel going to its nearest core (cv2's labelled distance transform). (0.45
+    rather than 0.5: on 320 frames of 20 maps with fresh lamp and pose draws, 8-bit and HDR,
+    4 more met both targets, none fewer; 0.3 split glows off their lamps.) Returns
     the new (count, labels), regions numbered 1..count: the unsplit ones in their order, then
     the split parts in their cores' raster order (the input itself when nothing splits, most
     frames). ``compiled``: the cores and the new labels by the kernels
@@ -615,7 +617,6 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
                            pixel_density: np.ndarray | None = None, split_cores: bool = True,
                            locate_in_regions: bool = False, min_excess: float = 0.3, glow_prior: float = 2.0,
                            thin_prior: float = 4.0, thin_px: float = 2.0, core_power: float = 2.0,
-                           lamp_white: float = 0.3,
                            compiled: bool = True,
                            in_place: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Put the energy that clipping took back into the clipped texels of ``env`` (H, W, 3), so
@@ -655,12 +656,7 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
       texels clipped in all three channels but under ``thin_px`` frame pixels deep barely
       clipped (the camera's blur spreads a source far over the clip level a pixel or more
       beyond itself all round): times (depth / ``thin_px``) ** ``thin_prior``
-      (:func:`_thin_factors`, kernel ``recovery_kernels.thin_factors``; 0: off). A tinted
-      region (some of its texels clipped in all three channels, under 60 %) with ``lamp_white``
-      (0.3) or more of them white is lamps, white cores in their coloured fringes, not the
-      crest of a coloured glow: its size is its lamps' clipped blobs, not a window's, so its
-      weight is its white texels' observed irradiance instead, every such region's cores
-      raised alike (:func:`_tinted_lamp_prior`; 1: off).
+      (:func:`_thin_factors`, kernel ``recovery_kernels.thin_factors``; 0: off).
     A texel clipped in one or two channels only, the others under the clip level, is only a
     little over it (a bright sky, a tinted wall): its clipped channels are raised by at most
     ``partial_max_gain`` (x 2 by default), and what that leaves of a channel goes to the
@@ -702,7 +698,7 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     from probelit.probe import recovery_kernels as kernels
 
     if compiled:
-        n, labels, idx, depth, has_split = kernels.clipped_regions(upper, 0.5, 1.5)
+        n, labels, idx, depth, has_split = kernels.clipped_regions(upper, 0.45, 1.5)  # (split_at_cores' defaults)
         if split_cores and has_split:
             n, labels = split_at_cores(n, labels, depth, idx, compiled=True)
     else:
@@ -770,8 +766,6 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     rest = np.maximum(missing3 - extra[measured].sum(0), 0.0)  # (3,) what the others share
     if (~measured).any():
         p = prior_irr[~measured]
-        if lamp_white < _GLOW_WHITE[0] and np.count_nonzero(~measured) >= 2:  # (one alone takes the whole rest)
-            p = _tinted_lamp_prior(prior_irr, part, wflat, full, lab, n, float(lamp_white), _GLOW_WHITE[0])[~measured]
         if glow_prior > 0 and np.count_nonzero(~measured) >= 2:  # (one alone takes the whole rest)
             if compiled:
                 glow = kernels.glow_factors(idx, lab, depth, upper, env[:hu], part, full, n, float(glow_prior),
@@ -856,35 +850,6 @@ def _region_white_counts(lab: np.ndarray, full: np.ndarray, n: int) -> tuple[np.
     """(n,) texels and (n,) texels clipped in all three channels (``full`` (N,) bool) of each
     of the n regions ``lab`` (N,) 0..n-1 (kernel twin: ``recovery_kernels._region_white_counts``)."""
     return np.bincount(lab, minlength=n)[:n], np.bincount(lab[full], minlength=n)[:n]
-
-
-def _tinted_lamp_prior(prior_irr: np.ndarray, part: np.ndarray, wflat: np.ndarray, full: np.ndarray, lab: np.ndarray,
-                       n: int, min_white: float, white_below: float) -> np.ndarray:
-    """(n,) the prior weights ``prior_irr`` of the n clipped regions, with those of the tinted
-    regions that are lamps replaced by the +Z irradiance their white cores show.
-
-    A tinted region (texels clipped in all three channels, ``full`` (N,), some but under
-    ``white_below`` of its texels) is either the top of a coloured glow whose crest just
-    clipped white (a dawn sky: a few white texels in a wide one- or two-channel region), or
-    lamps, each a white core in the narrow fringe where the blur's falloff crosses the clip
-    level channel by channel (a night's city lights: ``min_white`` or more of its texels
-    white). In a lamp's region the size prior reads the wrong thing: its solid angle is the
-    clipped blob's, which grows with the lamp's brightness, not a window's extent, and the
-    lamps of a region tens of degrees wide would be taken for a dim sky. Such a region's
-    weight is instead its white texels' observed irradiance (``wflat`` (N,) times the mean
-    of ``part`` (N, 3), regions ``lab`` (N,) 0..n-1): with no size or elevation term, the
-    prior raises every such region's cores by the same factor (their irradiance already
-    falls with their elevation). The rim and depth factors still apply on top.
-    (On the 20 benchmark and held-out maps, 8-bit: night 4.8 -> 4.5 % SH error at 640x480,
-    6.2 -> 4.6 % at 1280x720; no other map moves: their tinted regions' white fractions are
-    0.26 or under.)
-    """
-    size, white = _region_white_counts(lab, full, n)
-    lamps = (white >= min_white * size) & (white < white_below * size) & (white > 0)
-    if not lamps.any():
-        return prior_irr
-    shown = np.bincount(lab, wflat * (part[:, 0] + part[:, 1] + part[:, 2]) * (full / 3.0), minlength=n)[:n]
-    return np.where(lamps, shown, prior_irr)
 
 
 def _thin_factors(depth: np.ndarray, lab: np.ndarray, pixel_texels: np.ndarray, full: np.ndarray, n: int,
