@@ -1,6 +1,6 @@
 """Lighting accuracy and speed on synthetic captures from real HDRIs with added lamps.
 
-    .venv/bin/python benchmarks/bench_lighting.py [--quick] [--draws N] [--all-maps]
+    .venv/bin/python benchmarks/bench_lighting.py [--quick] [--draws N] [--all-maps] [--rig-error-mm E]
 
 Scenes: HDRIs of ../shared/data/hdri (low-passed to 128 x 64, at 512 x 256), each with one lamp added (synth.add_lamps,
 3 degrees radius, irradiance 3 x the map's own floor irradiance, or more when the map's own
@@ -36,6 +36,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
+import dataclasses  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -88,13 +89,20 @@ def make_scene(path: Path, rng: np.random.Generator):
     return add_lamps(env0, [Lamp(d, irr, np.radians(3.0))]), d
 
 
-def evaluate(frames, quick: bool) -> None:
+def evaluate(frames, quick: bool, rig_error_mm: float = 0.0) -> None:
     print(f"\n{'map':28s} {'res':>9s} {'input':>5s} {'r_px':>5s} {'light err':>9s} "
           f"{'SH rmse (blind from truth)':>26s} {'SH rmse (filled)':>16s}")
+    if rig_error_mm > 0:
+        print(f"(the rig given to the probe has the ball {rig_error_mm:g} mm off per axis, at random: "
+              f"a hand-measured rig)")
     rows = []
+    err_rng = np.random.default_rng(11)
     for name, res, fr, lamp, true_map in frames:
         cam = fr.truth.camera
         rig = fr.truth.rig
+        if rig_error_mm > 0:
+            moved = np.asarray(rig.probe.center_m) + err_rng.normal(0.0, rig_error_mm * 1e-3, 3)
+            rig = dataclasses.replace(rig, probe=dataclasses.replace(rig.probe, center_m=moved))
         for kind in ("hdr", "8bit"):
             if kind == "hdr":
                 rng = np.random.default_rng(1)
@@ -228,6 +236,9 @@ def main(argv: list[str]) -> int:
                          "how far the figures hold beyond the one draw")
     ap.add_argument("--all-maps", action="store_true",
                     help="all 20 maps, not only the 10 the figures use (the others are the held-out set)")
+    ap.add_argument("--rig-error-mm", type=float, default=0.0,
+                    help="give the probe a rig whose ball centre is this far off per axis (random, "
+                         "standard deviation, mm), as a hand-measured rig is; the frames keep the true one")
     args = ap.parse_args(argv)
     if not DATA.is_dir():
         print(f"shared data not found: {DATA}; nothing to measure")
@@ -259,7 +270,7 @@ def main(argv: list[str]) -> int:
             if w == 640 and draw == 0:
                 frames640.append(fr)
     print(f"rendered {len(frames)} synthetic frames in {time.time() - t0:.0f} s")
-    evaluate(frames, args.quick)
+    evaluate(frames, args.quick, args.rig_error_mm)
     timing(frames640, 60 if args.quick else 200)
     return 0
 

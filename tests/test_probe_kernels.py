@@ -160,24 +160,22 @@ def test_compiled_ball_samples_equal_cv2_remap_to_the_bit(frames):
 
 def test_edge_score_grid_samples_each_shifted_point_as_sample_clamped():
     """The edge search's scores, with each shifted point's taps worked out once per axis, are
-    the means of :func:`_sample_clamped`'s samples, cell by cell, to the bit (points off the
-    image included)."""
+    the per-point normalised means of :func:`_sample_clamped`'s samples, cell by cell (points
+    off the image included; x and y shifts apart)."""
     from numba import njit
 
     sample = kernels._sample_clamped
 
     @njit
-    def per_cell(gx, gy, outline, normals, offs):  # the scores one cell at a time, one sample at a time
-        m, n = offs.shape[0], outline.shape[0]
-        score = np.zeros((m, m))
-        for ix in range(m):
-            for iy in range(m):
-                acc = 0.0
+    def per_cell(gx, gy, outline, normals, offs_x, offs_y):  # one cell at a time, one sample at a time
+        mx, my, n = offs_x.shape[0], offs_y.shape[0], outline.shape[0]
+        s = np.zeros((mx, my, n))
+        for ix in range(mx):
+            for iy in range(my):
                 for i in range(n):
-                    x, y = outline[i, 0] + offs[ix], outline[i, 1] + offs[iy]
-                    acc += abs(sample(gx, x, y) * normals[i, 0] + sample(gy, x, y) * normals[i, 1])
-                score[ix, iy] = acc / max(n, 1)
-        return score
+                    x, y = outline[i, 0] + offs_x[ix], outline[i, 1] + offs_y[iy]
+                    s[ix, iy, i] = abs(sample(gx, x, y) * normals[i, 0] + sample(gy, x, y) * normals[i, 1])
+        return s
 
     rng = np.random.default_rng(5)
     for n in (12, 64):
@@ -185,9 +183,40 @@ def test_edge_score_grid_samples_each_shifted_point_as_sample_clamped():
         outline = np.stack([rng.uniform(-2, 42, n), rng.uniform(-2, 32, n)], 1)
         normals = rng.normal(size=(n, 2))
         normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-        offs = np.arange(-4, 5) * 0.5
-        assert np.array_equal(kernels.edge_score_grid(gx, gy, outline, normals, offs),
-                              per_cell(gx, gy, outline, normals, offs))
+        offs_x, offs_y = np.arange(-4, 5) * 0.5, np.arange(-2, 3) * 0.5 + 0.3
+        s = per_cell(gx, gy, outline, normals, offs_x, offs_y)
+        peak = s.max(axis=(0, 1))
+        want = (s / (peak + 0.1 * np.median(peak) + 1e-12)).mean(-1)
+        assert np.allclose(kernels.edge_score_grid(gx, gy, outline, normals, offs_x, offs_y, 0.1), want,
+                           rtol=1e-12, atol=0)
+
+
+def test_edge_search_is_not_pulled_by_a_bright_reflection_at_the_rim():
+    """A lamp reflected just inside the ball's rim makes an edge far stronger than the ball's
+    own (here 30 x its contrast, over a sixth of the outline, 1.5 px inside): with every
+    outline point voting alike the outline stays within 0.4 px of the ball's edge (summed
+    edge strength, the old search, moves it 1.4 px onto the reflection), compiled and NumPy
+    alike, and a shifted outline still comes back."""
+    from probelit.probe.extract import _outline_normals, refine_offset
+
+    h, w, R, c = 120, 120, 30.0, np.array([60.0, 60.0])
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    rr = np.hypot(xx - c[0], yy - c[1])
+    ang = np.arctan2(yy - c[1], xx - c[0])
+    img = np.where(rr < R, 0.3, 0.5)  # the ball against the paper
+    streak = (rr < R - 1.5) & (rr > R - 4.5) & (np.abs(ang) < np.pi / 6)
+    img = np.where(streak, 6.0, img)  # the lamp's reflection (clipped edges are not used: linear here)
+    img = cv2.GaussianBlur(img.astype(np.float32), (0, 0), 0.7)
+    t = np.linspace(0, 2 * np.pi, 64, endpoint=False)
+    outline = np.stack([c[0] + R * np.cos(t), c[1] + R * np.sin(t)], 1)
+    normals = _outline_normals(outline)
+    for compiled in (True, False):
+        off = refine_offset(img, outline, normals, search_px=4.0, compiled=compiled)
+        assert np.linalg.norm(off) < 0.4, (compiled, off)
+        summed = refine_offset(img, outline, normals, search_px=4.0, compiled=compiled, floor_frac=1e9)
+        assert np.linalg.norm(summed) > 1.0  # (a floor that large: every point counts by its edge strength)
+        assert np.linalg.norm(refine_offset(img, outline + (2.6, -1.7), normals, search_px=4.0, compiled=compiled)
+                              - (-2.6, 1.7)) < 0.4
 
 
 def test_compiled_fill_matches_the_reference_pyramid():

@@ -87,42 +87,70 @@ def _roi(camera: Camera, outline: np.ndarray, margin: float) -> tuple[int, int, 
     return x0, x1, y0, y1
 
 
-def refine_offset(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, search_px: float = 2.0,
-                  step_px: float = 0.5, compiled: bool = True, gradients: tuple | None = None) -> np.ndarray:
-    """(2,) image shift of the outline that maximises the mean edge strength across it.
+def _edge_scores(gx: np.ndarray, gy: np.ndarray, outline: np.ndarray, normals: np.ndarray, offs_x: np.ndarray,
+                 offs_y: np.ndarray, floor_frac: float, compiled: bool) -> np.ndarray:
+    """(len(offs_x), len(offs_y)) edge scores of the outline shifted over the grid: each
+    point's |gradient . normal| over its largest on the grid (plus ``floor_frac`` times the
+    median largest), averaged over the points. ``compiled``:
+    :func:`probelit.probe.kernels.edge_score_grid` (float bilinear samples); False: cv2.remap
+    (1/32-pixel weights)."""
+    if compiled:
+        from probelit.probe.kernels import edge_score_grid
 
-    ``gray`` is the (smoothed) image region the outline coordinates refer to. The best grid
-    offset (``step_px`` apart within +-``search_px``) is refined to sub-pixel by a parabola per
-    axis; a best offset on the search border means the edge is not there, and gives (0, 0).
-    ``compiled``: the scores by :func:`probelit.probe.kernels.edge_score_grid` (float
-    bilinear samples); False: cv2.remap (1/32-pixel weights). ``gradients``: (gx, gy) of
-    ``gray`` when the caller has them (the 3 x 3 Sobel derivatives / 8).
+        return edge_score_grid(gx, gy, np.ascontiguousarray(outline, np.float64), np.ascontiguousarray(normals, np.float64),
+                               np.asarray(offs_x, np.float64), np.asarray(offs_y, np.float64), float(floor_frac))
+    mx, my = len(offs_x), len(offs_y)
+    # Sample both gradients at every shifted outline point in one remap: rows = offsets.
+    ox = np.repeat(offs_x, my)[:, None]  # (mx*my, 1): x shift varies slowest
+    oy = np.tile(offs_y, mx)[:, None]
+    mapx = (outline[None, :, 0] + ox).astype(np.float32)
+    mapy = (outline[None, :, 1] + oy).astype(np.float32)
+    sx = cv2.remap(gx, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    sy = cv2.remap(gy, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    s = np.abs(sx * normals[None, :, 0] + sy * normals[None, :, 1])  # (mx*my, n)
+    peak = s.max(axis=0)
+    s = s / (peak + floor_frac * np.median(peak) + 1e-12)[None]
+    return s.mean(axis=1).reshape(mx, my)  # [ix, iy]
+
+
+def refine_offset(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, search_px: float = 2.0,
+                  step_px: float = 0.5, compiled: bool = True, gradients: tuple | None = None,
+                  floor_frac: float = 0.1) -> np.ndarray:
+    """(2,) image shift of the outline that puts it on the ball's edge.
+
+    ``gray`` is the (smoothed) image region the outline coordinates refer to. Each outline
+    point scores a shift by its |gradient . normal| there over its own best (plus
+    ``floor_frac`` times the median best, so that points on no edge count for little), and the
+    shift with the best mean wins: every point votes alike, and a lamp's reflection just
+    inside the rim, far stronger than the ball's own edge, does not pull the outline onto it
+    (a frame of the benchmark's recipe: 1.3 px off with the edge strength summed, 0.1 px so;
+    over 320 fresh frames at both sizes the largest shift from the true centre went from 1.28
+    to 0.49 px). Shifts within +-``search_px`` are tried 1 px apart (``step_px`` apart up to 2
+    px), then ``step_px`` apart round the best, refined to sub-pixel by a parabola per axis; a
+    best shift on the search border means the edge is not there, and gives (0, 0).
+    ``compiled``: the scores by :func:`probelit.probe.kernels.edge_score_grid`; False:
+    cv2.remap (1/32-pixel weights). ``gradients``: (gx, gy) of ``gray`` when the caller has
+    them (the 3 x 3 Sobel derivatives / 8).
     """
     if gradients is not None:
         gx, gy = gradients
     else:
         gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
         gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
-    k = int(round(search_px / step_px))
-    offs = np.arange(-k, k + 1) * step_px
-    m = 2 * k + 1
-    if compiled:
-        from probelit.probe.kernels import edge_score_grid
-
-        score = edge_score_grid(gx, gy, np.ascontiguousarray(outline, np.float64),
-                                np.ascontiguousarray(normals, np.float64), offs.astype(np.float64))
-    else:
-        # Sample both gradients at every shifted outline point in one remap: rows = offsets.
-        ox = np.repeat(offs, m)[:, None]  # (m*m, 1): x shift varies slowest
-        oy = np.tile(offs, m)[:, None]
-        mapx = (outline[None, :, 0] + ox).astype(np.float32)
-        mapy = (outline[None, :, 1] + oy).astype(np.float32)
-        sx = cv2.remap(gx, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        sy = cv2.remap(gy, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        score = np.abs(sx * normals[None, :, 0] + sy * normals[None, :, 1]).mean(axis=1).reshape(m, m)  # [ix, iy]
+    coarse = max(step_px, 1.0) if search_px > 2.0 else step_px
+    k = int(round(search_px / coarse))
+    offs = np.arange(-k, k + 1) * coarse
+    score = _edge_scores(gx, gy, outline, normals, offs, offs, floor_frac, compiled)
     ix, iy = np.unravel_index(int(np.argmax(score)), score.shape)
-    if ix in (0, m - 1) or iy in (0, m - 1):
+    if ix in (0, 2 * k) or iy in (0, 2 * k):
         return np.zeros(2)
+    bx, by = offs[ix], offs[iy]
+    if coarse != step_px:  # round the coarse best, step_px apart
+        f = np.arange(-2, 3) * step_px
+        score = _edge_scores(gx, gy, outline, normals, bx + f, by + f, floor_frac, compiled)
+        ix, iy = np.unravel_index(int(np.argmax(score)), score.shape)
+        ix, iy = min(max(ix, 1), 3), min(max(iy, 1), 3)  # (the coarse step bounds the best: keep its neighbours)
+        bx, by = bx + f[ix], by + f[iy]
 
     def parabola(sm, s0, sp):
         den = sm - 2 * s0 + sp
@@ -130,7 +158,7 @@ def refine_offset(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, se
 
     dx = parabola(score[ix - 1, iy], score[ix, iy], score[ix + 1, iy])
     dy = parabola(score[ix, iy - 1], score[ix, iy], score[ix, iy + 1])
-    return np.array([offs[ix] + dx * step_px, offs[iy] + dy * step_px])
+    return np.array([bx + dx * step_px, by + dy * step_px])
 
 
 def edge_sharpness(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, radius_px: float,
@@ -163,13 +191,16 @@ def edge_sharpness(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, r
 
 
 def locate_probe(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: Pose, *,
-                 refine: bool = True, search_px: float = 2.0, n_outline: int = 64,
+                 refine: bool = True, search_px: float | None = None, n_outline: int = 64,
                  min_radius_px: float = 8.0, min_visible_fraction: float = 0.9,
                  min_sharpness: float = 0.12, check_sharpness: bool = True, compiled: bool = True) -> ProbeObservation:
     """Where the ball of ``rig`` is in a frame (H, W, 3) linear RGB, seen by ``camera`` at
     ``pose``; raises :class:`ProbeRejected` if it is too small, behind the camera, cut by the
-    frame edge or blurred (thresholds are the keyword arguments). ``compiled``: the edge
-    search's and sharpness's samples by :mod:`probelit.probe.kernels` (False: cv2.remap)."""
+    frame edge or blurred (thresholds are the keyword arguments). ``refine``: move the outline
+    onto the ball's edge in the frame (:func:`refine_offset`), within ``search_px`` (default
+    0.15 of the ball's radius, at least 2 px: a ball mounted some 4 mm off where the rig file
+    says, or the pose's own error). ``compiled``: the edge search's and sharpness's samples by
+    :mod:`probelit.probe.kernels` (False: cv2.remap)."""
     r = float(rig.probe.radius_m)
     c = pose.to_camera(rig.probe.center_m)
     if c[2] <= r * 1.0001 or np.linalg.norm(c) <= r * 1.7:
@@ -187,6 +218,8 @@ def locate_probe(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: P
         raise ProbeRejected(f"mirror ball: too small in the frame ({radius_px:.1f} px < {min_radius_px:g} px)")
     if visible < min_visible_fraction:
         raise ProbeRejected(f"mirror ball: cut by the frame edge ({100 * visible:.0f}% of its outline visible)")
+    if search_px is None:
+        search_px = max(2.0, 0.15 * radius_px)
     x0, x1, y0, y1 = _roi(camera, outline, search_px + 8.0)
     grads = None
     frame = np.asarray(frame_linear_rgb)

@@ -377,27 +377,32 @@ def _clamped_axis(v, n):
 
 
 @njit(**_JIT)
-def edge_score_grid(gx, gy, outline, normals, offs):
-    """(m, m) mean over the outline points (n, 2) px of |gradient . normal| with the outline
-    shifted by (offs[ix], offs[iy]) (``offs`` (m,) px), index [ix, iy]; ``gx``, ``gy`` (H, W)
-    the image gradients, ``normals`` (n, 2) unit. (The samples of :func:`_sample_clamped`, with
-    each shifted point's taps along x and along y worked out once, not once per grid cell.)"""
-    m, n = offs.shape[0], outline.shape[0]
+def edge_score_grid(gx, gy, outline, normals, offs_x, offs_y, floor_frac):
+    """(mx, my) scores of the outline points (n, 2) px shifted by (offs_x[ix], offs_y[iy])
+    (px), index [ix, iy]: each point's |gradient . normal| (``gx``, ``gy`` (H, W) the image
+    gradients, ``normals`` (n, 2) unit) over its own largest on the grid plus ``floor_frac``
+    times the median of those largest, averaged over the points (each point votes alike, so
+    that a few strong edges near the outline, a lamp's reflection at the rim, do not outvote
+    the rest). (The samples of :func:`_sample_clamped`, with each shifted point's taps along x
+    and along y worked out once, not once per grid cell.)"""
+    mx, my, n = offs_x.shape[0], offs_y.shape[0], outline.shape[0]
     H, W = gx.shape
-    xa = np.empty((m, n), np.int64)
-    xb = np.empty((m, n), np.int64)
-    xf = np.empty((m, n))
-    ya = np.empty((m, n), np.int64)
-    yb = np.empty((m, n), np.int64)
-    yf = np.empty((m, n))
-    for j in range(m):
+    xa = np.empty((mx, n), np.int64)
+    xb = np.empty((mx, n), np.int64)
+    xf = np.empty((mx, n))
+    ya = np.empty((my, n), np.int64)
+    yb = np.empty((my, n), np.int64)
+    yf = np.empty((my, n))
+    for j in range(mx):
         for i in range(n):
-            xa[j, i], xb[j, i], xf[j, i] = _clamped_axis(outline[i, 0] + offs[j], W)
-            ya[j, i], yb[j, i], yf[j, i] = _clamped_axis(outline[i, 1] + offs[j], H)
-    score = np.zeros((m, m))
-    for ix in range(m):
-        for iy in range(m):
-            acc = 0.0
+            xa[j, i], xb[j, i], xf[j, i] = _clamped_axis(outline[i, 0] + offs_x[j], W)
+    for j in range(my):
+        for i in range(n):
+            ya[j, i], yb[j, i], yf[j, i] = _clamped_axis(outline[i, 1] + offs_y[j], H)
+    s = np.empty((mx, my, n))
+    peak = np.zeros(n)
+    for ix in range(mx):
+        for iy in range(my):
             for i in range(n):
                 x0, x1, fx = xa[ix, i], xb[ix, i], xf[ix, i]
                 y0, y1, fy = ya[iy, i], yb[iy, i], yf[iy, i]
@@ -407,7 +412,18 @@ def edge_score_grid(gx, gy, outline, normals, offs):
                 top = gy[y0, x0] + fx * (gy[y0, x1] - gy[y0, x0])
                 bot = gy[y1, x0] + fx * (gy[y1, x1] - gy[y1, x0])
                 sy = top + fy * (bot - top)
-                acc += abs(sx * normals[i, 0] + sy * normals[i, 1])
+                v = abs(sx * normals[i, 0] + sy * normals[i, 1])
+                s[ix, iy, i] = v
+                peak[i] = max(peak[i], v)
+    floor = floor_frac * np.median(peak) if n > 0 else 0.0
+    for i in range(n):
+        peak[i] = 1.0 / (peak[i] + floor + 1e-12)
+    score = np.zeros((mx, my))
+    for ix in range(mx):
+        for iy in range(my):
+            acc = 0.0
+            for i in range(n):
+                acc += s[ix, iy, i] * peak[i]
             score[ix, iy] = acc / max(n, 1)
     return score
 
