@@ -79,6 +79,19 @@ def test_edge_refinement_absorbs_pose_error(room):
     assert np.allclose(fixed.offset_px, -shift, atol=0.35)
 
 
+def test_edge_search_reaches_a_ball_mounted_millimetres_off(room):
+    """A ball some 2 mm off where the rig file says (3 px in this frame, beyond the old 2 px
+    search) is found: the search reaches 0.15 of the ball's radius."""
+    _, _, fr = room
+    lin = decode_8bit(fr.image_bgr)
+    z = POSE.to_camera(RIG.probe.center_m)[2]
+    shift = np.array([3.1, -2.2])  # pixels
+    bad = Pose(POSE.R, POSE.t + np.array([shift[0] * z / CAM.fx, shift[1] * z / CAM.fy, 0.0]))
+    obs = locate_probe(lin, CAM, RIG, bad)
+    assert np.linalg.norm(obs.center_px - fr.truth.probe_center_px) < 0.35
+    assert np.linalg.norm(locate_probe(lin, CAM, RIG, bad, search_px=2.0).center_px - fr.truth.probe_center_px) > 2.0
+
+
 @pytest.mark.parametrize("compiled", [True, False])
 def test_a_lamp_reflected_at_the_rim_of_an_hdr_frame_does_not_move_the_ball(room, compiled):
     """In an HDR frame a lamp's reflection just inside the ball's outline is hundreds of times

@@ -126,7 +126,8 @@ def refine_offset(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, se
     (a frame of the benchmark's recipe: 1.3 px off with the edge strength summed, 0.1 px so;
     over 320 fresh frames at both sizes the largest shift from the true centre went from 1.28
     to 0.49 px). Shifts within +-``search_px`` are tried 1 px apart (``step_px`` apart up to 2
-    px), then ``step_px`` apart round the best, refined to sub-pixel by a parabola per axis; a
+    px; every other outline point), then ``step_px`` apart round the best, refined to sub-pixel
+    by a parabola per axis; a
     best shift on the search border means the edge is not there, and gives (0, 0).
     ``compiled``: the scores by :func:`probelit.probe.kernels.edge_score_grid`; False:
     cv2.remap (1/32-pixel weights). ``gradients``: (gx, gy) of ``gray`` when the caller has
@@ -140,7 +141,8 @@ def refine_offset(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, se
     coarse = max(step_px, 1.0) if search_px > 2.0 else step_px
     k = int(round(search_px / coarse))
     offs = np.arange(-k, k + 1) * coarse
-    score = _edge_scores(gx, gy, outline, normals, offs, offs, floor_frac, compiled)
+    every = 2 if coarse != step_px and len(outline) >= 32 else 1  # (the coarse pass: every other point will do)
+    score = _edge_scores(gx, gy, outline[::every], normals[::every], offs, offs, floor_frac, compiled)
     ix, iy = np.unravel_index(int(np.argmax(score)), score.shape)
     if ix in (0, 2 * k) or iy in (0, 2 * k):
         return np.zeros(2)
