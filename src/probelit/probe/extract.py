@@ -123,12 +123,12 @@ def refine_offset(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, se
     ``floor_frac`` times the median best, so that points on no edge count for little), and the
     shift with the best mean wins: every point votes alike, and a lamp's reflection just
     inside the rim, far stronger than the ball's own edge, does not pull the outline onto it
-    (a frame of the benchmark's recipe: 1.3 px off with the edge strength summed, 0.1 px so;
-    over 320 fresh frames at both sizes the largest shift from the true centre went from 1.28
-    to 0.49 px). Shifts within +-``search_px`` are tried 1 px apart (``step_px`` apart up to 2
-    px; every other outline point), then ``step_px`` apart round the best, refined to sub-pixel
-    by a parabola per axis; a
-    best shift on the search border means the edge is not there, and gives (0, 0).
+    (a test: 1.4 px off with the edge strength summed, 0.3 px so; 320 fresh frames of the
+    benchmark's recipe, true pose: the largest shift from the true centre 1.28 -> 0.43 px at
+    640x480). Shifts within +-``search_px`` are tried 1 px apart (``step_px`` apart up to 2 px;
+    every other outline point), then ``step_px`` apart round the best, refined to sub-pixel by
+    a parabola per axis; a best shift on the search border means the edge is not there, and
+    gives (0, 0).
     ``compiled``: the scores by :func:`probelit.probe.kernels.edge_score_grid`; False:
     cv2.remap (1/32-pixel weights). ``gradients``: (gx, gy) of ``gray`` when the caller has
     them (the 3 x 3 Sobel derivatives / 8).
@@ -222,7 +222,7 @@ def locate_probe(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: P
         raise ProbeRejected(f"mirror ball: cut by the frame edge ({100 * visible:.0f}% of its outline visible)")
     if search_px is None:
         search_px = max(2.0, 0.15 * radius_px)
-    x0, x1, y0, y1 = _roi(camera, outline, search_px + 8.0)
+    x0, x1, y0, y1 = _roi(camera, outline, max(search_px + 4.0, 10.0))  # (the shifted outline and its taps; as before up to 6 px)
     grads = None
     frame = np.asarray(frame_linear_rgb)
     if compiled and frame.dtype == np.float32 and frame.ndim == 3 and frame.flags.c_contiguous:
