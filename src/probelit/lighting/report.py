@@ -127,6 +127,11 @@ def _ball_panel(frame_bgr, observation: ProbeObservation | None) -> np.ndarray:
                    (0, 255, 0), 1, cv2.LINE_AA)
     cv2.drawMarker(panel, (PANEL // 2, PANEL // 2), (0, 255, 0), cv2.MARKER_CROSS, 10, 1)
     _text(panel, f"ball r = {observation.radius_px:.1f} px", (6, 18))
+    if observation.offset_px is not None:
+        # where the edge search found the ball, against where the pose and rig put it: a
+        # large, steady shift is the rig file's ball centre (or the camera file) being off
+        dx, dy = map(float, observation.offset_px)
+        _text(panel, f"edge found {np.hypot(dx, dy):.1f} px off", (6, 36))
     return panel
 
 
