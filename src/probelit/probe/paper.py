@@ -534,8 +534,12 @@ def _depth(mask: np.ndarray, idx: np.ndarray) -> np.ndarray:
     return band.reshape(-1).take(idx - r0 * w)
 
 
-def split_at_cores(n: int, labels: np.ndarray, dt_s: np.ndarray, idx: np.ndarray, *, core_fraction: float = 0.45,
-                   min_core: float = 1.5, compiled: bool = True) -> tuple[int, np.ndarray]:
+_CORE_FRACTION, _MIN_CORE = 0.45, 1.5  # a region's cores: see split_at_cores
+
+
+def split_at_cores(n: int, labels: np.ndarray, dt_s: np.ndarray, idx: np.ndarray, *,
+                   core_fraction: float = _CORE_FRACTION, min_core: float = _MIN_CORE,
+                   compiled: bool = True) -> tuple[int, np.ndarray]:
     """Split clipped regions that have several cores: a lamp whose glow runs into the sun's is
     one connected region on the map but two blobs joined by a thin neck.
 
@@ -698,7 +702,7 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     from probelit.probe import recovery_kernels as kernels
 
     if compiled:
-        n, labels, idx, depth, has_split = kernels.clipped_regions(upper, 0.45, 1.5)  # (split_at_cores' defaults)
+        n, labels, idx, depth, has_split = kernels.clipped_regions(upper, _CORE_FRACTION, _MIN_CORE)
         if split_cores and has_split:
             n, labels = split_at_cores(n, labels, depth, idx, compiled=True)
     else:
