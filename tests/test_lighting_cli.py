@@ -62,6 +62,30 @@ def test_lighting_command_writes_json_env_and_report(frame, capsys):
     assert report is not None and report.shape[1] == 1280 and report.shape[0] > 300
 
 
+def test_a_rig_file_with_the_ball_off_is_reported(frame, capsys):
+    """The ball 2.5 mm off where the rig file says: the lighting is still read (the edge
+    search finds the ball) and the command says how far off it is; with the true rig it says
+    nothing of the kind."""
+    import dataclasses
+
+    from probelit.io.rig_file import load_rig, save_rig
+
+    rig = load_rig(DEFAULT_RIG_FILE)
+    moved = dataclasses.replace(rig.probe, center_m=np.asarray(rig.probe.center_m) + (0.0025, 0.0, 0.0))
+    save_rig(frame["dir"] / "rig_off.yml", dataclasses.replace(rig, probe=moved))
+    args = ["lighting", str(frame["dir"] / "frame.png"), "--camera", str(DEFAULT_CAMERA_FILE),
+            "--rig", str(frame["dir"] / "rig_off.yml"), "--json", str(frame["dir"] / "L_off.json")]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "check the probe centre in the rig file" in out
+    mm = float(out.split(" mm) from where")[0].rsplit("(", 1)[1])
+    assert 1.5 < mm < 3.0  # the image-plane part of 2.5 mm
+    _, raw = read_lighting_json(frame["dir"] / "L_off.json")
+    assert np.linalg.norm(np.asarray(raw["probe"]["center_px"]) - frame["fr"].truth.probe_center_px) < 0.5
+    assert main(_args(frame)) == 0
+    assert "check the probe centre" not in capsys.readouterr().out
+
+
 def test_seed_lights_option(frame):
     d = frame["dir"]
     assert main(_args(frame, "--json", str(d / "seed.json"), "--lights", "seed")) == 0
