@@ -80,12 +80,12 @@ def test_edge_refinement_absorbs_pose_error(room):
 
 
 def test_edge_search_reaches_a_ball_mounted_millimetres_off(room):
-    """A ball some 2 mm off where the rig file says (3 px in this frame, beyond the old 2 px
-    search) is found: the search reaches 0.15 of the ball's radius."""
+    """A ball some 5 mm off where the rig file says (7 px in this frame, beyond the old 2 px
+    search) is found: the search reaches 0.3 of the ball's radius."""
     _, _, fr = room
     lin = decode_8bit(fr.image_bgr)
     z = POSE.to_camera(RIG.probe.center_m)[2]
-    shift = np.array([3.1, -2.2])  # pixels
+    shift = np.array([5.6, -4.1])  # pixels
     bad = Pose(POSE.R, POSE.t + np.array([shift[0] * z / CAM.fx, shift[1] * z / CAM.fy, 0.0]))
     obs = locate_probe(lin, CAM, RIG, bad)
     assert np.linalg.norm(obs.center_px - fr.truth.probe_center_px) < 0.35
@@ -434,13 +434,10 @@ def test_a_tinted_regions_light_goes_to_its_white_core():
     assert got > 0.6, got
 
 
-def test_a_warm_sun_and_a_white_lamp_keep_their_colours():
-    """A white lamp high up and a warm low sun both clip in one 8-bit frame: the ball's shadow
-    on the paper, read per channel, gives each its own colour, so each gets back its own
-    irradiance per channel (a common factor per channel made the lamp yellow and the sun
-    white: its blue came out 1.8 x too bright, its red 0.7 x)."""
-    from probelit.probe.paper import upward_weights
-
+@pytest.fixture(scope="module")
+def lamp_and_sun():
+    """A white lamp high up and a warm low sun, both clipping in one 8-bit frame, the ball's
+    shadow from each on the paper: (frame, pose, the two directions, the true map x exposure)."""
     room = synth.procedural_room_env(256, 128, seed=2)
     E0 = synth.floor_irradiance(room)
     d_lamp = np.array([0.45, -0.35, 0.82]) / np.linalg.norm([0.45, -0.35, 0.82])
@@ -451,13 +448,45 @@ def test_a_warm_sun_and_a_white_lamp_keep_their_colours():
     pose = synth.orbit_pose(0.45, 50, -110, (0, 0.05, 0))
     fr = synth.render_frame(CAM, RIG, pose, env, exposure=exp, seed=3, ball_shadow=True, blur_px=0.5,
                             noise_std=0.002, supersample=2)
-    E = capture_environment(decode_8bit(fr.image_bgr), CAM, RIG, pose)
+    return fr, pose, (d_lamp, d_sun), resize_equirect(env, 256, 128) * exp
+
+
+def _light_ratios(E, directions, truth) -> list[np.ndarray]:
+    """(3,) recovered / true +Z irradiance per channel within 12 deg of each direction."""
+    from probelit.probe.paper import upward_weights
+
     d = equirect_directions(256, 128)
     w = upward_weights(256, 128)[..., None]
-    truth = resize_equirect(env, 256, 128) * exp
-    for direction, rtol in ((d_lamp, 0.05), (d_sun, 0.15)):
-        m = d @ direction > np.cos(np.radians(12))
-        np.testing.assert_allclose((w[m] * E.equirect[m]).sum(0), (w[m] * truth[m]).sum(0), rtol=rtol)
+    return [(w[m] * E.equirect[m]).sum(0) / (w[m] * truth[m]).sum(0)
+            for m in (d @ direction > np.cos(np.radians(12)) for direction in directions)]
+
+
+def test_a_warm_sun_and_a_white_lamp_keep_their_colours(lamp_and_sun):
+    """A white lamp high up and a warm low sun both clip in one 8-bit frame: the ball's shadow
+    on the paper, read per channel, gives each its own colour, so each gets back its own
+    irradiance per channel (a common factor per channel made the lamp yellow and the sun
+    white: its blue came out 1.8 x too bright, its red 0.7 x)."""
+    fr, pose, directions, truth = lamp_and_sun
+    E = capture_environment(decode_8bit(fr.image_bgr), CAM, RIG, pose)
+    lamp, sun = _light_ratios(E, directions, truth)
+    np.testing.assert_allclose(lamp, 1.0, rtol=0.05)
+    np.testing.assert_allclose(sun, 1.0, rtol=0.15)
+
+
+def test_the_ball_shadow_is_read_where_the_ball_was_found(lamp_and_sun):
+    """The rig file's ball 3 mm off (3-4 px in the frame): the edge search finds the ball, and
+    the paper and the ball's shadow are read with the ball there, not where the rig file says
+    (there, the sun's shadow is sampled off its umbra: its blue 11-18 % too bright)."""
+    import dataclasses
+
+    fr, pose, directions, truth = lamp_and_sun
+    for dm in ((0.003, 0.0, 0.0), (-0.0025, 0.0025, 0.0)):
+        probe = dataclasses.replace(RIG.probe, center_m=np.asarray(RIG.probe.center_m) + dm)
+        E = capture_environment(decode_8bit(fr.image_bgr), CAM, dataclasses.replace(RIG, probe=probe), pose)
+        assert np.linalg.norm(E.observation.offset_px) > 2.5
+        lamp, sun = _light_ratios(E, directions, truth)
+        np.testing.assert_allclose(lamp, 1.0, rtol=0.05)
+        np.testing.assert_allclose(sun, 1.0, rtol=0.1)
 
 
 def _disc(d: np.ndarray, centre, radius_deg: float) -> np.ndarray:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property, lru_cache
 
 import cv2
@@ -276,6 +276,12 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
                   "predicted_irradiance": None, "paper_samples": 0,
                   "seen_fraction": np.count_nonzero(seen) / max(seen.size, 1)}
     if recover_clipped:
+        if obs.offset_px is not None and float(np.hypot(*obs.offset_px)) > 0.5:
+            # the paper and the ball's shadow on it, with the ball where the edge search found it
+            # (the rig file's centre, moved parallel to the image plane), once that is beyond
+            # the search's own scatter (a few tenths of a pixel)
+            found_m = pose.R.T @ (np.asarray(obs.center_c, np.float64) - pose.t)
+            rig = replace(rig, probe=replace(rig.probe, center_m=found_m))
         lights = light_directions(clipped, lowres=lowres, compiled=compiled)
         E_obs, n_used = paper_irradiance(frame_linear_rgb, camera, rig, pose, ball_center_px=obs.center_px,
                                          ball_radius_px=obs.radius_px, light_dirs_m=lights, clip_level=clip_level,

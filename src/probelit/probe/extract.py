@@ -126,7 +126,7 @@ def refine_offset(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, se
     (a test: 1.4 px off with the edge strength summed, 0.3 px so; 320 fresh frames of the
     benchmark's recipe, true pose: the largest shift from the true centre 1.28 -> 0.43 px at
     640x480). Shifts within +-``search_px`` are tried 1 px apart (``step_px`` apart up to 2 px;
-    every other outline point), then ``step_px`` apart round the best, refined to sub-pixel by
+    every 4th outline point), then ``step_px`` apart round the best, refined to sub-pixel by
     a parabola per axis; a best shift on the search border means the edge is not there, and
     gives (0, 0).
     ``compiled``: the scores by :func:`probelit.probe.kernels.edge_score_grid`; False:
@@ -141,7 +141,7 @@ def refine_offset(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, se
     coarse = max(step_px, 1.0) if search_px > 2.0 else step_px
     k = int(round(search_px / coarse))
     offs = np.arange(-k, k + 1) * coarse
-    every = 2 if coarse != step_px and len(outline) >= 32 else 1  # (the coarse pass: every other point will do)
+    every = 4 if coarse != step_px and len(outline) >= 32 else 1  # (the coarse pass: every 4th point will do)
     score = _edge_scores(gx, gy, outline[::every], normals[::every], offs, offs, floor_frac, compiled)
     ix, iy = np.unravel_index(int(np.argmax(score)), score.shape)
     if ix in (0, 2 * k) or iy in (0, 2 * k):
@@ -200,7 +200,7 @@ def locate_probe(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: P
     ``pose``; raises :class:`ProbeRejected` if it is too small, behind the camera, cut by the
     frame edge or blurred (thresholds are the keyword arguments). ``refine``: move the outline
     onto the ball's edge in the frame (:func:`refine_offset`), within ``search_px`` (default
-    0.15 of the ball's radius, at least 2 px: a ball mounted some 4 mm off where the rig file
+    0.3 of the ball's radius, at least 2 px: a ball mounted some 7 mm off where the rig file
     says, or the pose's own error). ``compiled``: the edge search's and sharpness's samples by
     :mod:`probelit.probe.kernels` (False: cv2.remap)."""
     r = float(rig.probe.radius_m)
@@ -221,7 +221,7 @@ def locate_probe(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: P
     if visible < min_visible_fraction:
         raise ProbeRejected(f"mirror ball: cut by the frame edge ({100 * visible:.0f}% of its outline visible)")
     if search_px is None:
-        search_px = max(2.0, 0.15 * radius_px)
+        search_px = max(2.0, 0.3 * radius_px)
     x0, x1, y0, y1 = _roi(camera, outline, max(search_px + 4.0, 10.0))  # (the shifted outline and its taps; as before up to 6 px)
     grads = None
     frame = np.asarray(frame_linear_rgb)
