@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
         parts.append(f"light {i + 1} el {el:.1f} az {az:.1f} deg")
     print(", ".join(parts))
     if obs is not None and obs.offset_px is not None and np.hypot(*obs.offset_px) > 0.05 * obs.radius_px:
-        # (the pose's own error moves it a few tenths of a pixel; the search reaches 0.15 radii)
+        # (the pose's own error moves it a few tenths of a pixel; the search reaches 0.3 radii)
         mm = 1e3 * float(np.hypot(*obs.offset_px)) * float(obs.center_c[2]) / float(camera.fx)
         print(f"{args.frame}: the ball is {np.hypot(*obs.offset_px):.1f} px ({mm:.1f} mm) from where the rig "
               f"file and the marker put it: check the probe centre in the rig file")
