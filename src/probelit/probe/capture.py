@@ -276,10 +276,12 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
                   "predicted_irradiance": None, "paper_samples": 0,
                   "seen_fraction": np.count_nonzero(seen) / max(seen.size, 1)}
     if recover_clipped:
-        if obs.offset_px is not None and float(np.hypot(*obs.offset_px)) > 0.5:
+        if obs.offset_px is not None and float(np.hypot(*obs.offset_px)) > 1.0:
             # the paper and the ball's shadow on it, with the ball where the edge search found it
-            # (the rig file's centre, moved parallel to the image plane), once that is beyond
-            # the search's own scatter (a few tenths of a pixel)
+            # (the rig file's centre, moved parallel to the image plane; its depth stays the rig
+            # file's), once that is well beyond the search's own scatter (a few tenths of a
+            # pixel): with the ball 1-2 mm off per axis, 10 more of 400 8-bit frames meet both
+            # targets, though single frames can go either way
             found_m = pose.R.T @ (np.asarray(obs.center_c, np.float64) - pose.t)
             rig = replace(rig, probe=replace(rig.probe, center_m=found_m))
         lights = light_directions(clipped, lowres=lowres, compiled=compiled)
