@@ -392,21 +392,34 @@ def test_unclipped_block_means_match_an_area_resize():
     assert np.allclose(recovery_kernels.unclipped_block_means(env, clipped, 64, 4), ref, atol=1e-6)
 
 
+def _blob_masks(rng, thresholds, sigma: float, each: int = 1) -> list[np.ndarray]:
+    """(64, 256) clipped masks of random blobs (blurred noise over each threshold, ``each``
+    per threshold), each with a block across the map's seam."""
+    masks = []
+    for p in thresholds:
+        for _ in range(each):
+            m = cv2.GaussianBlur(rng.random((64, 256)), (0, 0), sigma) > p
+            m[20:30, :5] = m[20:30, -5:] = True  # across the seam
+            masks.append(m)
+    return masks
+
+
+def _two_blobs_and_a_neck() -> np.ndarray:
+    """(64, 256) mask: two blobs joined by a thin neck (one region with two cores)."""
+    neck = np.zeros((64, 256), bool)
+    neck[10:22, 20:32] = neck[12:20, 50:62] = True
+    neck[15:17, 32:50] = True
+    return neck
+
+
 def test_compiled_clipped_regions_match_opencv():
     """Regions, depths and the split decision (kernel) against clipped_components, cv2's
     distance transform and split_at_cores: random blobs, one across the seam, and two blobs
     joined by a neck (split) or not (one blob)."""
     from probelit.probe.paper import _depth, clipped_components, split_at_cores
 
-    rng = np.random.default_rng(4)
-    masks = []
-    for p in (0.55, 0.65):
-        m = cv2.GaussianBlur(rng.random((64, 256)), (0, 0), 2.0) > p
-        m[20:30, :5] = m[20:30, -5:] = True  # across the seam
-        masks.append(m)
-    neck = np.zeros((64, 256), bool)
-    neck[10:22, 20:32] = neck[12:20, 50:62] = True
-    neck[15:17, 32:50] = True
+    masks = _blob_masks(np.random.default_rng(4), (0.55, 0.65), 2.0)
+    neck = _two_blobs_and_a_neck()
     masks += [neck, neck.copy()]
     masks[-1][15:17, 32:50] = False
     masks[-1][10:22, 20:62] = True  # one wide blob: no second core
@@ -431,16 +444,8 @@ def test_compiled_split_at_cores_matches_numpy():
     random blobs (several of which split, one across the seam) and two blobs joined by a neck."""
     from probelit.probe.paper import split_at_cores
 
-    rng = np.random.default_rng(11)
-    masks = []
-    for p in (0.5, 0.53, 0.56, 0.6):
-        for _ in range(3):
-            m = cv2.GaussianBlur(rng.random((64, 256)), (0, 0), 2.5) > p
-            m[20:30, :5] = m[20:30, -5:] = True  # across the seam
-            masks.append(m)
-    neck = np.zeros((64, 256), bool)
-    neck[10:22, 20:32] = neck[12:20, 50:62] = True
-    neck[15:17, 32:50] = True
+    masks = _blob_masks(np.random.default_rng(11), (0.5, 0.53, 0.56, 0.6), 2.5, each=3)
+    neck = _two_blobs_and_a_neck()
     masks.append(neck)
     n_split = 0
     for m in masks:

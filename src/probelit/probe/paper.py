@@ -873,7 +873,7 @@ def _thin_factors(depth: np.ndarray, lab: np.ndarray, pixel_texels: np.ndarray, 
     """
     deepest = np.zeros(n)
     np.maximum.at(deepest, lab, (np.asarray(depth, np.float64) - 0.5) / pixel_texels)
-    white = np.bincount(lab[full], minlength=n)[:n] > 0
+    white = _region_white_counts(lab, full, n)[1] > 0
     return np.where(white, np.clip(deepest / min_px, 0.05, 1.0) ** power, 1.0)
 
 

@@ -237,15 +237,13 @@ def thin_factors(depth, lab, pixel_texels, full, n, power, min_px):
     ``pixel_texels`` (N,) a frame pixel's width there in texels, ``full`` (N,) clipped in all
     three channels."""
     deepest = np.zeros(n)
-    white = np.zeros(n, np.bool_)
     for t in range(depth.shape[0]):
         k = lab[t]
         deepest[k] = max(deepest[k], (float(depth[t]) - 0.5) / pixel_texels[t])
-        if full[t]:
-            white[k] = True
+    white = _region_white_counts(lab, full, n)[1]
     out = np.ones(n)
     for k in range(n):
-        if white[k]:
+        if white[k] > 0.0:
             out[k] = min(max(deepest[k] / min_px, 0.05), 1.0) ** power
     return out
 
