@@ -157,6 +157,37 @@ def test_bright_spot_lands_at_its_direction():
     assert angle_deg(centroid, lamp_dir) < 1.5
 
 
+@pytest.mark.parametrize("hdr", [False, True])
+def test_a_lamp_just_behind_the_camera_is_seen_past_its_reflection(hdr):
+    """Round the direction to the camera the ball shows the camera, which is masked and
+    filled; a lamp 4 deg off that direction is kept where it clips. With the whole mask filled,
+    the lamp's light went to the mask's edge: 0.2 % of it within 4 deg of the lamp, its
+    centroid 4 deg off."""
+    pose = synth.orbit_pose(0.45, 50, -110, (0, 0.05, 0))
+    d = equirect_directions(256, 128)
+    base = np.broadcast_to(0.5 + 0.3 * d[..., 2:], (128, 256, 3)).astype(np.float32)
+    v = pose.camera_center_m - RIG.probe.center_m
+    v /= np.linalg.norm(v)
+    side = np.cross(v, [0.0, 0.0, 1.0])
+    side /= np.linalg.norm(side)
+    d_lamp = np.cos(np.radians(4)) * v + np.sin(np.radians(4)) * side
+    env = synth.add_lamps(base, [synth.Lamp(d_lamp, 2.0 * synth.floor_irradiance(base), np.radians(2.5))])
+    exp = synth.auto_exposure(env)
+    fr = synth.render_frame(CAM, RIG, pose, env, exposure=exp, seed=3)
+    E = capture_environment(fr.linear_rgb if hdr else decode_8bit(fr.image_bgr), CAM, RIG, pose)
+    from probelit.probe.paper import upward_weights
+
+    w = upward_weights(256, 128)
+    excess = w * np.clip(E.equirect - resize_equirect(base, 256, 128) * exp, 0, None).mean(-1)
+    lamp_E = w * (resize_equirect(env, 256, 128) - resize_equirect(base, 256, 128)).mean(-1) * exp
+    near = d @ d_lamp > np.cos(np.radians(4))
+    assert excess[near].sum() > 0.35 * lamp_E.sum()
+    around = d @ d_lamp > np.cos(np.radians(15))
+    assert angle_deg((d[around] * excess[around][:, None]).sum(0), d_lamp) < 2.0
+    # the rest of the camera's reflection stays masked
+    assert np.all(E.confidence[(d @ v > np.cos(np.radians(7))) & ~E.clipped] == 0)
+
+
 def test_paper_recovery_halves_irradiance_error(lamp_frames):
     before, after = [], []
     for env, exp, pose, fr in lamp_frames:

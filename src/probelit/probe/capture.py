@@ -48,6 +48,7 @@ class BallSampler:
     maps: EquirectMaps
     map1: np.ndarray
     map2: np.ndarray
+    camera_cone: np.ndarray | None = None  # (K,) flat indices of the texels within the camera mask's angle
 
     @cached_property
     def taps(self) -> np.ndarray:
@@ -55,11 +56,17 @@ class BallSampler:
         return cv2.merge([taps, taps, taps])
 
     @staticmethod
-    def from_maps(maps: EquirectMaps) -> "BallSampler":
+    def from_maps(maps: EquirectMaps, camera_deg: float = 0.0) -> "BallSampler":
+        """``camera_deg``: the valid texels within this angle of the direction to the camera
+        are listed in ``camera_cone`` (None where there are none)."""
+        cone = None
+        if camera_deg > 0:
+            cone = np.flatnonzero((maps.cos_gamma >= np.float32(np.cos(np.radians(camera_deg)))) & maps.valid)
+            cone = cone if len(cone) else None
         if maps.fixed_point is not None:  # the compiled maps come with it
-            return BallSampler(maps, *maps.fixed_point)
+            return BallSampler(maps, *maps.fixed_point, camera_cone=cone)
         m1, m2 = cv2.convertMaps(maps.float_map, None, cv2.CV_16SC2)
-        return BallSampler(maps, m1, m2)
+        return BallSampler(maps, m1, m2, camera_cone=cone)
 
 
 @lru_cache(maxsize=1)
@@ -257,17 +264,29 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
            round(blind, 6), float(camera_deg), float(rig.probe.radius_m), bool(compiled))
     cached = _MAP_CACHE.get(key, view) if reuse_maps else None
     if cached is None:
-        maps = equirect_maps(view, width, height, lowres, max_gamma_deg=180.0 - blind, min_gamma_deg=camera_deg,
-                             compiled=compiled, float_map=False)
-        cached = BallSampler.from_maps(maps)
+        # the camera's reflection is sampled too, and masked below where it shows no light
+        maps = equirect_maps(view, width, height, lowres, max_gamma_deg=180.0 - blind, compiled=compiled,
+                             float_map=False)
+        cached = BallSampler.from_maps(maps, camera_deg)
         if reuse_maps:
             _MAP_CACHE.put(key, view, cached)
     sampler = cached
     maps = sampler.maps
-    seen = maps.valid  # shown by the ball, in the frame, outside the blind spot and the camera's reflection
+    seen = maps.valid  # shown by the ball, in the frame, outside the blind spot
     clock("maps")
     frame = np.asarray(frame_linear_rgb, np.float32)
     radiance, clipped_rgb, clipped = sample_ball(frame, sampler, 1.0 / view.reflectance, clip_level, compiled)
+    camera_hides = None
+    if sampler.camera_cone is not None:
+        # Round the direction to the camera the ball shows the camera itself, not the room:
+        # masked and filled, except where it is at the clip level. The camera is not that
+        # bright; a light seen past it is (a lamp just behind the camera would otherwise be
+        # lost: its shadow falls behind the ball's image, so the paper's surplus went to the
+        # map's other lights).
+        camera_hides = sampler.camera_cone[~clipped.reshape(-1)[sampler.camera_cone]]
+        seen = seen.copy()
+        seen.reshape(-1)[camera_hides] = False
+        radiance.reshape(-1, 3)[camera_hides] = 0.0
     clock("remap")
     env = fill_holes(radiance, seen, lowres=lowres, invalid_is_zero=True, compiled=compiled, in_place=True)
     clock("fill")
@@ -316,5 +335,7 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     clock("recover")
     meta["cube_faces"] = equirect_to_cube(env, cube_size)
     confidence = maps.confidence.copy()  # the maps may be reused by the next frame
+    if camera_hides is not None:
+        confidence.reshape(-1)[camera_hides] = 0.0
     clock("cube")
     return Environment(equirect=env, confidence=confidence, clipped=clipped, observation=obs, meta=meta)
