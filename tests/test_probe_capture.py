@@ -563,6 +563,64 @@ def test_split_at_cores_parts_two_blobs_joined_by_a_neck():
     assert len(np.unique(l2[14:27, 194:207][mask[14:27, 194:207]])) == 1
 
 
+def _lamp_on_a_broad_sky(neck: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(64 x 256 masks) a broad clipped sky 28 texels deep, and a lamp 4 texels in radius above
+    it, joined to it by a neck a texel wide (or, ``neck=False``, sunk into its edge: a bulge):
+    (clipped, lamp, sky)."""
+    import cv2
+
+    sky = np.zeros((64, 256), bool)
+    sky[30:58, 90:150] = True
+    m = np.zeros((64, 256), np.uint8)
+    cv2.circle(m, (120, 22 if neck else 28), 4, 1, -1)
+    if neck:
+        cv2.line(m, (120, 26), (120, 30), 1, 1)
+    lamp = m.astype(bool) & ~sky
+    return sky | lamp, lamp, sky
+
+
+def test_split_at_cores_parts_a_lamp_from_a_broad_sky():
+    """A lamp joined by a neck to a clipped sky three times its depth is not deep enough to be
+    one of the sky's cores (0.45 of its depth), but it is a peak of its own: a blob, split off.
+    The same lamp sunk into the sky's edge (no neck) stays part of it."""
+    from probelit.probe.paper import _depth, clipped_components, split_at_cores
+
+    for neck in (True, False):
+        clipped, lamp, sky = _lamp_on_a_broad_sky(neck)
+        n, labels = clipped_components(clipped)
+        idx = np.flatnonzero(clipped)
+        depth = _depth(clipped, idx)
+        assert n == 1
+        assert split_at_cores(n, labels, depth, idx, blob_dynamic=1e9)[0] == 1  # the cores alone: one
+        for compiled in (True, False):
+            n2, l2 = split_at_cores(n, labels, depth, idx, compiled=compiled)
+            if neck:
+                assert n2 == 2 and len(np.unique(l2[lamp])) == 1 and len(np.unique(l2[36:][sky[36:]])) == 1
+                assert l2[22, 120] != l2[44, 120]
+            else:
+                assert n2 == 1
+
+
+def test_a_lamp_joined_to_a_broad_sky_keeps_its_light():
+    """Priors alone (no shadow seen): split off the sky, the lamp gets its light back (within a
+    quarter: the sky's texels nearest the lamp's core go with it) and is the strongest light
+    found, where it is. As one region the lamp got 7 % of its light and the strongest light was
+    25 deg off, in the sky."""
+    from probelit.lighting.estimate import lighting_from_env
+    from probelit.probe.paper import recover_clipped_energy
+
+    clipped64, lamp64, sky64 = _lamp_on_a_broad_sky()
+    pad = np.zeros((64, 256), bool)
+    clipped, lamp, sky = (np.concatenate([a, pad]) for a in (clipped64, lamp64, sky64))
+    env, true, wts, paper = _clipped_scene(clipped, ((lamp, 40.0), (sky, 1.6)))
+    E_lamp = (wts[lamp][:, None] * true[lamp]).sum(0)
+    for compiled in (True, False):
+        out, _, _ = recover_clipped_energy(env, np.repeat(clipped[..., None], 3, axis=2), paper, compiled=compiled)
+        np.testing.assert_allclose((wts[lamp][:, None] * out[lamp]).sum(0), E_lamp, rtol=0.25)
+        lights = lighting_from_env(out).lights
+        assert angle_deg(lights[0].direction, equirect_directions(256, 128)[22, 120]) < 3.0
+
+
 def test_a_lamp_merged_with_the_sun_gets_its_own_energy():
     """A strong lamp and a weaker sun 15 degrees apart, both clipped, one connected clipped
     region through a thin neck of glow: it is split at its cores, each part's light looked up

@@ -428,14 +428,14 @@ def test_compiled_clipped_regions_match_opencv():
         idx_ref = np.flatnonzero(m)
         depth_ref = _depth(m, idx_ref)
         n_split, _ = split_at_cores(n_ref, lab_ref, depth_ref, idx_ref, core_fraction=0.5)
-        n, lab, idx, depth, has_split = recovery_kernels.clipped_regions(m, 0.5, 1.5)
+        n, lab, idx, depth, has_split = recovery_kernels.clipped_regions(m, 0.5, 1.5, 1.5, 0.5)
         assert n == n_ref and np.array_equal(idx, idx_ref)
         assert np.abs(depth - depth_ref).max() < 1e-5
         # the same partition, whatever the numbering
         pairs = set(zip(lab.reshape(-1)[idx].tolist(), lab_ref.reshape(-1)[idx].tolist()))
         assert len(pairs) == n
         assert has_split == (n_split > n_ref)
-    assert recovery_kernels.clipped_regions(neck, 0.5, 1.5)[4] and not recovery_kernels.clipped_regions(masks[-1], 0.5, 1.5)[4]
+    assert recovery_kernels.clipped_regions(neck, 0.5, 1.5, 1.5, 0.5)[4] and not recovery_kernels.clipped_regions(masks[-1], 0.5, 1.5, 1.5, 0.5)[4]
 
 
 def test_compiled_split_at_cores_matches_numpy():
@@ -447,15 +447,19 @@ def test_compiled_split_at_cores_matches_numpy():
     masks = _blob_masks(np.random.default_rng(11), (0.5, 0.53, 0.56, 0.6), 2.5, each=3)
     neck = _two_blobs_and_a_neck()
     masks.append(neck)
+    lamp_on_sky = np.zeros((64, 256), bool)  # a lamp joined to a broad sky: a blob's core
+    lamp_on_sky[30:58, 90:150] = lamp_on_sky[18:27, 116:125] = True
+    lamp_on_sky[27:30, 120] = True
+    masks.append(lamp_on_sky)
     n_split = 0
     for m in masks:
-        n, lab, idx, depth, _ = recovery_kernels.clipped_regions(m, 0.5, 1.5)
+        n, lab, idx, depth, _ = recovery_kernels.clipped_regions(m, 0.5, 1.5, 1.5, 0.5)
         n_ref, lab_ref = split_at_cores(n, lab, depth, idx, compiled=False)
         n_k, lab_k = split_at_cores(n, lab, depth, idx, compiled=True)
         assert n_k == n_ref and np.array_equal(lab_k, lab_ref)
         n_split += n_ref > n
-    assert n_split >= 8  # (most of the masks split somewhere: the comparison is not vacuous)
-    n, lab, idx, depth, _ = recovery_kernels.clipped_regions(neck, 0.5, 1.5)
+    assert n_split >= 9  # (most of the masks split somewhere: the comparison is not vacuous)
+    n, lab, idx, depth, _ = recovery_kernels.clipped_regions(neck, 0.5, 1.5, 1.5, 0.5)
     n_k, lab_k = split_at_cores(n, lab, depth, idx)
     assert (n, n_k) == (1, 2) and lab_k[16, 25] != lab_k[16, 55]
 

@@ -751,13 +751,13 @@ def warm_up() -> None:
     clipped = clipped_rgb.any(-1)
     light_directions(clipped)
     recovery_kernels.unclipped_block_means(env, clipped, 8, 2)
-    recovery_kernels.clipped_regions(np.ascontiguousarray(clipped[:8]), 0.5, 1.5)
+    recovery_kernels.clipped_regions(np.ascontiguousarray(clipped[:8]), 0.5, 1.5, 1.5, 0.5)
     neck = np.zeros((8, 32), bool)  # two blobs joined by a neck: split_at_cores' kernels
     neck[1:6, 2:7] = neck[1:6, 10:15] = True
     neck[3, 7:10] = True
     from probelit.probe.paper import split_at_cores
 
-    n, lab, idx, depth, _ = recovery_kernels.clipped_regions(neck, 0.5, 1.5)
+    n, lab, idx, depth, _ = recovery_kernels.clipped_regions(neck, 0.5, 1.5, 1.5, 0.5)
     split_at_cores(n, lab, depth, idx)
     dirs = np.array([[0.3, 0.2, 0.93], [0.0, 0.6, 0.8]])
     parts = (dirs, np.ones(2), np.array([0, 1]))

@@ -10,7 +10,8 @@ sky) is read off the ball's own shadow on the paper where it can be seen (a ligh
 floor's irradiance is how dark the ball's shadow from it is, per channel, less the known sky the
 ball hides along with it), else from a size prior (small regions are lamps, far over the clip
 level; large ones windows or sky, a little over it). A clipped region with several cores (a
-lamp whose glow runs into the sun's) is split into one region per core first.
+lamp whose glow runs into the sun's, a lamp joined to a broad bright sky) is split into one
+region per core first.
 """
 
 from __future__ import annotations
@@ -535,10 +536,42 @@ def _depth(mask: np.ndarray, idx: np.ndarray) -> np.ndarray:
 
 
 _CORE_FRACTION, _MIN_CORE = 0.45, 1.5  # a region's cores: see split_at_cores
+_BLOB_DYNAMIC, _BLOB_NECK = 1.5, 0.5  # a blob's peak over its neck (texels), and its neck over its peak
+
+
+def _blob_cores(labels: np.ndarray, idx: np.ndarray, depth: np.ndarray, reach: np.ndarray, core_fraction: float,
+                min_core: float, dynamic: float, neck: float) -> np.ndarray:
+    """(N,) bool: the clipped texels (flat ``idx``, ascending; ``depth`` their distances to the
+    unclipped, ``reach`` (n + 1,) each region's largest) in a blob's core, as the kernel
+    :func:`probelit.probe.recovery_kernels.blob_cores` marks them: a texel p under its region's
+    core level and at least ``min_core`` deep whose part above min(``neck`` x its depth, its
+    depth - ``dynamic``) (a region of its own, :func:`clipped_components`) holds nothing deeper
+    (ties: the first in raster order) is a blob's peak and that part its core; the deepest
+    first, leaving out one that holds a core already taken."""
+    h, w = labels.shape
+    lab_s = labels.reshape(-1).take(idx)
+    thr = np.maximum(np.float32(core_fraction) * reach[lab_s], np.float32(min_core))
+    out = np.zeros(len(idx), bool)
+    dense = np.zeros(h * w, np.float32)
+    dense[idx] = depth
+    # the local peaks (cv2.dilate: the seam's neighbours are not looked at, so this is a
+    # superset of the peaks; the others fail the test below)
+    peaks = dense.reshape(h, w) >= cv2.dilate(dense.reshape(h, w), np.ones((3, 3), np.uint8))
+    cand = np.flatnonzero((depth >= max(min_core, dynamic + 0.955)) & (depth < thr) & peaks.reshape(-1)[idx])
+    for t in cand[np.argsort(-depth[cand], kind="stable")]:
+        p, d_p = idx[t], depth[t]
+        level = min(np.float32(neck) * d_p, d_p - np.float32(dynamic))
+        _, parts = clipped_components((dense > level).reshape(h, w))
+        mine = np.flatnonzero(parts.reshape(-1)[idx] == parts.reshape(-1)[p])
+        deeper = (depth[mine] > d_p) | ((depth[mine] == d_p) & (idx[mine] < p))
+        if not deeper.any() and not out[mine].any():
+            out[mine] = True
+    return out
 
 
 def split_at_cores(n: int, labels: np.ndarray, dt_s: np.ndarray, idx: np.ndarray, *,
                    core_fraction: float = _CORE_FRACTION, min_core: float = _MIN_CORE,
+                   blob_dynamic: float = _BLOB_DYNAMIC, blob_neck: float = _BLOB_NECK,
                    compiled: bool = True) -> tuple[int, np.ndarray]:
     """Split clipped regions that have several cores: a lamp whose glow runs into the sun's is
     one connected region on the map but two blobs joined by a thin neck.
@@ -547,20 +580,25 @@ def split_at_cores(n: int, labels: np.ndarray, dt_s: np.ndarray, idx: np.ndarray
     :func:`clipped_components`), ``idx`` (N,) the clipped texels' flat indices (ascending),
     ``dt_s`` (N,) their distances (texels) to the nearest unclipped texel (:func:`_depth`).
     A region's cores are its connected parts at least ``core_fraction`` of its largest
-    distance to the unclipped (and ``min_core`` texels) away from it; a region with two or more
-    is split, each texel going to its nearest core (cv2's labelled distance transform). (0.45
-    rather than 0.5: on 320 frames of 20 maps with fresh lamp and pose draws, 8-bit and HDR,
-    4 more met both targets, none fewer; 0.3 split glows off their lamps.) Returns
+    distance to the unclipped (and ``min_core`` texels) away from it, and its blobs' cores: a
+    lamp joined by a neck to a region three times its depth (a broad bright sky) is under the
+    region's core level but is a peak of its own, at least ``blob_dynamic`` texels over its neck
+    and its neck at most ``blob_neck`` of its depth (:func:`_blob_cores`). A region with two or
+    more cores is split, each texel going to its nearest core (cv2's labelled distance
+    transform). (0.45 rather than 0.5: on 320 frames of 20 maps with fresh lamp and pose draws,
+    8-bit and HDR, 4 more met both targets, none fewer; 0.3 split glows off their lamps. The
+    blobs: one fresh frame's lamp merged with the sky, SH error 51 -> 3.4 %.) Returns
     the new (count, labels), regions numbered 1..count: the unsplit ones in their order, then
     the split parts in their cores' raster order (the input itself when nothing splits, most
     frames). ``compiled``: the cores and the new labels by the kernels
-    :func:`probelit.probe.recovery_kernels.region_cores` and ``assign_to_cores`` (the same labels).
+    :func:`probelit.probe.recovery_kernels.region_cores` (with ``blob_cores``) and
+    ``assign_to_cores`` (the same labels).
     """
     if compiled:
         from probelit.probe import recovery_kernels as kernels
 
         nc, core, core_labels, region_of_core, split, r0, r1, c0, c1 = kernels.region_cores(
-            labels, n, idx, dt_s, float(core_fraction), float(min_core))
+            labels, n, idx, dt_s, float(core_fraction), float(min_core), float(blob_dynamic), float(blob_neck))
         if nc < 2 or r1 == 0:
             return n, labels
         _, near = cv2.distanceTransformWithLabels((~core[r0:r1, c0:c1]).view(np.uint8), cv2.DIST_L2, 3,
@@ -569,7 +607,8 @@ def split_at_cores(n: int, labels: np.ndarray, dt_s: np.ndarray, idx: np.ndarray
     lab_s = labels.reshape(-1).take(idx)
     reach = np.zeros(n + 1, np.float32)
     np.maximum.at(reach, lab_s, dt_s)  # (n + 1,) each region's depth
-    is_core = dt_s >= np.maximum(core_fraction * reach[lab_s], min_core)
+    is_core = dt_s >= np.maximum(np.float32(core_fraction) * reach[lab_s], np.float32(min_core))
+    is_core |= _blob_cores(labels, idx, dt_s, reach, core_fraction, min_core, blob_dynamic, blob_neck)
     core_idx = idx[is_core]
     if len(core_idx) < 2:
         return n, labels
@@ -702,7 +741,8 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     from probelit.probe import recovery_kernels as kernels
 
     if compiled:
-        n, labels, idx, depth, has_split = kernels.clipped_regions(upper, _CORE_FRACTION, _MIN_CORE)
+        n, labels, idx, depth, has_split = kernels.clipped_regions(upper, _CORE_FRACTION, _MIN_CORE, _BLOB_DYNAMIC,
+                                                                   _BLOB_NECK)
         if split_cores and has_split:
             n, labels = split_at_cores(n, labels, depth, idx, compiled=True)
     else:

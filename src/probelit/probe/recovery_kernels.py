@@ -580,14 +580,15 @@ def _chamfer_distance(mask, r0, r1):
 
 
 @njit(**_JIT)
-def clipped_regions(upper, core_fraction, min_core):
+def clipped_regions(upper, core_fraction, min_core, dynamic, neck):
     """The clipped regions of :func:`probelit.probe.paper.recover_clipped_energy` in one pass:
     regions of ``upper`` (h, W) bool (8-connected, joined across the seam), the clipped texels'
     flat indices (N,) ascending, their distance (N,) float32 to the nearest unclipped texel
     (:func:`_chamfer_distance` on the rows that hold them, a row either side, as
     ``paper._depth``), and whether a region has two or more cores (its texels at least
     ``core_fraction`` of its largest distance and ``min_core`` from the unclipped, in
-    separate connected parts: :func:`probelit.probe.paper.split_at_cores` then splits it).
+    separate connected parts, or a blob of :func:`blob_cores` with ``dynamic`` and ``neck``:
+    :func:`probelit.probe.paper.split_at_cores` then splits it).
     Works on the band of rows that holds the clipped texels only.
     Returns (count, labels (h, W) int32, idx, depth, has_split)."""
     h, W = upper.shape
@@ -627,6 +628,7 @@ def clipped_regions(upper, core_fraction, min_core):
                 if dist[y, x] >= max(np.float32(core_fraction) * reach[band_labels[y, x]], np.float32(min_core)):
                     core[y, x] = True
                     n_core += 1
+    n_core += blob_cores(dist, band_labels, reach, core_fraction, min_core, dynamic, neck, core)
     if n_core < 2:
         return n, labels, idx, depth, False
     nc, core_labels = _flood_regions(core, True)
@@ -643,12 +645,105 @@ def clipped_regions(upper, core_fraction, min_core):
 
 
 @njit(**_JIT)
-def region_cores(labels, n, idx, depth, core_fraction, min_core):
+def _deeper(dist, y, x, yy, xx, W):
+    """Texel (yy, xx) of ``dist`` is deeper than (y, x), ties going to the first in raster order."""
+    a, b = dist[yy, xx], dist[y, x]
+    return a > b or (a == b and yy * W + xx < y * W + x)
+
+
+@njit(**_JIT)
+def blob_cores(dist, labels, reach, core_fraction, min_core, dynamic, neck, core):
+    """Marks in ``core`` (Hb, W) bool the cores of the small blobs of
+    :func:`probelit.probe.paper.split_at_cores`, on a band of rows of the map: ``dist`` (Hb, W)
+    float32 each clipped texel's distance to the unclipped (0 elsewhere), ``labels`` (Hb, W) its
+    region, ``reach`` (n + 1,) each region's largest distance. A lamp joined by a neck to a
+    region far deeper than itself (a broad bright sky) is not deep enough for the region's own
+    cores (``core_fraction`` of its depth and ``min_core``), but it is a peak of its own: a peak
+    texel p under the region's core level and at least ``min_core`` deep, whose part above the
+    level L = min(``neck`` x its depth, its depth - ``dynamic``) (8-connected, and across the
+    seam within a row) holds nothing deeper (ties: the first in raster order), is a blob; that
+    part is its core. Blobs are taken deepest first, leaving out one whose part holds a blob's
+    core already taken. Returns the number of blob cores marked."""
+    Hb, W = dist.shape
+    low = max(min_core, dynamic + 0.955)  # (0.955: the shallowest neck, one chamfer step)
+    deep = False  # a region whose core level leaves room for a blob under it (most frames: none)
+    for reg in range(1, reach.shape[0]):
+        deep |= max(np.float32(core_fraction) * reach[reg], np.float32(min_core)) > low
+    if not deep:
+        return 0
+    n_cand = 0
+    cand = np.empty(Hb * W, np.int64)
+    for y in range(Hb):
+        for x in range(W):
+            reg = labels[y, x]
+            if reg == 0:
+                continue
+            d = dist[y, x]
+            if d < low or d >= max(np.float32(core_fraction) * reach[reg], np.float32(min_core)):
+                continue
+            peak = True  # a local peak: no neighbour deeper (the rest cannot pass the test below)
+            for yy in range(max(y - 1, 0), min(y + 2, Hb)):
+                for xx in range(max(x - 1, 0), min(x + 2, W)):
+                    if (yy != y or xx != x) and _deeper(dist, y, x, yy, xx, W):
+                        peak = False
+            if W > 1 and x == 0 and _deeper(dist, y, x, y, W - 1, W):
+                peak = False
+            if W > 1 and x == W - 1 and _deeper(dist, y, x, y, 0, W):
+                peak = False
+            if peak:
+                cand[n_cand] = y * W + x
+                n_cand += 1
+    if n_cand == 0:
+        return 0
+    key = np.empty(n_cand)
+    for a in range(n_cand):
+        key[a] = -dist[cand[a] // W, cand[a] % W]
+    order = np.argsort(key, kind="mergesort")  # deepest first, ties in raster order
+    stamp = np.zeros((Hb, W), np.int32)
+    stack = np.empty((Hb * W, 2), np.int64)
+    part = np.empty((Hb * W, 2), np.int64)
+    marked = 0
+    for a in range(n_cand):
+        p = cand[order[a]]
+        py, px = p // W, p % W
+        level = min(np.float32(neck) * dist[py, px], dist[py, px] - np.float32(dynamic))
+        stamp[py, px] = a + 1
+        stack[0, 0], stack[0, 1] = py, px
+        top, n_part, ok = 1, 0, True
+        while top > 0 and ok:
+            top -= 1
+            y, x = stack[top, 0], stack[top, 1]
+            part[n_part, 0], part[n_part, 1] = y, x
+            n_part += 1
+            if core[y, x] or _deeper(dist, py, px, y, x, W):
+                ok = False  # a blob's core already, or deeper ground: not a blob
+                break
+            for yy in range(max(y - 1, 0), min(y + 2, Hb)):
+                for xx in range(max(x - 1, 0), min(x + 2, W)):
+                    if stamp[yy, xx] != a + 1 and dist[yy, xx] > level:
+                        stamp[yy, xx] = a + 1
+                        stack[top, 0], stack[top, 1] = yy, xx
+                        top += 1
+            if W > 1 and (x == 0 or x == W - 1):
+                xx = W - 1 if x == 0 else 0
+                if stamp[y, xx] != a + 1 and dist[y, xx] > level:
+                    stamp[y, xx] = a + 1
+                    stack[top, 0], stack[top, 1] = y, xx
+                    top += 1
+        if ok:
+            for f in range(n_part):
+                core[part[f, 0], part[f, 1]] = True
+            marked += 1
+    return marked
+
+@njit(**_JIT)
+def region_cores(labels, n, idx, depth, core_fraction, min_core, dynamic, neck):
     """The cores of :func:`probelit.probe.paper.split_at_cores`: ``labels`` (h, W) int32 the n
     regions, ``idx`` (N,) the clipped texels' flat indices (ascending), ``depth`` (N,) their
     distances to the unclipped. A region's cores are its connected parts (8-connected, joined
-    across the seam) at least ``core_fraction`` of its largest depth and ``min_core`` deep,
-    numbered 1..nc in raster order of their first texel. Returns (nc, core (h, W) bool,
+    across the seam) at least ``core_fraction`` of its largest depth and ``min_core`` deep, and
+    its blobs' cores (:func:`blob_cores`, with ``dynamic`` and ``neck``), numbered 1..nc in
+    raster order of their first texel. Returns (nc, core (h, W) bool,
     core_labels (h, W) int32, region_of_core (nc + 1,) int64, split (n + 1,) bool: regions
     with two or more cores, and the box r0, r1, c0, c1 of the split regions' texels with a
     texel either side, clamped to the map); nc is 0 when fewer than two texels are cores."""
@@ -668,6 +763,13 @@ def region_cores(labels, n, idx, depth, core_fraction, min_core):
         if depth[t] >= max(np.float32(core_fraction) * reach[lab[t]], np.float32(min_core)):
             core_flat[idx[t]] = True
             n_core += 1
+    if N:
+        b0, b1 = idx[0] // W, idx[N - 1] // W + 1
+        dist = np.zeros((b1 - b0, W), np.float32)
+        dist_flat = dist.reshape(-1)
+        for t in range(N):
+            dist_flat[idx[t] - b0 * W] = depth[t]
+        n_core += blob_cores(dist, labels[b0:b1], reach, core_fraction, min_core, dynamic, neck, core[b0:b1])
     split = np.zeros(n + 1, np.bool_)
     core_labels = np.zeros((h, W), np.int32)
     if n_core < 2:
