@@ -236,7 +236,7 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
                        ball_center_px: np.ndarray | None = None, ball_radius_px: float | None = None,
                        known_upper: np.ndarray | None = None, sources: tuple | None = None,
                        min_elevation_deg: float = 12.0, reach_m: float = 0.08,
-                       min_samples: int = 4, point_search: dict | None = None, min_point_share: float = 0.4,
+                       min_samples: int = 2, point_search: dict | None = None, min_point_share: float = 0.4,
                        compiled: bool = True) -> list[np.ndarray | None]:
     """Shares of the floor's irradiance, per channel, from lights along K unit directions
     (K, 3) in M, read off the mirror ball's own shadow on the paper: a list of K (3,) shares,
@@ -247,7 +247,11 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     exactly that light's share: share = 1 - L_shadow / L_open, per channel (so a warm sun and a
     white lamp keep their colours), with ``open_radiance`` (3,) the unshadowed paper. Samples
     must lie on the paper near the ball (within ``reach_m`` of its foot), off the marker's black
-    square, in the frame and not behind the ball's image.
+    square, in the frame and not behind the ball's image; a light's share is read from
+    ``min_samples`` of them or more (2: a shadow that only peeks out from behind the ball's
+    image still tells its light's share: with 4, 3 of 160 fresh 8-bit frames left it to the
+    priors and missed the SH target, and none did better; with 1, one more frame is mended and
+    two others broken).
 
     The ball hides more than the light: seen from its shadow it covers a cone some 30 degrees
     wide round the light, whose sky or walls darken the shadow too. Where ``known_upper``
