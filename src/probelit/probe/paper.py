@@ -236,7 +236,8 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
                        ball_center_px: np.ndarray | None = None, ball_radius_px: float | None = None,
                        known_upper: np.ndarray | None = None, sources: tuple | None = None,
                        min_elevation_deg: float = 12.0, reach_m: float = 0.08,
-                       min_samples: int = 2, point_search: dict | None = None, min_point_share: float = 0.4,
+                       min_samples: int = 2, ball_margin: float = 1.15, point_search: dict | None = None,
+                       min_point_share: float = 0.4,
                        compiled: bool = True) -> list[np.ndarray | None]:
     """Shares of the floor's irradiance, per channel, from lights along K unit directions
     (K, 3) in M, read off the mirror ball's own shadow on the paper: a list of K (3,) shares,
@@ -251,7 +252,9 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     ``min_samples`` of them or more (2: a shadow that only peeks out from behind the ball's
     image still tells its light's share: with 4, 3 of 160 fresh 8-bit frames left it to the
     priors and missed the SH target, and none did better; with 1, one more frame is mended and
-    two others broken).
+    two others broken). "Not behind the ball's image": over ``ball_margin`` ball radii and a
+    pixel from its centre (1.15; at 1.05 the ball's blurred rim darkens the samples, 15 frames
+    of 360 fewer meet both targets; at 1.25, 7 fewer).
 
     The ball hides more than the light: seen from its shadow it covers a cone some 30 degrees
     wide round the light, whose sky or walls darken the shadow too. Where ``known_upper``
@@ -293,7 +296,7 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     if compiled and not camera.has_distortion:
         from probelit.probe.recovery_kernels import shadow_disc_samples
 
-        ball_min = -1.0 if ball_center_px is None or ball_radius_px is None else 1.15 * ball_radius_px + 1.0
+        ball_min = -1.0 if ball_center_px is None or ball_radius_px is None else ball_margin * ball_radius_px + 1.0
         bc = (0.0, 0.0) if ball_center_px is None else ball_center_px
         kept, rgb, counts = shadow_disc_samples(d, np.asarray(c, np.float64), r, _DISC_UV, half, reach_m, pose.R,
                                                 pose.t, camera.K, camera.width, camera.height, float(bc[0]),
@@ -301,7 +304,7 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
                                                 np.asarray(frame_linear_rgb, np.float32))
     else:
         kept, rgb, counts = _shadow_disc_samples(frame_linear_rgb, camera, pose, d, c, r, reach, half, reach_m,
-                                                 ball_center_px, ball_radius_px)
+                                                 ball_center_px, ball_radius_px, ball_margin)
     if not (counts >= min_samples).any():
         return out
     darkness = 1.0 - rgb / L_open  # (N, 3) the share of the floor's light the ball hides there
@@ -445,7 +448,8 @@ def _locate_point(A: np.ndarray, b: np.ndarray, rel: np.ndarray, radius_m: float
 
 
 def _shadow_disc_samples(frame_linear_rgb, camera: Camera, pose: Pose, d: np.ndarray, c: np.ndarray, r: float,
-                         reach: np.ndarray, half: float, reach_m: float, ball_center_px, ball_radius_px):
+                         reach: np.ndarray, half: float, reach_m: float, ball_center_px, ball_radius_px,
+                         ball_margin: float = 1.15):
     """NumPy :func:`probelit.probe.recovery_kernels.shadow_disc_samples` (any camera): kept sample
     points (N, 3) in M, their frame RGB (N, 3) float64 and the count per direction (J,)."""
     centre = c[None] - d * reach[:, None]  # (J, 3) shadow centres on z = 0
@@ -462,7 +466,7 @@ def _shadow_disc_samples(frame_linear_rgb, camera: Camera, pose: Pose, d: np.nda
     px = project_c(camera, np.where(keep[..., None], pc, 1.0))  # (J, S, 2)
     keep &= (px[..., 0] >= 0) & (px[..., 0] <= camera.width - 1) & (px[..., 1] >= 0) & (px[..., 1] <= camera.height - 1)
     if ball_center_px is not None and ball_radius_px is not None:
-        keep &= np.linalg.norm(px - np.asarray(ball_center_px), axis=-1) > 1.15 * ball_radius_px + 1.0
+        keep &= np.linalg.norm(px - np.asarray(ball_center_px), axis=-1) > ball_margin * ball_radius_px + 1.0
     counts = keep.sum(1)
     ij = np.rint(px[keep]).astype(np.int64)  # (N, 2) kept samples, direction by direction
     rgb = np.asarray(frame_linear_rgb)[ij[:, 1], ij[:, 0]].astype(np.float64)  # (N, 3)
