@@ -235,7 +235,8 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     ``frame_linear_rgb`` (H, W, 3) float32 linear camera units (core.color.decode_8bit or the
     HDR merge), seen by ``camera`` at marker ``pose``. Returns an :class:`Environment`:
     ``equirect`` (height, width, 3) radiance in M divided by the ball's reflectance, holes
-    (blind spot behind the ball, the camera's own reflection, off-frame) filled;
+    (blind spot behind the ball, the camera's own reflection within ``camera_deg`` of the
+    direction to the camera except where it clips, off-frame) filled;
     ``confidence`` (height, width) in [0, 1] (frame pixels per steradian relative to the ball's
     best-seen point; 0 where filled); ``clipped`` (height, width) bool; ``observation``;
     ``meta``: "cube_faces" (6, n, n, 3) (order and orientation in :mod:`probelit.probe.cube`),
