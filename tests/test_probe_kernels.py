@@ -428,7 +428,7 @@ def test_compiled_clipped_regions_match_opencv():
         idx_ref = np.flatnonzero(m)
         depth_ref = _depth(m, idx_ref)
         n_split, _ = split_at_cores(n_ref, lab_ref, depth_ref, idx_ref, core_fraction=0.5)
-        n, lab, idx, depth, has_split = recovery_kernels.clipped_regions(m, 0.5, 1.5, 1.5, 0.5)
+        n, lab, idx, depth, has_split, cores = recovery_kernels.clipped_regions(m, 0.5, 1.5, 1.5, 0.5)
         assert n == n_ref and np.array_equal(idx, idx_ref)
         assert np.abs(depth - depth_ref).max() < 1e-5
         # the same partition, whatever the numbering
@@ -441,7 +441,8 @@ def test_compiled_clipped_regions_match_opencv():
 def test_compiled_split_at_cores_matches_numpy():
     """split_at_cores' kernels (the cores, then each texel to its nearest core) against its
     NumPy and OpenCV reference: the same count and the same labels, numbering included, on
-    random blobs (several of which split, one across the seam) and two blobs joined by a neck."""
+    random blobs (several of which split, one across the seam), two blobs joined by a neck and
+    a lamp joined to a broad sky; and the same again from the cores clipped_regions found."""
     from probelit.probe.paper import split_at_cores
 
     masks = _blob_masks(np.random.default_rng(11), (0.5, 0.53, 0.56, 0.6), 2.5, each=3)
@@ -453,13 +454,17 @@ def test_compiled_split_at_cores_matches_numpy():
     masks.append(lamp_on_sky)
     n_split = 0
     for m in masks:
-        n, lab, idx, depth, _ = recovery_kernels.clipped_regions(m, 0.5, 1.5, 1.5, 0.5)
+        n, lab, idx, depth, has_split, cores = recovery_kernels.clipped_regions(m, 0.45, 1.5, 1.5, 0.5)
         n_ref, lab_ref = split_at_cores(n, lab, depth, idx, compiled=False)
         n_k, lab_k = split_at_cores(n, lab, depth, idx, compiled=True)
         assert n_k == n_ref and np.array_equal(lab_k, lab_ref)
+        assert has_split == (n_ref > n)
+        if has_split:  # with the cores clipped_regions found (not found again): the same
+            n_c, lab_c = split_at_cores(n, lab, depth, idx, cores=cores)
+            assert n_c == n_ref and np.array_equal(lab_c, lab_ref)
         n_split += n_ref > n
     assert n_split >= 9  # (most of the masks split somewhere: the comparison is not vacuous)
-    n, lab, idx, depth, _ = recovery_kernels.clipped_regions(neck, 0.5, 1.5, 1.5, 0.5)
+    n, lab, idx, depth, _, _ = recovery_kernels.clipped_regions(neck, 0.5, 1.5, 1.5, 0.5)
     n_k, lab_k = split_at_cores(n, lab, depth, idx)
     assert (n, n_k) == (1, 2) and lab_k[16, 25] != lab_k[16, 55]
 

@@ -580,7 +580,7 @@ def _blob_cores(labels: np.ndarray, idx: np.ndarray, depth: np.ndarray, reach: n
 def split_at_cores(n: int, labels: np.ndarray, dt_s: np.ndarray, idx: np.ndarray, *,
                    core_fraction: float = _CORE_FRACTION, min_core: float = _MIN_CORE,
                    blob_dynamic: float = _BLOB_DYNAMIC, blob_neck: float = _BLOB_NECK,
-                   compiled: bool = True) -> tuple[int, np.ndarray]:
+                   cores: np.ndarray | None = None, compiled: bool = True) -> tuple[int, np.ndarray]:
     """Split clipped regions that have several cores: a lamp whose glow runs into the sun's is
     one connected region on the map but two blobs joined by a thin neck.
 
@@ -600,13 +600,19 @@ def split_at_cores(n: int, labels: np.ndarray, dt_s: np.ndarray, idx: np.ndarray
     the split parts in their cores' raster order (the input itself when nothing splits, most
     frames). ``compiled``: the cores and the new labels by the kernels
     :func:`probelit.probe.recovery_kernels.region_cores` (with ``blob_cores``) and
-    ``assign_to_cores`` (the same labels).
+    ``assign_to_cores`` (the same labels); ``cores``: the cores as
+    :func:`~probelit.probe.recovery_kernels.clipped_regions` found them (its last return, with
+    the same parameters), not found again.
     """
     if compiled:
         from probelit.probe import recovery_kernels as kernels
 
-        nc, core, core_labels, region_of_core, split, r0, r1, c0, c1 = kernels.region_cores(
-            labels, n, idx, dt_s, float(core_fraction), float(min_core), float(blob_dynamic), float(blob_neck))
+        if cores is not None and cores.shape == labels.shape:
+            nc, core, core_labels, region_of_core, split, r0, r1, c0, c1 = kernels.cores_in_regions(
+                labels, n, idx, cores)
+        else:
+            nc, core, core_labels, region_of_core, split, r0, r1, c0, c1 = kernels.region_cores(
+                labels, n, idx, dt_s, float(core_fraction), float(min_core), float(blob_dynamic), float(blob_neck))
         if nc < 2 or r1 == 0:
             return n, labels
         _, near = cv2.distanceTransformWithLabels((~core[r0:r1, c0:c1]).view(np.uint8), cv2.DIST_L2, 3,
@@ -749,10 +755,10 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     from probelit.probe import recovery_kernels as kernels
 
     if compiled:
-        n, labels, idx, depth, has_split = kernels.clipped_regions(upper, _CORE_FRACTION, _MIN_CORE, _BLOB_DYNAMIC,
-                                                                   _BLOB_NECK)
+        n, labels, idx, depth, has_split, cores = kernels.clipped_regions(upper, _CORE_FRACTION, _MIN_CORE,
+                                                                          _BLOB_DYNAMIC, _BLOB_NECK)
         if split_cores and has_split:
-            n, labels = split_at_cores(n, labels, depth, idx, compiled=True)
+            n, labels = split_at_cores(n, labels, depth, idx, cores=cores, compiled=True)
     else:
         n, labels = clipped_components(upper)
         idx = np.flatnonzero(upper)  # (N,) flat texel indices (np.take below: cheaper than [idx])

@@ -590,7 +590,9 @@ def clipped_regions(upper, core_fraction, min_core, dynamic, neck):
     separate connected parts, or a blob of :func:`blob_cores` with ``dynamic`` and ``neck``:
     :func:`probelit.probe.paper.split_at_cores` then splits it).
     Works on the band of rows that holds the clipped texels only.
-    Returns (count, labels (h, W) int32, idx, depth, has_split)."""
+    Returns (count, labels (h, W) int32, idx, depth, has_split, cores): ``cores`` (h, W) int32
+    the cores numbered as :func:`region_cores` numbers them where has_split (for
+    :func:`cores_in_regions`: they need not be found again), else an empty (0, W) array."""
     h, W = upper.shape
     labels = np.zeros((h, W), np.int32)
     N = 0
@@ -604,7 +606,7 @@ def clipped_regions(upper, core_fraction, min_core, dynamic, neck):
     idx = np.empty(N, np.int64)
     depth = np.empty(N, np.float32)
     if N == 0:
-        return 0, labels, idx, depth, False
+        return 0, labels, idx, depth, False, np.zeros((0, W), np.int32)
     r0, r1 = max(first_row - 1, 0), min(last_row + 2, h)
     band = upper[r0:r1]
     n, band_labels = _flood_regions(band, True)
@@ -629,8 +631,9 @@ def clipped_regions(upper, core_fraction, min_core, dynamic, neck):
                     core[y, x] = True
                     n_core += 1
     n_core += blob_cores(dist, band_labels, reach, core_fraction, min_core, dynamic, neck, core)
+    none = np.zeros((0, W), np.int32)
     if n_core < 2:
-        return n, labels, idx, depth, False
+        return n, labels, idx, depth, False, none
     nc, core_labels = _flood_regions(core, True)
     first_core = np.zeros(n + 1, np.int64)  # per region: the label of its first core
     for y in range(r1 - r0):
@@ -640,8 +643,10 @@ def clipped_regions(upper, core_fraction, min_core, dynamic, neck):
                 if first_core[reg] == 0:
                     first_core[reg] = cl
                 elif first_core[reg] != cl:
-                    return n, labels, idx, depth, True
-    return n, labels, idx, depth, False
+                    cores = np.zeros((h, W), np.int32)  # (the cores in raster order, as region_cores numbers them)
+                    cores[r0:r1] = core_labels
+                    return n, labels, idx, depth, True, cores
+    return n, labels, idx, depth, False, none
 
 
 @njit(**_JIT)
@@ -770,13 +775,42 @@ def region_cores(labels, n, idx, depth, core_fraction, min_core, dynamic, neck):
         for t in range(N):
             dist_flat[idx[t] - b0 * W] = depth[t]
         n_core += blob_cores(dist, labels[b0:b1], reach, core_fraction, min_core, dynamic, neck, core[b0:b1])
-    split = np.zeros(n + 1, np.bool_)
     core_labels = np.zeros((h, W), np.int32)
     if n_core < 2:
-        return 0, core, core_labels, np.zeros(1, np.int64), split, 0, 0, 0, 0
+        return 0, core, core_labels, np.zeros(1, np.int64), np.zeros(n + 1, np.bool_), 0, 0, 0, 0
     r0, r1 = idx[0] // W, idx[N - 1] // W + 1
     nc, band = _flood_regions(core[r0:r1], True)
     core_labels[r0:r1] = band
+    return _cores_split(n, idx, lab, nc, core, core_labels)
+
+
+@njit(**_JIT)
+def cores_in_regions(labels, n, idx, cores):
+    """:func:`region_cores` from cores already found and numbered (``cores`` (h, W) int32, 0
+    = none: :func:`clipped_regions` returns them): the same returns."""
+    h, W = labels.shape
+    N = idx.shape[0]
+    labels_flat = labels.reshape(-1)
+    lab = np.empty(N, np.int64)
+    for t in range(N):
+        lab[t] = labels_flat[idx[t]]
+    nc = 0
+    core = np.zeros((h, W), np.bool_)
+    for y in range(h):
+        for x in range(W):
+            if cores[y, x] > 0:
+                core[y, x] = True
+                nc = max(nc, cores[y, x])
+    return _cores_split(n, idx, lab, nc, core, cores)
+
+
+@njit(**_JIT)
+def _cores_split(n, idx, lab, nc, core, core_labels):
+    """The rest of :func:`region_cores` once its cores are labelled: each core's region, the
+    regions with two or more, and their box (the same returns)."""
+    h, W = core.shape
+    N = idx.shape[0]
+    split = np.zeros(n + 1, np.bool_)
     region_of_core = np.zeros(nc + 1, np.int64)
     count = np.zeros(n + 1, np.int64)
     core_labels_flat = core_labels.reshape(-1)
