@@ -99,9 +99,10 @@ def run(args: argparse.Namespace) -> int:
         az = np.degrees(np.arctan2(L.direction[1], L.direction[0]))
         parts.append(f"light {i + 1} el {el:.1f} az {az:.1f} deg")
     print(", ".join(parts))
-    if obs is not None and obs.offset_px is not None and np.hypot(*obs.offset_px) > 0.05 * obs.radius_px:
+    shift_px = float(np.hypot(*obs.offset_px)) if obs is not None and obs.offset_px is not None else 0.0
+    if obs is not None and shift_px > 0.05 * obs.radius_px:
         # (the pose's own error moves it a few tenths of a pixel; the search reaches 0.3 radii)
-        mm = 1e3 * float(np.hypot(*obs.offset_px)) * float(obs.center_c[2]) / float(camera.fx)
-        print(f"{args.frame}: the ball is {np.hypot(*obs.offset_px):.1f} px ({mm:.1f} mm) from where the rig "
+        mm = 1e3 * shift_px * float(obs.center_c[2]) / float(camera.fx)
+        print(f"{args.frame}: the ball is {shift_px:.1f} px ({mm:.1f} mm) from where the rig "
               f"file and the marker put it: check the probe centre in the rig file")
     return 0

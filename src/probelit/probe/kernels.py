@@ -757,8 +757,9 @@ def warm_up() -> None:
     neck[3, 7:10] = True
     from probelit.probe.paper import split_at_cores
 
-    n, lab, idx, depth, _, _ = recovery_kernels.clipped_regions(neck, 0.5, 1.5, 1.5, 0.5)
-    split_at_cores(n, lab, depth, idx)
+    n, lab, idx, depth, _, cores = recovery_kernels.clipped_regions(neck, 0.5, 1.5, 1.5, 0.5)
+    split_at_cores(n, lab, depth, idx)  # (region_cores: the cores found again)
+    split_at_cores(n, lab, depth, idx, cores=cores)  # (cores_in_regions: as recover_clipped_energy calls it)
     dirs = np.array([[0.3, 0.2, 0.93], [0.0, 0.6, 0.8]])
     parts = (dirs, np.ones(2), np.array([0, 1]))
     ball_shadow_shares(frame, cam, default_rig(), pose, dirs, np.ones(3))

@@ -595,7 +595,7 @@ def split_at_cores(n: int, labels: np.ndarray, dt_s: np.ndarray, idx: np.ndarray
     more cores is split, each texel going to its nearest core (cv2's labelled distance
     transform). (0.45 rather than 0.5: on 320 frames of 20 maps with fresh lamp and pose draws,
     8-bit and HDR, 4 more met both targets, none fewer; 0.3 split glows off their lamps. The
-    blobs: one fresh frame's lamp merged with the sky, SH error 51 -> 3.4 %.) Returns
+    blobs: one fresh frame's lamp merged with the sky, SH error 51 -> 4.1 %.) Returns
     the new (count, labels), regions numbered 1..count: the unsplit ones in their order, then
     the split parts in their cores' raster order (the input itself when nothing splits, most
     frames). ``compiled``: the cores and the new labels by the kernels

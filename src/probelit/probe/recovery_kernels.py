@@ -741,6 +741,17 @@ def blob_cores(dist, labels, reach, core_fraction, min_core, dynamic, neck, core
             marked += 1
     return marked
 
+
+@njit(**_JIT)
+def _texel_regions(labels, idx):
+    """(N,) int64 the region of each clipped texel (flat indices ``idx`` into ``labels``)."""
+    labels_flat = labels.reshape(-1)
+    lab = np.empty(idx.shape[0], np.int64)
+    for t in range(idx.shape[0]):
+        lab[t] = labels_flat[idx[t]]
+    return lab
+
+
 @njit(**_JIT)
 def region_cores(labels, n, idx, depth, core_fraction, min_core, dynamic, neck):
     """The cores of :func:`probelit.probe.paper.split_at_cores`: ``labels`` (h, W) int32 the n
@@ -754,10 +765,7 @@ def region_cores(labels, n, idx, depth, core_fraction, min_core, dynamic, neck):
     texel either side, clamped to the map); nc is 0 when fewer than two texels are cores."""
     h, W = labels.shape
     N = idx.shape[0]
-    labels_flat = labels.reshape(-1)
-    lab = np.empty(N, np.int64)  # each clipped texel's region
-    for t in range(N):
-        lab[t] = labels_flat[idx[t]]
+    lab = _texel_regions(labels, idx)
     reach = np.zeros(n + 1, np.float32)
     for t in range(N):
         reach[lab[t]] = max(reach[lab[t]], depth[t])
@@ -789,11 +797,7 @@ def cores_in_regions(labels, n, idx, cores):
     """:func:`region_cores` from cores already found and numbered (``cores`` (h, W) int32, 0
     = none: :func:`clipped_regions` returns them): the same returns."""
     h, W = labels.shape
-    N = idx.shape[0]
-    labels_flat = labels.reshape(-1)
-    lab = np.empty(N, np.int64)
-    for t in range(N):
-        lab[t] = labels_flat[idx[t]]
+    lab = _texel_regions(labels, idx)
     nc = 0
     core = np.zeros((h, W), np.bool_)
     for y in range(h):
