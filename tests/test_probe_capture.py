@@ -188,6 +188,49 @@ def test_a_lamp_just_behind_the_camera_is_seen_past_its_reflection(hdr):
     assert np.all(E.confidence[(d @ v > np.cos(np.radians(7))) & ~E.clipped] == 0)
 
 
+def _unit(el_deg: float, az_deg: float) -> np.ndarray:
+    el, az = np.radians(el_deg), np.radians(az_deg)
+    return np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+
+
+@pytest.mark.parametrize("sky_el, sky_az, lamp_el, lamp_az, cam_az",
+                         [(45, 30, 52.5, 45, -110), (55, 200, 62, 215, 20), (45, -150, 52, -135, 60)])
+def test_a_lamp_inside_a_wide_clipped_sky_is_found_by_its_shadow(monkeypatch, sky_el, sky_az, lamp_el, lamp_az,
+                                                                   cam_az):
+    """A lamp 10 deg inside a clipped sky patch 22 deg in radius (over 1000 clipped texels, one
+    region with the lamp): the lamp's shadow lies off the disc round the shadow of the region's
+    mean direction, so the point search also reads the paper round the shadows of the region's
+    parts, and the strongest light found is the lamp (within 1.2 deg; the NumPy reference
+    too). Read from the disc alone it was 5.4, 10.5 and 10.7 deg off."""
+    import functools
+
+    import probelit.probe.capture as capture_mod
+    from probelit.lighting.estimate import lighting_from_env
+    from probelit.probe.paper import ball_shadow_shares
+
+    d = equirect_directions(512, 256)
+    env = np.broadcast_to(0.3 + 0.2 * d[..., 2:], (256, 512, 3)).astype(np.float32).copy()
+    env[d @ _unit(sky_el, sky_az) > np.cos(np.radians(22))] = 3.5  # reads 1.1-1.2: clipped
+    lamp = _unit(lamp_el, lamp_az)
+    env = synth.add_lamps(env, [synth.Lamp(lamp, 2.0 * synth.floor_irradiance(env), np.radians(3.0))])
+    exp = 0.7 * np.pi / (0.85 * float(np.mean(synth.floor_irradiance(env))))  # the paper reads 0.7
+    pose = synth.orbit_pose(0.45, 50, cam_az, (0, 0.05, 0))
+    fr = synth.render_frame(CAM, RIG, pose, env, exposure=exp, seed=1, ball_shadow=True)
+    img = decode_8bit(fr.image_bgr)
+    errors = []
+    for search_parts in (8, 0):
+        monkeypatch.setattr(capture_mod, "ball_shadow_shares",
+                            functools.partial(ball_shadow_shares, search_parts=search_parts))
+        E = capture_environment(img, CAM, RIG, pose)
+        assert np.count_nonzero(E.clipped[:64]) > 1000
+        errors.append(angle_deg(lighting_from_env(E).lights[0].direction, lamp))
+    assert errors[0] < 2.0
+    assert errors[1] > errors[0]
+    monkeypatch.setattr(capture_mod, "ball_shadow_shares", ball_shadow_shares)
+    ref = capture_environment(img, CAM, RIG, pose, compiled=False, reuse_maps=False)  # NumPy throughout
+    assert angle_deg(lighting_from_env(ref).lights[0].direction, lamp) < 2.0
+
+
 def test_paper_recovery_halves_irradiance_error(lamp_frames):
     before, after = [], []
     for env, exp, pose, fr in lamp_frames:

@@ -115,6 +115,9 @@ def _map_grid(width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
 
 _DISC_UV = np.stack(np.meshgrid(np.linspace(-0.7, 0.7, 7), np.linspace(-0.7, 0.7, 7)), -1).reshape(-1, 2)
 _DISC_UV = _DISC_UV[np.sum(_DISC_UV**2, 1) <= 0.7**2]  # sample offsets inside the shadow, in radii
+# sparser offsets round the shadows of a wide region's parts, read for the point search only
+_PART_UV = np.stack(np.meshgrid(np.linspace(-0.7, 0.7, 5), np.linspace(-0.7, 0.7, 5)), -1).reshape(-1, 2)
+_PART_UV = np.ascontiguousarray(_PART_UV[np.sum(_PART_UV**2, 1) <= 0.7**2 + 1e-9])
 
 
 @lru_cache(maxsize=8)
@@ -237,7 +240,7 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
                        known_upper: np.ndarray | None = None, sources: tuple | None = None,
                        min_elevation_deg: float = 12.0, reach_m: float = 0.08,
                        min_samples: int = 2, ball_margin: float = 1.15, point_search: dict | None = None,
-                       min_point_share: float = 0.4,
+                       min_point_share: float = 0.4, search_parts: int = 8, search_min_texels: int = 300,
                        compiled: bool = True) -> list[np.ndarray | None]:
     """Shares of the floor's irradiance, per channel, from lights along K unit directions
     (K, 3) in M, read off the mirror ball's own shadow on the paper: a list of K (3,) shares,
@@ -278,7 +281,14 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     patch); where it is located and its own shadow gives at least ``min_point_share`` of its
     region's share, the shares are those of the fit with its column added, and
     point_search["result"] is (k, texels (M,) where it is, its share of direction k's light);
-    else None.
+    else None. Where that region has ``search_min_texels`` clipped texels or more (a sky, a
+    window: 0.1 sr and up at 256 x 128), its lamp's shadow may fall off the disc round the
+    region's mean direction's shadow, so the search (and the fit with the located column) also
+    reads the paper round the shadows of the region's ``search_parts`` largest parts (of
+    ``sources``; 0: off). On 400 fresh and benchmark frames (8-bit and HDR), 6 more meet the
+    light-direction target (a courtyard lamp inside 0.7 sr of clipped sky: 25 -> 0.8 deg) and 3
+    more both targets, none fewer; from 200 texels a benchmark frame's light moves 1.7 -> 2.2
+    deg at 1280x720, from 400 two fresh frames are lost. About 0.1 ms on such frames.
     ``compiled``: the samples by :func:`probelit.probe.recovery_kernels.shadow_disc_samples` where the
     camera has no distortion (the same samples).
     """
@@ -290,34 +300,17 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     if len(look) == 0 or not np.all(L_open > 0):
         return out
     d = d[look]  # (J, 3) directions high enough to cast a shadow near the ball
-    c, r = rig.probe.center_m, float(rig.probe.radius_m)
-    reach = c[2] / d[:, 2]  # (J,) from each shadow's centre to the ball's centre, metres
-    half = rig.marker.size_m / 2 + 0.004
-    if compiled and not camera.has_distortion:
-        from probelit.probe.recovery_kernels import shadow_disc_samples
-
-        ball_min = -1.0 if ball_center_px is None or ball_radius_px is None else ball_margin * ball_radius_px + 1.0
-        bc = (0.0, 0.0) if ball_center_px is None else ball_center_px
-        kept, rgb, counts = shadow_disc_samples(d, np.asarray(c, np.float64), r, _DISC_UV, half, reach_m, pose.R,
-                                                pose.t, camera.K, camera.width, camera.height, float(bc[0]),
-                                                float(bc[1]), float(ball_min),
-                                                np.asarray(frame_linear_rgb, np.float32))
-    else:
-        kept, rgb, counts = _shadow_disc_samples(frame_linear_rgb, camera, pose, d, c, r, reach, half, reach_m,
-                                                 ball_center_px, ball_radius_px, ball_margin)
+    r = float(rig.probe.radius_m)
+    disc = {"frame_linear_rgb": frame_linear_rgb, "camera": camera, "rig": rig, "pose": pose, "L_open": L_open,
+            "reach_m": reach_m, "ball_center_px": ball_center_px, "ball_radius_px": ball_radius_px,
+            "ball_margin": ball_margin, "known_upper": known_upper, "compiled": compiled}
+    rel, darkness, counts = _shadow_samples(d, _DISC_UV, **disc)
     if not (counts >= min_samples).any():
         return out
-    darkness = 1.0 - rgb / L_open  # (N, 3) the share of the floor's light the ball hides there
-    if known_upper is not None:
-        hidden = hidden_irradiance(known_upper, d, reach, r, compiled=compiled)  # (J, 3) of it, from the known map
-        disc = np.repeat(np.arange(len(d)), counts)  # (N,) each sample's own shadow disc
-        darkness -= hidden[disc] * (float(rig.paper_albedo) / np.pi) / L_open[None]  # E_open = pi L_open / albedo
-    darkness = np.clip(darkness, 0.0, 1.0)
     # Shadows of lights a few tens of degrees apart overlap: a sample may sit in several. Its
     # darkness is the sum of the shares of the lights the ball hides from it, so the shares
     # come from one non-negative least-squares fit over all samples (A[s, j]: sample s lies in
     # the shadow of direction j), per channel.
-    rel = c[None] - kept  # (N, 3) from each sample to the ball's centre
     if sources is None:
         src_d, src_w, j_of = np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64)
     else:
@@ -326,20 +319,7 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
         src_d = np.ascontiguousarray(sources[0], np.float64)
         src_w = np.ascontiguousarray(sources[1], np.float64)
         j_of = slot[np.asarray(sources[2], np.int64)]  # (P,) column of each part, -1: too low
-    if compiled:
-        from probelit.probe.recovery_kernels import shadow_design
-
-        A = shadow_design(np.ascontiguousarray(rel), d, r, src_d, src_w, j_of)
-    elif sources is None:
-        A = _hidden_by_ball(rel, d, r)  # (N, J)
-    else:
-        ok = j_of >= 0
-        # (P, J) each part's share of its light's weight
-        Wp = np.zeros((int(ok.sum()), len(look)))
-        wp = src_w[ok]
-        Wp[np.arange(len(wp)), j_of[ok]] = wp
-        Wp /= np.maximum(Wp.sum(0, keepdims=True), 1e-30)
-        A = _hidden_by_ball(rel, src_d[ok], r) @ Wp  # (N, J) hidden fraction
+    A = _shadow_design(rel, d, r, src_d, src_w, j_of, compiled)  # (N, J)
     shares = _nnls3(A, darkness, compiled)  # (J, 3)
     if point_search is not None:
         point_search["result"] = None
@@ -347,17 +327,31 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
         if len(seen_j):
             lum_w = np.array([0.2126, 0.7152, 0.0722])
             j = int(seen_j[np.argmax(shares[seen_j] @ lum_w)])  # the strongest light seen
-            cand = point_search["dirs"]
+            cand, region = point_search["dirs"], int(point_search["regions"][look[j]])
+            mine = j_of == j
+            if search_parts > 0 and np.count_nonzero(mine) >= 2 and np.count_nonzero(
+                    point_search["region"] == region) >= search_min_texels:
+                # A wide region's lamp casts its shadow off the region's own (round its mean
+                # direction's shadow, where the discs lie): the search also reads the paper
+                # round the shadows of the region's largest parts, where the lamp's may be.
+                parts = src_d[mine][np.argsort(-src_w[mine], kind="stable")[:search_parts]]
+                parts = np.ascontiguousarray(parts[parts[:, 2] >= np.sin(np.radians(min_elevation_deg))])
+                if len(parts):
+                    rel2, dark2, _ = _shadow_samples(parts, _PART_UV, **disc)
+                    if len(rel2):
+                        A2 = _shadow_design(rel2, d, r, src_d, src_w, j_of, compiled)
+                        A, darkness, rel = np.concatenate([A, A2]), np.concatenate([darkness, dark2]), \
+                            np.concatenate([rel, rel2])
             found = _locate_point(A, darkness @ lum_w, rel, r, cand, point_search["idx"], point_search["region"],
-                                  int(point_search["regions"][look[j]]), int(point_search["width"]),
-                                  compiled=compiled)
+                                  region, int(point_search["width"]), compiled=compiled)
             if found is not None:
                 # the shares again with the located light's own shadow as a column of its
                 # own (the region's share is both columns'): with the region's light where
                 # it is, the other regions' columns no longer take up what the region
                 # alone could not explain
                 S, best = found
-                h = _hidden_by_ball(rel, cand[best][None], r)  # (N, 1)
+                h = _shadow_design(rel, cand[best][None].astype(np.float64), r, np.zeros((0, 3)), np.zeros(0),
+                                   np.zeros(0, np.int64), compiled)  # (N, 1)
                 x2 = _nnls3(np.concatenate([A, h], axis=1), darkness, compiled)  # (J + 1, 3)
                 both = x2[:-1].copy()
                 both[j] += x2[-1]
@@ -370,6 +364,58 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
         if counts[j] >= min_samples:
             out[k] = shares[j]
     return out
+
+
+def _shadow_samples(d: np.ndarray, uv: np.ndarray, *, frame_linear_rgb, camera: Camera, rig: Rig, pose: Pose,
+                    L_open: np.ndarray, reach_m: float, ball_center_px, ball_radius_px, ball_margin: float,
+                    known_upper, compiled: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The paper samples at offsets ``uv`` (S, 2) (ball radii) inside the ball's shadow of each
+    unit direction ``d`` (J, 3) (as :func:`ball_shadow_shares` keeps them): (N, 3) from each
+    sample to the ball's centre, (N, 3) its darkness (the share of the floor's light the ball
+    hides there, less what ``known_upper`` puts into that shadow, in [0, 1]) and the count per
+    direction (J,), direction by direction."""
+    c, r = rig.probe.center_m, float(rig.probe.radius_m)
+    reach = c[2] / d[:, 2]  # (J,) from each shadow's centre to the ball's centre, metres
+    half = rig.marker.size_m / 2 + 0.004
+    if compiled and not camera.has_distortion:
+        from probelit.probe.recovery_kernels import shadow_disc_samples
+
+        ball_min = -1.0 if ball_center_px is None or ball_radius_px is None else ball_margin * ball_radius_px + 1.0
+        bc = (0.0, 0.0) if ball_center_px is None else ball_center_px
+        kept, rgb, counts = shadow_disc_samples(d, np.asarray(c, np.float64), r, uv, half, reach_m, pose.R,
+                                                pose.t, camera.K, camera.width, camera.height, float(bc[0]),
+                                                float(bc[1]), float(ball_min),
+                                                np.asarray(frame_linear_rgb, np.float32))
+    else:
+        kept, rgb, counts = _shadow_disc_samples(frame_linear_rgb, camera, pose, d, c, r, reach, half, reach_m,
+                                                 ball_center_px, ball_radius_px, ball_margin, uv)
+    darkness = 1.0 - rgb / L_open  # (N, 3) the share of the floor's light the ball hides there
+    if known_upper is not None and len(kept):
+        hidden = hidden_irradiance(known_upper, d, reach, r, compiled=compiled)  # (J, 3) of it, from the known map
+        disc = np.repeat(np.arange(len(d)), counts)  # (N,) each sample's own shadow disc
+        darkness -= hidden[disc] * (float(rig.paper_albedo) / np.pi) / L_open[None]  # E_open = pi L_open / albedo
+    return np.ascontiguousarray(c[None] - kept), np.clip(darkness, 0.0, 1.0), counts
+
+
+def _shadow_design(rel: np.ndarray, d: np.ndarray, radius_m: float, src_d: np.ndarray, src_w: np.ndarray,
+                   j_of: np.ndarray, compiled: bool) -> np.ndarray:
+    """(N, J) the hidden fraction of each light (unit directions ``d`` (J, 3)) from each sample
+    (``rel`` (N, 3) to the ball's centre): a point along its direction, or where parts
+    (``src_d`` (P, 3), weights ``src_w`` (P,), light ``j_of`` (P,), -1: none) describe it, the
+    hidden share of its parts' weight. ``compiled``:
+    :func:`probelit.probe.recovery_kernels.shadow_design`."""
+    if compiled:
+        from probelit.probe.recovery_kernels import shadow_design
+
+        return shadow_design(np.ascontiguousarray(rel), np.ascontiguousarray(d, np.float64), radius_m, src_d, src_w,
+                             j_of)
+    if len(src_d) == 0:
+        return _hidden_by_ball(rel, d, radius_m)
+    ok = j_of >= 0
+    Wp = np.zeros((int(ok.sum()), len(d)))  # (P, J) each part's share of its light's weight
+    Wp[np.arange(int(ok.sum())), j_of[ok]] = src_w[ok]
+    Wp /= np.maximum(Wp.sum(0, keepdims=True), 1e-30)
+    return _hidden_by_ball(rel, src_d[ok], radius_m) @ Wp
 
 
 def _locate_point(A: np.ndarray, b: np.ndarray, rel: np.ndarray, radius_m: float, dirs: np.ndarray,
@@ -449,15 +495,17 @@ def _locate_point(A: np.ndarray, b: np.ndarray, rel: np.ndarray, radius_m: float
 
 def _shadow_disc_samples(frame_linear_rgb, camera: Camera, pose: Pose, d: np.ndarray, c: np.ndarray, r: float,
                          reach: np.ndarray, half: float, reach_m: float, ball_center_px, ball_radius_px,
-                         ball_margin: float = 1.15):
+                         ball_margin: float = 1.15, uv: np.ndarray | None = None):
     """NumPy :func:`probelit.probe.recovery_kernels.shadow_disc_samples` (any camera): kept sample
-    points (N, 3) in M, their frame RGB (N, 3) float64 and the count per direction (J,)."""
+    points (N, 3) in M, their frame RGB (N, 3) float64 and the count per direction (J,), the
+    samples at offsets ``uv`` (S, 2) (default: the shadow discs' own)."""
     centre = c[None] - d * reach[:, None]  # (J, 3) shadow centres on z = 0
     horiz = d[:, :2] / np.maximum(np.linalg.norm(d[:, :2], axis=1, keepdims=True), 1e-9)
     a = np.stack([horiz[:, 0], horiz[:, 1], np.zeros(len(d))], 1)  # (J, 3) along the shadow's long axis
     b = np.stack([-horiz[:, 1], horiz[:, 0], np.zeros(len(d))], 1)  # (J, 3) across it
     # (J, S, 3) samples inside each shadow ellipse (stretched by 1 / d.z along a)
-    u, v = _DISC_UV[None, :, :1], _DISC_UV[None, :, 1:]  # (1, S, 1) offsets in radii
+    uv = _DISC_UV if uv is None else uv
+    u, v = uv[None, :, :1], uv[None, :, 1:]  # (1, S, 1) offsets in radii
     pts = centre[:, None] + r * (u * a[:, None] / d[:, None, 2:3] + v * b[:, None])
     keep = ~((np.abs(pts[..., 0]) < half) & (np.abs(pts[..., 1]) < half))  # off the black square
     keep &= np.linalg.norm(pts[..., :2] - c[:2], axis=-1) < reach_m
