@@ -328,37 +328,46 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
             lum_w = np.array([0.2126, 0.7152, 0.0722])
             j = int(seen_j[np.argmax(shares[seen_j] @ lum_w)])  # the strongest light seen
             cand, region = point_search["dirs"], int(point_search["regions"][look[j]])
-            mine = j_of == j
-            if search_parts > 0 and np.count_nonzero(mine) >= 2 and np.count_nonzero(
-                    point_search["region"] == region) >= search_min_texels:
-                # A wide region's lamp casts its shadow off the region's own (round its mean
-                # direction's shadow, where the discs lie): the search also reads the paper
-                # round the shadows of the region's largest parts, where the lamp's may be.
-                parts = src_d[mine][np.argsort(-src_w[mine], kind="stable")[:search_parts]]
-                parts = np.ascontiguousarray(parts[parts[:, 2] >= np.sin(np.radians(min_elevation_deg))])
-                if len(parts):
-                    rel2, dark2, _ = _shadow_samples(parts, _PART_UV, **disc)
-                    if len(rel2):
-                        A2 = _shadow_design(rel2, d, r, src_d, src_w, j_of, compiled)
-                        A, darkness, rel = np.concatenate([A, A2]), np.concatenate([darkness, dark2]), \
-                            np.concatenate([rel, rel2])
-            found = _locate_point(A, darkness @ lum_w, rel, r, cand, point_search["idx"], point_search["region"],
-                                  region, int(point_search["width"]), compiled=compiled)
-            if found is not None:
+            def located(A_s: np.ndarray, dark_s: np.ndarray, rel_s: np.ndarray):
+                """(set, shares with the point, its share) where the search locates the light
+                and the point is most of the region's light, else None."""
+                found = _locate_point(A_s, dark_s @ lum_w, rel_s, r, cand, point_search["idx"],
+                                      point_search["region"], region, int(point_search["width"]), compiled=compiled)
+                if found is None:
+                    return None
                 # the shares again with the located light's own shadow as a column of its
                 # own (the region's share is both columns'): with the region's light where
                 # it is, the other regions' columns no longer take up what the region
                 # alone could not explain
                 S, best = found
-                h = _shadow_design(rel, cand[best][None].astype(np.float64), r, np.zeros((0, 3)), np.zeros(0),
+                h = _shadow_design(rel_s, cand[best][None].astype(np.float64), r, np.zeros((0, 3)), np.zeros(0),
                                    np.zeros(0, np.int64), compiled)  # (N, 1)
-                x2 = _nnls3(np.concatenate([A, h], axis=1), darkness, compiled)  # (J + 1, 3)
+                x2 = _nnls3(np.concatenate([A_s, h], axis=1), dark_s, compiled)  # (J + 1, 3)
                 both = x2[:-1].copy()
                 both[j] += x2[-1]
                 alpha = float(x2[-1] @ lum_w) / max(float(both[j] @ lum_w), 1e-12)
-                if alpha >= min_point_share:  # the located light is most of the region's (else: as it was)
-                    shares = both
-                    point_search["result"] = (int(look[j]), S, float(min(alpha, 1.0)))
+                return (S, both, alpha) if alpha >= min_point_share else None  # (else: as it was)
+
+            got = None
+            mine = j_of == j
+            if search_parts > 0 and np.count_nonzero(mine) >= 2 and np.count_nonzero(
+                    point_search["region"] == region) >= search_min_texels:
+                # A wide region's lamp may cast its shadow off the region's own (round its mean
+                # direction's shadow, where the discs lie): the search reads the paper round
+                # the shadows of the region's largest parts as well (and where that leaves it
+                # unsure, the discs alone, as for a smaller region).
+                parts = src_d[mine][np.argsort(-src_w[mine], kind="stable")[:search_parts]]
+                parts = np.ascontiguousarray(parts[parts[:, 2] >= np.sin(np.radians(min_elevation_deg))])
+                if len(parts):
+                    rel2, dark2, _ = _shadow_samples(parts, _PART_UV, **disc)
+                    if len(rel2):
+                        got = located(np.concatenate([A, _shadow_design(rel2, d, r, src_d, src_w, j_of, compiled)]),
+                                      np.concatenate([darkness, dark2]), np.concatenate([rel, rel2]))
+            if got is None:
+                got = located(A, darkness, rel)
+            if got is not None:
+                S, shares, alpha = got
+                point_search["result"] = (int(look[j]), S, float(min(alpha, 1.0)))
     shares = np.clip(shares, 0.0, 1.0)
     for j, k in enumerate(look.tolist()):
         if counts[j] >= min_samples:
