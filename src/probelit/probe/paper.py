@@ -283,12 +283,14 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     point_search["result"] is (k, texels (M,) where it is, its share of direction k's light);
     else None. Where that region has ``search_min_texels`` clipped texels or more (a sky, a
     window: 0.1 sr and up at 256 x 128), its lamp's shadow may fall off the disc round the
-    region's mean direction's shadow, so the search (and the fit with the located column) also
-    reads the paper round the shadows of the region's ``search_parts`` largest parts (of
-    ``sources``; 0: off). On 400 fresh and benchmark frames (8-bit and HDR), 6 more meet the
-    light-direction target (a courtyard lamp inside 0.7 sr of clipped sky: 25 -> 0.8 deg) and 3
-    more both targets, none fewer; from 200 texels a benchmark frame's light moves 1.7 -> 2.2
-    deg at 1280x720, from 400 two fresh frames are lost. About 0.1 ms on such frames.
+    region's mean direction's shadow, so the search (and the fit with the located column) first
+    reads the paper round the shadows of the region's ``search_parts`` largest parts as well
+    (of ``sources``; 0: off), and the discs alone, as for a smaller region, where that leaves it
+    unsure or its point is not most of the region's light. On 400 fresh and benchmark frames
+    (8-bit and HDR), 6 more meet the light-direction target (a courtyard lamp inside 0.7 sr of
+    clipped sky: 25 -> 0.3 deg) and 3 more both targets, none fewer; from 200 texels a benchmark
+    frame's light moves 1.7 -> 2.2 deg at 1280x720, from 400 two fresh frames are not mended.
+    About 0.1 ms on such frames.
     ``compiled``: the samples by :func:`probelit.probe.recovery_kernels.shadow_disc_samples` where the
     camera has no distortion (the same samples).
     """
@@ -328,6 +330,7 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
             lum_w = np.array([0.2126, 0.7152, 0.0722])
             j = int(seen_j[np.argmax(shares[seen_j] @ lum_w)])  # the strongest light seen
             cand, region = point_search["dirs"], int(point_search["regions"][look[j]])
+
             def located(A_s: np.ndarray, dark_s: np.ndarray, rel_s: np.ndarray):
                 """(set, shares with the point, its share) where the search locates the light
                 and the point is most of the region's light, else None."""
