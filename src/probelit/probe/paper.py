@@ -241,6 +241,7 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
                        min_elevation_deg: float = 12.0, reach_m: float = 0.08,
                        min_samples: int = 2, ball_margin: float = 1.15, point_search: dict | None = None,
                        min_point_share: float = 0.4, search_parts: int = 8, search_min_texels: int = 300,
+                       search_min_share: float = 0.3,
                        compiled: bool = True) -> list[np.ndarray | None]:
     """Shares of the floor's irradiance, per channel, from lights along K unit directions
     (K, 3) in M, read off the mirror ball's own shadow on the paper: a list of K (3,) shares,
@@ -286,7 +287,8 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     region's mean direction's shadow, so the search (and the fit with the located column) first
     reads the paper round the shadows of the region's ``search_parts`` largest parts as well
     (of ``sources``; 0: off), and the discs alone, as for a smaller region, where that leaves it
-    unsure or its point is not most of the region's light. On 400 fresh and benchmark frames
+    unsure or its point gives under ``search_min_share`` of the region's light (0.3: a wide
+    region's sky holds more of it than a panel round a lamp). On 400 fresh and benchmark frames
     (8-bit and HDR), 6 more meet the light-direction target (a courtyard lamp inside 0.7 sr of
     clipped sky: 25 -> 0.3 deg) and 3 more both targets, none fewer; from 200 texels a benchmark
     frame's light moves 1.7 -> 2.2 deg at 1280x720, from 400 two fresh frames are not mended.
@@ -331,7 +333,7 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
             j = int(seen_j[np.argmax(shares[seen_j] @ lum_w)])  # the strongest light seen
             cand, region = point_search["dirs"], int(point_search["regions"][look[j]])
 
-            def located(A_s: np.ndarray, dark_s: np.ndarray, rel_s: np.ndarray):
+            def located(A_s: np.ndarray, dark_s: np.ndarray, rel_s: np.ndarray, min_share: float = min_point_share):
                 """(set, shares with the point, its share) where the search locates the light
                 and the point is most of the region's light, else None."""
                 found = _locate_point(A_s, dark_s @ lum_w, rel_s, r, cand, point_search["idx"],
@@ -349,7 +351,7 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
                 both = x2[:-1].copy()
                 both[j] += x2[-1]
                 alpha = float(x2[-1] @ lum_w) / max(float(both[j] @ lum_w), 1e-12)
-                return (S, both, alpha) if alpha >= min_point_share else None  # (else: as it was)
+                return (S, both, alpha) if alpha >= min_share else None  # (else: as it was)
 
             got = None
             mine = j_of == j
@@ -365,7 +367,7 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
                     rel2, dark2, _ = _shadow_samples(parts, _PART_UV, **disc)
                     if len(rel2):
                         got = located(np.concatenate([A, _shadow_design(rel2, d, r, src_d, src_w, j_of, compiled)]),
-                                      np.concatenate([darkness, dark2]), np.concatenate([rel, rel2]))
+                                      np.concatenate([darkness, dark2]), np.concatenate([rel, rel2]), search_min_share)
             if got is None:
                 got = located(A, darkness, rel)
             if got is not None:
