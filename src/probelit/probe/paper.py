@@ -335,7 +335,7 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
 
             def located(A_s: np.ndarray, dark_s: np.ndarray, rel_s: np.ndarray, min_share: float = min_point_share):
                 """(set, shares with the point, its share) where the search locates the light
-                and the point is most of the region's light, else None."""
+                and the point gives at least ``min_share`` of the region's light, else None."""
                 found = _locate_point(A_s, dark_s @ lum_w, rel_s, r, cand, point_search["idx"],
                                       point_search["region"], region, int(point_search["width"]), compiled=compiled)
                 if found is None:
