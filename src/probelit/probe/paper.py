@@ -118,6 +118,8 @@ _DISC_UV = _DISC_UV[np.sum(_DISC_UV**2, 1) <= 0.7**2]  # sample offsets inside t
 # sparser offsets round the shadows of a wide region's parts, read for the point search only
 _PART_UV = np.stack(np.meshgrid(np.linspace(-0.7, 0.7, 5), np.linspace(-0.7, 0.7, 5)), -1).reshape(-1, 2)
 _PART_UV = np.ascontiguousarray(_PART_UV[np.sum(_PART_UV**2, 1) <= 0.7**2 + 1e-9])
+# no parts (directions, weights, light of each): each light a point along its direction
+_NO_PARTS = (np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64))
 
 
 @lru_cache(maxsize=8)
@@ -316,7 +318,7 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     # come from one non-negative least-squares fit over all samples (A[s, j]: sample s lies in
     # the shadow of direction j), per channel.
     if sources is None:
-        src_d, src_w, j_of = np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64)
+        src_d, src_w, j_of = _NO_PARTS
     else:
         slot = np.full(K, -1, np.int64)
         slot[look] = np.arange(len(look))
@@ -345,8 +347,7 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
                 # it is, the other regions' columns no longer take up what the region
                 # alone could not explain
                 S, best = found
-                h = _shadow_design(rel_s, cand[best][None].astype(np.float64), r, np.zeros((0, 3)), np.zeros(0),
-                                   np.zeros(0, np.int64), compiled)  # (N, 1)
+                h = _shadow_design(rel_s, cand[best][None].astype(np.float64), r, *_NO_PARTS, compiled)  # (N, 1)
                 x2 = _nnls3(np.concatenate([A_s, h], axis=1), dark_s, compiled)  # (J + 1, 3)
                 both = x2[:-1].copy()
                 both[j] += x2[-1]
