@@ -1,6 +1,6 @@
 """Lighting accuracy and speed on synthetic captures from real HDRIs with added lamps.
 
-    .venv/bin/python benchmarks/bench_lighting.py [--quick] [--draws N] [--all-maps] [--rig-error-mm E]
+    .venv/bin/python benchmarks/bench_lighting.py [--quick] [--draws N] [--all-maps] [--rig-error-mm E] [--orbits]
 
 Scenes: HDRIs of ../shared/data/hdri (low-passed to 128 x 64, at 512 x 256), each with one lamp added (synth.add_lamps,
 3 degrees radius, irradiance 3 x the map's own floor irradiance, or more when the map's own
@@ -228,6 +228,59 @@ def irradiance_errors(paths) -> None:
           f"ambient SH + lights {100 * np.median(r[:, 2]):.1f} %")
 
 
+def orbit_memory(paths, views: int = 12, seed: int = 8) -> None:
+    """8-bit frames of a camera going round the rig (``views`` views 360/views deg apart in
+    azimuth, elevation 45 +- 10 deg), one scene per map: each view's update alone, and with a
+    ShadowMemory carried along the orbit (a lamp's share measured from its shadow in one view
+    is used in the views where that shadow hides behind the ball's image)."""
+    from probelit.core.errors import ProbelitError
+    from probelit.probe.shadow_memory import ShadowMemory
+    from probelit.synth import orbit_pose
+
+    rig = default_rig()
+    rng = np.random.default_rng(seed)
+    cam = default_camera(640, 480)
+    print(f"\n8-bit 640x480 orbits of {views} views, each view alone | with the shadow memory of the views before:")
+    print(f"{'map':28s} {'SH rmse per view (alone/memory, %)'}")
+    rows: dict[str, list] = {"alone": [], "memory": []}
+    t0 = time.time()
+    for p in paths:
+        env, lamp = make_scene(p, rng)
+        exposure = auto_exposure(env, rig.paper_albedo)
+        true_map = resize_equirect(env, 256, 128) * np.float32(exposure)
+        memory = ShadowMemory()
+        cells = []
+        for i in range(views):
+            pose = orbit_pose(0.45, 45 + 10 * np.sin(2 * np.pi * i / views), -180 + 360 * i / views)
+            fr = render_frame(cam, rig, pose, env, exposure=exposure, noise_std=0.002, supersample=SUPERSAMPLE,
+                              ball_shadow=True, blur_px=0.5, seed=int(rng.integers(1 << 30)))
+            img = decode_8bit(fr.image_bgr)
+            cell = []
+            for key, mem in (("alone", None), ("memory", memory)):
+                try:
+                    e = capture_environment(img, cam, rig, pose, shadow_memory=mem)
+                except ProbelitError:  # the ball out of view: counted as missing both targets
+                    rows[key].append((180.0, 999.0))
+                    cell.append("  - ")
+                    continue
+                L = lighting_from_env(e, work_width=128)
+                err = angle_deg(L.lights[0].direction, lamp) if L.lights else 180.0
+                sh = 100 * sh_rmse(np.where((e.confidence <= 0)[..., None], true_map, e.equirect), true_map)
+                rows[key].append((err, sh))
+                cell.append(f"{sh:4.1f}")
+            cells.append("/".join(cell))
+        print(f"{p.name:28s} {' '.join(cells)}", flush=True)
+    ok = {}
+    for key, r in rows.items():
+        a = np.array(r)
+        ok[key] = (a[:, 0] < 3) & (a[:, 1] < 5)
+        print(f"  {key:6s}: both targets met on {ok[key].sum()} of {len(a)} views; light < 3 deg on "
+              f"{np.sum(a[:, 0] < 3)}; SH < 5 % on {np.sum(a[:, 1] < 5)}; SH rmse median {np.median(a[:, 1]):.2f} %, "
+              f"mean {np.mean(np.minimum(a[:, 1], 100)):.2f} %, max {a[:, 1].max():.1f} %")
+    print(f"  the memory mends {np.sum(ok['memory'] & ~ok['alone'])} views and breaks "
+          f"{np.sum(ok['alone'] & ~ok['memory'])} ({time.time() - t0:.0f} s)")
+
+
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="3 maps, 640x480 only")
@@ -239,11 +292,17 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--rig-error-mm", type=float, default=0.0,
                     help="give the probe a rig whose ball centre is this far off per axis (random, "
                          "standard deviation, mm), as a hand-measured rig is; the frames keep the true one")
+    ap.add_argument("--orbits", action="store_true",
+                    help="instead: 12-view orbits round the rig, one per map, each view alone and with the "
+                         "shadow memory of the views before (a video's frames)")
     args = ap.parse_args(argv)
     if not DATA.is_dir():
         print(f"shared data not found: {DATA}; nothing to measure")
         return 1
     all_paths = sorted(p for p in DATA.rglob("*") if p.suffix in (".hdr", ".exr"))
+    if args.orbits:
+        orbit_memory(all_paths[::7] if args.quick else all_paths if args.all_maps else all_paths[::2])
+        return 0
     irradiance_errors(all_paths[::7] if args.quick else all_paths)
     paths = all_paths[::7] if args.quick else all_paths if args.all_maps else all_paths[::2]
     rig = default_rig()

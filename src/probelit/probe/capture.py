@@ -229,7 +229,8 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
                         refine: bool = True, blind_deg: float = 10.0, camera_deg: float = 8.0,
                         rim_px: float = 1.5, lowres: int = 4, observation: ProbeObservation | None = None,
                         paper_ring: tuple[float, float] = (0.08, 0.30), reuse_maps: bool = True,
-                        timings: dict | None = None, compiled: bool = True, **locate_kwargs) -> Environment:
+                        timings: dict | None = None, compiled: bool = True, shadow_memory=None,
+                        **locate_kwargs) -> Environment:
     """The environment around the ball in one frame.
 
     ``frame_linear_rgb`` (H, W, 3) float32 linear camera units (core.color.decode_8bit or the
@@ -251,7 +252,10 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     paper is sampled from ``inner`` to ``outer`` marker sizes beyond the black square's edge
     (keep it on the white paper). ``reuse_maps``: keep the previous call's maps while the ball
     stays put (within 0.01 px and 1e-4 rad; they would not change). A ``timings`` dict receives
-    the CPU seconds of each stage. ``compiled``: the fused kernels of
+    the CPU seconds of each stage. ``shadow_memory``: a
+    :class:`~probelit.probe.shadow_memory.ShadowMemory` kept across a video's frames (see
+    :func:`~probelit.probe.paper.recover_clipped_energy`; meta "shadow_recalled": how many
+    clipped regions took shares measured on earlier frames). ``compiled``: the fused kernels of
     :mod:`probelit.probe.kernels` and :mod:`probelit.probe.recovery_kernels` where they apply
     (False: the NumPy reference throughout).
     """
@@ -331,8 +335,11 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
             env, scale, E_pred = recover_clipped_energy(env, clipped_rgb, E_obs, clipped_any=clipped,
                                                         shadow_shares=shadow_shares, locate_in_regions=True,
                                                         pixel_density=maps.confidence * maps.density_ref,
-                                                        compiled=compiled, in_place=True)
+                                                        compiled=compiled, in_place=True,
+                                                        shadow_memory=shadow_memory)
             meta.update(energy_scale=scale, paper_irradiance=E_obs, predicted_irradiance=E_pred)
+            if shadow_memory is not None:
+                meta["shadow_recalled"] = shadow_memory.last_recalled
     clock("recover")
     meta["cube_faces"] = equirect_to_cube(env, cube_size)
     confidence = maps.confidence.copy()  # the maps may be reused by the next frame

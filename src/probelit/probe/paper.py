@@ -737,7 +737,7 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
                            pixel_density: np.ndarray | None = None, split_cores: bool = True,
                            locate_in_regions: bool = False, min_excess: float = 0.3, glow_prior: float = 2.0,
                            thin_prior: float = 4.0, thin_px: float = 2.0, core_power: float = 2.0,
-                           compiled: bool = True,
+                           compiled: bool = True, shadow_memory=None,
                            in_place: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Put the energy that clipping took back into the clipped texels of ``env`` (H, W, 3), so
     that its +Z irradiance equals ``paper_E`` (3,).
@@ -794,6 +794,11 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     :func:`ball_shadow_shares`); where it locates the strongest measured region's light in a part
     of it, that part is a region of its own with that light's share of the region's.
 
+    ``shadow_memory``: a :class:`probelit.probe.shadow_memory.ShadowMemory` of the frames
+    before (a video): the regions measured here are remembered, and a region left unmeasured
+    (its shadow hidden behind the ball's image, or not looked up) takes the shares remembered
+    inside it, as if measured.
+
     Returns the new map, the mean factor applied to the clipped texels per channel (1 where
     nothing is missing or nothing is clipped in the upper hemisphere), and the irradiance the
     map predicted before. ``compiled``: the per-texel sums and gains by the kernels
@@ -812,6 +817,8 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
         clipped_any = clipped_rgb[:hu].reshape(-1, 3).any(axis=1).reshape(hu, w)
     upper = np.ascontiguousarray(clipped_any[:hu])  # (hu, W) bool clipped above the horizon
     scale = np.ones(3)
+    if shadow_memory is not None:
+        shadow_memory.last_recalled = 0
     missing = np.asarray(paper_E, np.float64) - E_pred
     if not upper.any() or np.all(missing <= 0):
         return env, scale, E_pred
@@ -884,6 +891,9 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
         # a region left unmeasured, it says that one carries the missing light.)
         extra[:] = np.nan
         measured[:] = False
+    if shadow_memory is not None:
+        _use_shadow_memory(shadow_memory, extra, measured, part_irr3, paper3, missing3, E_pred, idx, lab, tex_dirs,
+                           dir_sums, omega, w, h)
     rest = np.maximum(missing3 - extra[measured].sum(0), 0.0)  # (3,) what the others share
     if (~measured).any():
         p = prior_irr[~measured]
@@ -929,6 +939,37 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     scale = apply_gains(out.reshape(-1, 3), idx, lab, part, wflat, full, np.ascontiguousarray(g),
                         np.asarray(missing, np.float64), float(max_scale), float(partial_max_gain))
     return out, scale, E_pred
+
+
+def _use_shadow_memory(memory, extra: np.ndarray, measured: np.ndarray, part_irr3: np.ndarray,
+                       paper3: np.ndarray, missing3: np.ndarray, E_pred: np.ndarray, idx: np.ndarray, lab: np.ndarray,
+                       tex_dirs: np.ndarray, dir_sums: np.ndarray, omega: np.ndarray, w: int, h: int) -> None:
+    """:func:`recover_clipped_energy`'s use of a ShadowMemory, in place on ``extra`` (n, 3)
+    and ``measured`` (n,): this frame's measured regions are remembered (each by its texel
+    nearest its mean direction, with its share of the paper's light), and the unmeasured ones
+    that hold remembered shares take them, all of them together at most what this frame
+    leaves missing. ``memory.last_recalled``: how many did."""
+    lum = lambda v: float(luminance(np.asarray(v, np.float32)))
+    memory.begin_frame(lum(paper3) / max(lum(E_pred), 1e-12))
+    recalled = memory.recall(idx, lab, omega, w, h)
+    cs = np.flatnonzero(measured)
+    if len(cs):
+        dirs = dir_sums / np.maximum(np.linalg.norm(dir_sums, axis=1, keepdims=True), 1e-12)
+        near = np.einsum("ij,ij->i", tex_dirs, dirs[lab])  # (N,) each texel's cosine to its region's mean
+        reps = []
+        for c in cs.tolist():
+            mine = np.flatnonzero(lab == c)
+            reps.append(tex_dirs[mine[np.argmax(near[mine])]])
+        shares = (extra[cs] + part_irr3[cs]) / np.maximum(paper3, 1e-12)[None]
+        memory.remember(np.array(reps), shares, cs, idx, lab, omega, w, h)
+    fill = np.flatnonzero(~measured & np.isfinite(recalled[:, 0]))
+    if len(fill):
+        add = np.maximum(recalled[fill] * paper3[None] - part_irr3[fill], 0.0)  # (m, 3)
+        rest = np.maximum(missing3 - extra[measured].sum(0), 0.0)  # (3,) what this frame leaves
+        over = lum(add.sum(0)) / max(lum(rest), 1e-12)
+        extra[fill] = add / max(over, 1.0)  # (the paper says how much is missing in all)
+    measured[fill] = True
+    memory.last_recalled = len(fill)
 
 
 _GLOW_WHITE = (0.6, 0.9)  # the fractions of a region's texels clipped in all three channels over which
