@@ -18,9 +18,8 @@ from __future__ import annotations
 
 from functools import lru_cache
 
-import numpy as np
-
 import cv2
+import numpy as np
 
 from probelit.core.color import luminance
 from probelit.core.envmap import equirect_directions, equirect_solid_angles
@@ -838,7 +837,7 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     lab = labels.reshape(-1).take(idx) - 1
     grid_dirs, grid_sa = _map_grid(w, h)
     texel_stats = kernels.clipped_texel_stats if compiled else _clipped_texel_stats
-    part, wflat, sa, full, tex_dirs, part_irr3, omega, cos_sum, dir_sums = texel_stats(
+    part, wflat, _sa, full, tex_dirs, part_irr3, omega, cos_sum, dir_sums = texel_stats(
         env.reshape(-1, 3), clipped_rgb.reshape(-1, 3), idx, lab, n, wts.reshape(-1), grid_sa, grid_dirs)
     # Where in its region a texel's light is, for the shadow model: the frame's blur (about a
     # pixel) widens a clipped blob by a pixel all round, so a lamp's light sits at its blob's
