@@ -481,53 +481,88 @@ def sample_and_clip_flags(frame, box, m1, m2, wtab, clip_level, scale):
     exclusive, that holds every valid footprint. Flags: per channel, whether a footprint pixel
     with non-zero weight is at or above ``clip_level``. ``frame`` (H, W, 3) float32. Returns
     radiance (h, w, 3) float32, clipped_rgb (h, w, 3) bool and clipped (h, w) bool (any
-    channel)."""
+    channel).
+
+    The box and one more row and column are copied first into a small zero-padded array (0
+    beyond the frame's edge, as cv2's border taps), with the pixels' clipped bits beside it: the
+    texel loop then reads compact memory with no frame-edge tests. Footprints outside it (none
+    but the invalid texels' (-1, -1), in maps that come with their box) read the frame itself.
+    """
     h, w = m1.shape[:2]
     H, W = frame.shape[0], frame.shape[1]
     x0, y0, x1, y1 = box[0], box[1], box[2], box[3]
+    bw, bh = x1 - x0, y1 - y0
     clip = np.float32(clip_level)
-    code = np.zeros((y1 - y0 + 1, x1 - x0 + 1), np.uint8)
-    for y in range(y0, y1):
-        for x in range(x0, x1):
-            code[y - y0, x - x0] = ((frame[y, x, 0] >= clip) | ((frame[y, x, 1] >= clip) << 1)
-                                    | ((frame[y, x, 2] >= clip) << 2))
+    sub = np.zeros((bh + 1, bw + 1, 3), np.float32)
+    code = np.zeros((bh + 1, bw + 1), np.uint8)  # clipped bits 1, 2, 4 (R, G, B) of the box's pixels
+    for y in range(y0, min(y1 + 1, H)):
+        for x in range(x0, min(x1 + 1, W)):
+            r, g, b = frame[y, x, 0], frame[y, x, 1], frame[y, x, 2]
+            sub[y - y0, x - x0, 0] = r
+            sub[y - y0, x - x0, 1] = g
+            sub[y - y0, x - x0, 2] = b
+            if y < y1 and x < x1:
+                code[y - y0, x - x0] = (r >= clip) | ((g >= clip) << 1) | ((b >= clip) << 2)
     s0, s1, s2 = np.float32(scale[0]), np.float32(scale[1]), np.float32(scale[2])
-    radiance = np.zeros((h, w, 3), np.float32)
+    # An invalid texel's footprint (-1, -1), fraction 0: weight 1 on an off-frame 0 and 0 on
+    # frame[0, 0] (so 0, or NaN where that pixel is not finite, as cv2 gives)
+    inv = np.empty(3, np.float32)
+    for ch in range(3):
+        inv[ch] = (np.float32(0.0) * wtab[0, 0] + np.float32(0.0) * wtab[0, 1] + np.float32(0.0) * wtab[0, 2]
+                   + frame[0, 0, ch] * wtab[0, 3])
+    radiance = np.empty((h, w, 3), np.float32)
     crgb = np.zeros((h, w, 3), np.bool_)
     cany = np.zeros((h, w), np.bool_)
     for y in range(h):
         for x in range(w):
             sx, sy = np.int64(m1[y, x, 0]), np.int64(m1[y, x, 1])
             fi = np.int64(m2[y, x])
-            w0, w1, w2, w3 = wtab[fi, 0], wtab[fi, 1], wtab[fi, 2], wtab[fi, 3]
-            if sx >= 0 and sy >= 0 and sx < W - 1 and sy < H - 1:
-                for ch in range(3):
-                    radiance[y, x, ch] = (frame[sy, sx, ch] * w0 + frame[sy, sx + 1, ch] * w1
-                                          + frame[sy + 1, sx, ch] * w2 + frame[sy + 1, sx + 1, ch] * w3)
-            elif sx < W and sx + 1 >= 0 and sy < H and sy + 1 >= 0:  # the footprint crosses the frame's edge
+            px, py = sx - x0, sy - y0
+            if px >= 0 and py >= 0 and px < bw and py < bh:
+                w0, w1, w2, w3 = wtab[fi, 0], wtab[fi, 1], wtab[fi, 2], wtab[fi, 3]
+                # (interpolated, then scaled: the rounding of remap followed by a multiply)
+                radiance[y, x, 0] = (sub[py, px, 0] * w0 + sub[py, px + 1, 0] * w1
+                                     + sub[py + 1, px, 0] * w2 + sub[py + 1, px + 1, 0] * w3) * s0
+                radiance[y, x, 1] = (sub[py, px, 1] * w0 + sub[py, px + 1, 1] * w1
+                                     + sub[py + 1, px, 1] * w2 + sub[py + 1, px + 1, 1] * w3) * s1
+                radiance[y, x, 2] = (sub[py, px, 2] * w0 + sub[py, px + 1, 2] * w1
+                                     + sub[py + 1, px, 2] * w2 + sub[py + 1, px + 1, 2] * w3) * s2
+                fx, fy = (fi & 31) != 0, (fi >> 5) != 0
+                c = code[py, px]
+                if fx:
+                    c |= code[py, px + 1]
+                if fy:
+                    c |= code[py + 1, px]
+                    if fx:
+                        c |= code[py + 1, px + 1]
+                if c:
+                    cany[y, x] = True
+                    crgb[y, x, 0] = (c & 1) != 0
+                    crgb[y, x, 1] = (c & 2) != 0
+                    crgb[y, x, 2] = (c & 4) != 0
+            elif sx == -1 and sy == -1 and fi == 0:
+                radiance[y, x, 0], radiance[y, x, 1], radiance[y, x, 2] = inv[0], inv[1], inv[2]
+            else:  # (not met with maps that come with their box)
+                w0, w1, w2, w3 = wtab[fi, 0], wtab[fi, 1], wtab[fi, 2], wtab[fi, 3]
                 for ch in range(3):
                     radiance[y, x, ch] = (_remap_tap(frame, sy, sx, ch) * w0 + _remap_tap(frame, sy, sx + 1, ch) * w1
                                           + _remap_tap(frame, sy + 1, sx, ch) * w2
                                           + _remap_tap(frame, sy + 1, sx + 1, ch) * w3)
-            px, py = sx - x0, sy - y0
-            if px < 0 or py < 0:
-                continue  # invalid texel (its sample is 0)
-            radiance[y, x, 0] *= s0
-            radiance[y, x, 1] *= s1
-            radiance[y, x, 2] *= s2
-            fx, fy = (fi & 31) != 0, (fi >> 5) != 0
-            c = code[py, px]
-            if fx:
-                c |= code[py, px + 1]
-            if fy:
-                c |= code[py + 1, px]
-                if fx:
-                    c |= code[py + 1, px + 1]
-            if c:
-                cany[y, x] = True
-                crgb[y, x, 0] = (c & 1) != 0
-                crgb[y, x, 1] = (c & 2) != 0
-                crgb[y, x, 2] = (c & 4) != 0
+                if px < 0 or py < 0:
+                    continue  # outside the box: no scale, no flags
+                radiance[y, x, 0] *= s0
+                radiance[y, x, 1] *= s1
+                radiance[y, x, 2] *= s2
+                fx, fy = (fi & 31) != 0, (fi >> 5) != 0
+                cc = np.uint8(0)
+                for yy in range(py, min(py + 1 + fy, bh + 1)):
+                    for xx in range(px, min(px + 1 + fx, bw + 1)):
+                        cc |= code[yy, xx]
+                if cc:
+                    cany[y, x] = True
+                    crgb[y, x, 0] = (cc & 1) != 0
+                    crgb[y, x, 1] = (cc & 2) != 0
+                    crgb[y, x, 2] = (cc & 4) != 0
     return radiance, crgb, cany
 
 
