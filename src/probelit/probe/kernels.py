@@ -401,17 +401,23 @@ def edge_score_grid(gx, gy, outline, normals, offs_x, offs_y, floor_frac):
             ya[j, i], yb[j, i], yf[j, i] = _clamped_axis(outline[i, 1] + offs_y[j], H)
     s = np.empty((mx, my, n))
     peak = np.zeros(n)
+    # Per shifted column of taps, each frame row's x-interpolated gradients once (the shifts
+    # along y reuse them: a row is the top of one y shift and the bottom of the next).
+    tx = np.empty(H)
+    ty = np.empty(H)
     for ix in range(mx):
-        for iy in range(my):
-            for i in range(n):
-                x0, x1, fx = xa[ix, i], xb[ix, i], xf[ix, i]
+        for i in range(n):
+            x0, x1, fx = xa[ix, i], xb[ix, i], xf[ix, i]
+            lo, hi = H, -1
+            for iy in range(my):
+                lo, hi = min(lo, ya[iy, i]), max(hi, yb[iy, i])
+            for yr in range(lo, hi + 1):
+                tx[yr] = gx[yr, x0] + fx * (gx[yr, x1] - gx[yr, x0])
+                ty[yr] = gy[yr, x0] + fx * (gy[yr, x1] - gy[yr, x0])
+            for iy in range(my):
                 y0, y1, fy = ya[iy, i], yb[iy, i], yf[iy, i]
-                top = gx[y0, x0] + fx * (gx[y0, x1] - gx[y0, x0])
-                bot = gx[y1, x0] + fx * (gx[y1, x1] - gx[y1, x0])
-                sx = top + fy * (bot - top)
-                top = gy[y0, x0] + fx * (gy[y0, x1] - gy[y0, x0])
-                bot = gy[y1, x0] + fx * (gy[y1, x1] - gy[y1, x0])
-                sy = top + fy * (bot - top)
+                sx = tx[y0] + fy * (tx[y1] - tx[y0])
+                sy = ty[y0] + fy * (ty[y1] - ty[y0])
                 v = abs(sx * normals[i, 0] + sy * normals[i, 1])
                 s[ix, iy, i] = v
                 peak[i] = max(peak[i], v)
