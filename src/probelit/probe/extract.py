@@ -8,6 +8,7 @@ image edges absorbs a pixel or two of pose error.
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import cv2
@@ -78,12 +79,13 @@ def _outline_normals(outline: np.ndarray) -> np.ndarray:
 
 def _roi(camera: Camera, outline: np.ndarray, margin: float) -> tuple[int, int, int, int]:
     """Frame region (x0, x1, y0, y1), end exclusive, around ``outline`` (n, 2) px plus
-    ``margin`` px, inside the frame (Python min/max on scalars: np.clip costs more)."""
-    lo, hi = outline.min(axis=0), outline.max(axis=0)
-    x0 = int(min(max(np.floor(lo[0] - margin), 0), camera.width - 1))
-    x1 = int(min(max(np.ceil(hi[0] + margin) + 1, x0 + 1), camera.width))
-    y0 = int(min(max(np.floor(lo[1] - margin), 0), camera.height - 1))
-    y1 = int(min(max(np.ceil(hi[1] + margin) + 1, y0 + 1), camera.height))
+    ``margin`` px, inside the frame (Python floats and min/max: NumPy's scalar calls cost more)."""
+    lo, hi = outline.min(axis=0).tolist(), outline.max(axis=0).tolist()
+    # (clamped to the integer bounds before rounding: the same, and finite where NumPy's was)
+    x0 = math.floor(min(max(lo[0] - margin, 0), camera.width - 1))
+    x1 = math.ceil(min(max(hi[0] + margin, x0), camera.width - 1)) + 1
+    y0 = math.floor(min(max(lo[1] - margin, 0), camera.height - 1))
+    y1 = math.ceil(min(max(hi[1] + margin, y0), camera.height - 1)) + 1
     return x0, x1, y0, y1
 
 

@@ -18,6 +18,7 @@ Inverse (direction -> pixel), used to fill environment maps:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
 
@@ -71,10 +72,12 @@ def project_c(camera: Camera, p_c: np.ndarray) -> np.ndarray:
     p = np.asarray(p_c, np.float64)
     shape = p.shape[:-1]
     if not camera.has_distortion:
+        K = camera.K
         z = p[..., 2]
-        u = camera.K[0, 0] * p[..., 0] / z + camera.K[0, 1] * p[..., 1] / z + camera.K[0, 2]
-        v = camera.K[1, 1] * p[..., 1] / z + camera.K[1, 2]
-        return np.stack([u, v], -1)
+        out = np.empty(shape + (2,))  # (filled in place: np.stack costs more on small arrays)
+        out[..., 0] = K[0, 0] * p[..., 0] / z + K[0, 1] * p[..., 1] / z + K[0, 2]
+        out[..., 1] = K[1, 1] * p[..., 1] / z + K[1, 2]
+        return out
     pts, _ = cv2.projectPoints(p.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), camera.K, camera.dist)
     return pts.reshape(*shape, 2)
 
@@ -515,12 +518,15 @@ def _equirect_maps_compiled(view: BallView, grid: _EquirectGrid, width: int, hei
 def _footprint_box(cam: Camera, lo: np.ndarray | None, hi: np.ndarray | None) -> tuple[int, int, int, int]:
     """Frame region (x0, y0, x1, y1), end exclusive, holding the bilinear footprints of pixel
     coordinates between ``lo`` (2,) and ``hi`` (2,); empty for None."""
-    if lo is None or not np.all(np.isfinite(lo)) or not np.all(np.isfinite(hi)):
+    if lo is None:
         return (0, 0, 0, 0)
-    x0 = min(max(int(np.floor(lo[0])), 0), cam.width)
-    y0 = min(max(int(np.floor(lo[1])), 0), cam.height)
-    x1 = min(max(int(np.floor(hi[0])) + 2, x0), cam.width)
-    y1 = min(max(int(np.floor(hi[1])) + 2, y0), cam.height)
+    lx, ly, hx, hy = float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])  # (math on floats: cheaper than NumPy's on scalars)
+    if not (math.isfinite(lx) and math.isfinite(ly) and math.isfinite(hx) and math.isfinite(hy)):
+        return (0, 0, 0, 0)
+    x0 = min(max(math.floor(lx), 0), cam.width)
+    y0 = min(max(math.floor(ly), 0), cam.height)
+    x1 = min(max(math.floor(hx) + 2, x0), cam.width)
+    y1 = min(max(math.floor(hy) + 2, y0), cam.height)
     return (x0, y0, x1, y1)
 
 
