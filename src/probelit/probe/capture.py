@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, replace
 from functools import cached_property, lru_cache
@@ -61,12 +62,31 @@ class BallSampler:
         are listed in ``camera_cone`` (None where there are none)."""
         cone = None
         if camera_deg > 0:
-            cone = np.flatnonzero((maps.cos_gamma >= np.float32(np.cos(np.radians(camera_deg)))) & maps.valid)
+            c_min = np.float32(np.cos(np.radians(camera_deg)))
+            r0, r1 = _cone_rows(maps, camera_deg)
+            w = maps.cos_gamma.shape[1]
+            cone = np.flatnonzero((maps.cos_gamma[r0:r1] >= c_min) & maps.valid[r0:r1]) + r0 * w
             cone = cone if len(cone) else None
         if maps.fixed_point is not None:  # the compiled maps come with it
             return BallSampler(maps, *maps.fixed_point, camera_cone=cone)
         m1, m2 = cv2.convertMaps(maps.float_map, None, cv2.CV_16SC2)
         return BallSampler(maps, m1, m2, camera_cone=cone)
+
+
+def _cone_rows(maps: EquirectMaps, cone_deg: float) -> tuple[int, int]:
+    """Rows [r0, r1) of the maps' equirect that hold every texel within ``cone_deg`` of the
+    direction ``cos_gamma`` is measured from (all rows where it is not known): a texel's angle
+    to it is at least the difference of their polar angles; a degree more for the float32
+    cosines."""
+    h = maps.cos_gamma.shape[0]
+    v = maps.view_dir_m
+    if v is None:
+        return 0, h
+    theta = math.acos(min(max(float(v[2]), -1.0), 1.0))
+    reach = math.radians(cone_deg + 1.0)
+    r0 = max(math.floor((theta - reach) * h / math.pi - 0.5), 0)
+    r1 = min(math.ceil((theta + reach) * h / math.pi - 0.5) + 1, h)
+    return r0, max(r1, r0)
 
 
 @lru_cache(maxsize=1)

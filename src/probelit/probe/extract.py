@@ -66,6 +66,16 @@ def sphere_outline_px(camera: Camera, center_c: np.ndarray, radius_m: float, n: 
     return project_c(camera, sphere_outline_c(center_c, radius_m, n))
 
 
+def _project_point(camera: Camera, p_c: np.ndarray) -> np.ndarray:
+    """(2,) pixel of one point ``p_c`` (3,) in C: :func:`~probelit.probe.unwrap.project_c`'s value,
+    in Python floats where the camera has no distortion (NumPy's calls cost more on one point)."""
+    if camera.has_distortion:
+        return project_c(camera, p_c[None])[0]
+    K = camera.K
+    x, y, z = float(p_c[0]), float(p_c[1]), float(p_c[2])
+    return np.array([float(K[0, 0]) * x / z + float(K[0, 1]) * y / z + float(K[0, 2]), float(K[1, 1]) * y / z + float(K[1, 2])])
+
+
 def _outline_normals(outline: np.ndarray) -> np.ndarray:
     """(n, 2) unit outward normals of a closed polygon (n, 2)."""
     nxt = np.concatenate([outline[1:], outline[:1]])
@@ -145,14 +155,14 @@ def refine_offset(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, se
     offs = np.arange(-k, k + 1) * coarse
     every = 4 if coarse != step_px and len(outline) >= 32 else 1  # (the coarse pass: every 4th point will do)
     score = _edge_scores(gx, gy, outline[::every], normals[::every], offs, offs, floor_frac, compiled)
-    ix, iy = np.unravel_index(int(np.argmax(score)), score.shape)
+    ix, iy = divmod(int(np.argmax(score)), score.shape[1])  # (np.unravel_index costs more)
     if ix in (0, 2 * k) or iy in (0, 2 * k):
         return np.zeros(2)
     bx, by = offs[ix], offs[iy]
     if coarse != step_px:  # round the coarse best, step_px apart
         f = np.arange(-2, 3) * step_px
         score = _edge_scores(gx, gy, outline, normals, bx + f, by + f, floor_frac, compiled)
-        ix, iy = np.unravel_index(int(np.argmax(score)), score.shape)
+        ix, iy = divmod(int(np.argmax(score)), score.shape[1])
         ix, iy = min(max(ix, 1), 3), min(max(iy, 1), 3)  # (the coarse step bounds the best: keep its neighbours)
         bx, by = bx + f[ix], by + f[iy]
 
@@ -207,7 +217,7 @@ def locate_probe(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: P
     :mod:`probelit.probe.kernels` (False: cv2.remap)."""
     r = float(rig.probe.radius_m)
     c = pose.to_camera(rig.probe.center_m)
-    if c[2] <= r * 1.0001 or np.linalg.norm(c) <= r * 1.7:
+    if c[2] <= r * 1.0001 or math.sqrt(c.dot(c)) <= r * 1.7:  # (np.linalg.norm's value, for less)
         raise ProbeRejected(f"mirror ball: behind or too close to the camera (centre depth {c[2]:.3f} m)")
     outline = sphere_outline_px(camera, c, r, n_outline)
     inside = ((outline[:, 0] >= 0) & (outline[:, 0] <= camera.width - 1)
@@ -245,7 +255,7 @@ def locate_probe(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: P
     offset = np.zeros(2)
     if refine:
         offset = refine_offset(gray, local[inside], normals[inside], search_px, compiled=compiled, gradients=grads)
-        if np.any(offset):
+        if offset[0] != 0 or offset[1] != 0:
             # Move the centre parallel to the image plane so its projection shifts by ``offset``.
             c = c + c[2] * np.array([offset[0] / camera.fx, offset[1] / camera.fy, 0.0])
             # A shift of a pixel or two leaves the outline's shape as it is (to ~1e-3 px).
@@ -254,6 +264,6 @@ def locate_probe(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: P
     sharp = edge_sharpness(gray, local[inside], normals[inside], radius_px, compiled=compiled)
     if check_sharpness and sharp < min_sharpness:
         raise ProbeRejected(f"mirror ball: too blurred (edge sharpness {sharp:.2f} < {min_sharpness:g})")
-    center_px = project_c(camera, c[None])[0]
+    center_px = _project_point(camera, c)
     return ProbeObservation(center_px=center_px, radius_px=radius_px, visible_fraction=visible,
                             sharpness=sharp, outline_px=outline, center_c=c, offset_px=offset)

@@ -199,12 +199,7 @@ def table_row(distance_ratio: float, column: int | None = None) -> np.ndarray:
     if last is not None and last[0] == distance_ratio:
         row = last[1]
         return row if column is None else row[:, column]
-    s = 0.0 if not np.isfinite(distance_ratio) else 1.0 / distance_ratio
-    if s > _S_MAX:
-        raise ValueError(f"camera too close to the ball: |c|/r = {distance_ratio:.2f}")
-    x = s / _S_MAX * (_N_S - 1)
-    j = min(int(x), _N_S - 2)
-    w = x - j
+    j, w = _row_weights(distance_ratio)
     T = reflection_table()
     row = (1.0 - w) * T[j] + w * T[j + 1]
     row.setflags(write=False)
@@ -215,15 +210,52 @@ def table_row(distance_ratio: float, column: int | None = None) -> np.ndarray:
 _LAST_ROW: tuple | None = None
 
 
+def _row_weights(distance_ratio: float) -> tuple[int, float]:
+    """The table rows j, j + 1 and the weight w of row j + 1 that :func:`table_row` blends."""
+    s = 0.0 if not math.isfinite(distance_ratio) else 1.0 / distance_ratio
+    if s > _S_MAX:
+        raise ValueError(f"camera too close to the ball: |c|/r = {distance_ratio:.2f}")
+    x = s / _S_MAX * (_N_S - 1)
+    j = min(int(x), _N_S - 2)
+    return j, x - j
+
+
+@lru_cache(maxsize=1)
+def _table_planes() -> np.ndarray:
+    """(3, _N_S, _N_GAMMA) float64, read-only: :func:`reflection_table`'s a, b and q, each
+    contiguous along gamma."""
+    planes = np.ascontiguousarray(np.moveaxis(reflection_table(), 2, 0))
+    planes.setflags(write=False)
+    return planes
+
+
+def _table_row_planes(distance_ratio: float, which: str) -> np.ndarray:
+    """``which`` "ab": (2, _N_GAMMA) contiguous rows a and b of :func:`table_row`; "q":
+    (_N_GAMMA,) its q. The same values, blended on the contiguous planes (cheaper than a
+    strided column of the (a, b, q) row; the last of each is kept, read-only)."""
+    last = _LAST_PLANES.get(which)
+    if last is not None and last[0] == distance_ratio:
+        return last[1]
+    j, w = _row_weights(distance_ratio)
+    P = _table_planes()[:2] if which == "ab" else _table_planes()[2]
+    row = (1.0 - w) * P[..., j, :] + w * P[..., j + 1, :]
+    row.setflags(write=False)
+    _LAST_PLANES[which] = (distance_ratio, row)
+    return row
+
+
+_LAST_PLANES: dict = {}
+
+
 def max_gamma(distance_ratio: float) -> float:
     """Largest angle (radians) between a direction the ball shows and v0: pi - asin(r/|c|)."""
-    return float(np.pi - np.arcsin(1.0 / distance_ratio)) if np.isfinite(distance_ratio) else np.pi
+    return float(np.pi - np.arcsin(1.0 / distance_ratio)) if math.isfinite(distance_ratio) else np.pi
 
 
 def rim_gamma(view: BallView, radius_px: float, rim_px: float) -> float:
     """The angle gamma (radians) beyond which the ball point lies within ``rim_px`` pixels of
     the outline (for a ball whose outline radius is ``radius_px``)."""
-    q = table_row(view.distance_ratio, column=2)
+    q = _table_row_planes(view.distance_ratio, "q")
     idx = np.flatnonzero(q * radius_px >= rim_px)  # NaN compares False
     return float(np.pi * idx[-1] / (_N_GAMMA - 1)) if len(idx) else 0.0
 
@@ -277,8 +309,8 @@ def direction_to_pixel_rows(view: BallView, d_m_rows: np.ndarray) -> tuple[np.nd
 
 
 def _table_row_ab(distance_ratio: float) -> np.ndarray:
-    """(2, _N_GAMMA) contiguous rows a and b of :func:`table_row`."""
-    return np.ascontiguousarray(table_row(distance_ratio)[:, :2].T)
+    """(2, _N_GAMMA) contiguous rows a and b of :func:`table_row`, read-only."""
+    return _table_row_planes(distance_ratio, "ab")
 
 
 # --- equirect maps ----------------------------------------------------------------------------
@@ -361,6 +393,8 @@ class EquirectMaps:
     box_px: tuple[int, int, int, int] = (0, 0, 0, 0)
     # (map1, map2) of the sampler when the compiled path computed them with the map, else None
     fixed_point: tuple | None = None
+    # (3,) the unit direction (M) that ``cos_gamma`` is measured from, where known
+    view_dir_m: np.ndarray | None = None
 
     @property
     def map_x(self) -> np.ndarray:
@@ -467,7 +501,7 @@ def equirect_maps(view: BallView, width: int = 256, height: int = 128, lowres: i
         cv2.copyTo(_constant(height, width, 2, -1.0), bad, xy)  # masked fill; NumPy's is slower
         cv2.copyTo(_constant(height, width, 1, 0.0), bad, cf)
     # cf >= 0 already: the low-res confidence is, and bilinear weights are non-negative.
-    return EquirectMaps(xy, valid, cos_gamma, cf, density_ref, _footprint_box(view.camera, lo, hi))
+    return EquirectMaps(xy, valid, cos_gamma, cf, density_ref, _footprint_box(view.camera, lo, hi), view_dir_m=v0)
 
 
 def gamma_index(cos_gamma: np.ndarray) -> np.ndarray:
@@ -512,7 +546,8 @@ def _equirect_maps_compiled(view: BallView, grid: _EquirectGrid, width: int, hei
         c_max, c_min, c_rim, rim_refine_deg < max_gamma_deg, max_gamma_deg < 180.0, min_gamma_deg > 0.0,
         bool(float_map))
     lo, hi = (None, None) if np.isnan(box[0]) else (box[:2], box[2:])
-    return EquirectMaps(xy if float_map else None, valid, cos_gamma, cf, density_ref, _footprint_box(cam, lo, hi), (m1, m2))
+    return EquirectMaps(xy if float_map else None, valid, cos_gamma, cf, density_ref, _footprint_box(cam, lo, hi), (m1, m2),
+                        view.view_dir_m)
 
 
 def _footprint_box(cam: Camera, lo: np.ndarray | None, hi: np.ndarray | None) -> tuple[int, int, int, int]:
