@@ -260,6 +260,20 @@ def test_warm_up_compiles_every_kernel():
         assert f.signatures
 
 
+@pytest.mark.parametrize("size", [(256, 128, 64), (32, 16, 16), (64, 32, 8)])
+def test_compiled_cube_faces_equal_cv2_remap_to_the_bit(size):
+    """The cube faces' kernel against cv2.remap (BORDER_WRAP) of the same fixed-point maps, on
+    maps small enough that footprints cross the seam and the poles' rows (which wrap too)."""
+    from probelit.probe.cube import equirect_to_cube
+
+    w, h, n = size
+    rng = np.random.default_rng(5)
+    env = (rng.random((h, w, 3)) * 4.0).astype(np.float32)
+    env[h // 3, : w // 4] = 1e4  # a bright lamp
+    env[0, 0, 1] = -0.25  # a negative value (an HDR merge's noise)
+    assert np.array_equal(equirect_to_cube(env, n), equirect_to_cube(env, n, compiled=False))
+
+
 def test_threaded_remap_equals_the_single_thread_kernel_to_the_bit():
     rng = np.random.default_rng(4)
     src = rng.random((40, 50, 3)).astype(np.float32)

@@ -94,13 +94,21 @@ def _equirect_to_cube_maps(n: int, width: int, height: int) -> tuple[np.ndarray,
     return cv2.convertMaps(mx, my, cv2.CV_16SC2)
 
 
-def equirect_to_cube(env: np.ndarray, n: int = 64) -> np.ndarray:
+def equirect_to_cube(env: np.ndarray, n: int = 64, compiled: bool = True) -> np.ndarray:
     """(6, n, n, C) cube faces (order and orientation above) resampled bilinearly from an
-    equirect (H, W, C) in M. Down-sizing beyond 2x should be area-resized first by the caller."""
+    equirect (H, W, C) in M. Down-sizing beyond 2x should be area-resized first by the caller.
+    ``compiled``: for (H, W, 3) maps, the kernel :func:`probelit.probe.kernels.remap_wrap_rgb`
+    (cv2.remap's samples to the bit, for less); False: cv2.remap."""
     h, w = env.shape[:2]
     m1, m2 = _equirect_to_cube_maps(n, w, h)
+    src = np.ascontiguousarray(env, np.float32)
+    if compiled and src.ndim == 3 and src.shape[2] == 3:
+        from probelit.probe.capture import _remap_weights
+        from probelit.probe.kernels import remap_wrap_rgb
+
+        return remap_wrap_rgb(src, m1.reshape(-1, 2), m2.reshape(-1), _remap_weights()).reshape(6, n, n, 3)
     # Rows never leave [-0.5, H - 0.5] for cube directions, so wrapping only matters at the seam.
-    out = cv2.remap(np.ascontiguousarray(env, np.float32), m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+    out = cv2.remap(src, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
     return out.reshape(6, n, n, *env.shape[2:])
 
 

@@ -572,6 +572,45 @@ def sample_and_clip_flags(frame, box, m1, m2, wtab, clip_level, scale):
     return radiance, crgb, cany
 
 
+# --- cube faces: cv2.remap with BORDER_WRAP, to the bit --------------------------------------
+
+
+@njit(**_JIT)
+def remap_wrap_rgb(src, m1, m2, wtab):
+    """What cv2.remap(src, m1, m2, INTER_LINEAR, borderMode=BORDER_WRAP) gives, to the bit, for
+    ``src`` (H, W, 3) float32 and cv2's fixed-point map of n texels: ``m1`` (n, 2) int16
+    (footprint top-left pixel x, y), ``m2`` (n,) uint16 (fraction index, y fraction * 32 + x
+    fraction in 1/32 pixel); ``wtab`` (1024, 4) float32 cv2's weights of the top-left,
+    top-right, bottom-left and bottom-right pixel, summed in that order. Taps beyond an edge
+    wrap round to the other side. Returns (n, 3) float32.
+
+    (Indices are unsigned once in range: numba wraps a signed index that it cannot prove
+    non-negative on every access, which cost more than the arithmetic here.)"""
+    H, W = src.shape[0], src.shape[1]
+    n = m2.shape[0]
+    s = src.reshape(-1)
+    out = np.empty((n, 3), np.float32)
+    o = out.reshape(-1)
+    row = np.uint64(3 * W)
+    for t in range(n):
+        sx, sy = np.int64(m1[t, 0]), np.int64(m1[t, 1])
+        fi = np.uint64(m2[t])
+        w0, w1 = wtab[fi, np.uint64(0)], wtab[fi, np.uint64(1)]
+        w2, w3 = wtab[fi, np.uint64(2)], wtab[fi, np.uint64(3)]
+        if sx >= 0 and sy >= 0 and sx < W - 1 and sy < H - 1:
+            a = np.uint64((sy * W + sx) * 3)
+            b, c, d = a + np.uint64(3), a + row, a + row + np.uint64(3)
+        else:  # a footprint over an edge (cv2's borderInterpolate, BORDER_WRAP)
+            xa, xb, ya, yb = sx % W, (sx + 1) % W, sy % H, (sy + 1) % H
+            a, b = np.uint64((ya * W + xa) * 3), np.uint64((ya * W + xb) * 3)
+            c, d = np.uint64((yb * W + xa) * 3), np.uint64((yb * W + xb) * 3)
+        u = np.uint64(3 * t)
+        for ch in range(3):
+            k = np.uint64(ch)
+            o[u + k] = s[a + k] * w0 + s[b + k] * w1 + s[c + k] * w2 + s[d + k] * w3
+    return out
+
+
 # --- hole fill: push-pull on a coarse grid -------------------------------------------------
 
 
@@ -768,6 +807,9 @@ def warm_up() -> None:
     valid = np.ones((16, 32), bool)
     valid[:4] = False
     fill_holes(radiance, valid)
+    from probelit.probe.cube import equirect_to_cube
+
+    equirect_to_cube(radiance, 8)
     outline = np.stack([32 + 8 * np.cos(np.arange(16) / 2.5), 24 + 8 * np.sin(np.arange(16) / 2.5)], 1)
     normals = (outline - (32, 24)) / 8.0
     outline_normals(outline)
