@@ -20,6 +20,11 @@ from numba import njit, prange
 
 _JIT = dict(cache=True, fastmath=False, nogil=True)
 
+# _U: where a kernel indexes with a value it loaded or computed (a table's tap, a texel's
+# pixel), the index is made unsigned once it is known to be in range: numba wraps a negative
+# signed index on every access it cannot prove non-negative, which in the inner loops cost as
+# much as the arithmetic.
+
 
 @njit(**_JIT)
 def _floor_int(v):
@@ -57,8 +62,9 @@ def _solve_one(dx, dy, dz, xg, R, c, r, v0, ab, K):
     n = ab.shape[1]
     i0 = min(int(xg), n - 2)
     f = xg - i0
-    a = ab[0, i0] + f * (ab[0, i0 + 1] - ab[0, i0])
-    b = ab[1, i0] + f * (ab[1, i0 + 1] - ab[1, i0])
+    u0, u1, r0, r1 = np.uint64(i0), np.uint64(i0 + 1), np.uint64(0), np.uint64(1)  # (unsigned: see _U)
+    a = ab[r0, u0] + f * (ab[r0, u1] - ab[r0, u0])
+    b = ab[r1, u0] + f * (ab[r1, u1] - ab[r1, u0])
     if not math.isfinite(a):
         return math.nan, math.nan, False
     ra, rb = r * a, r * b
@@ -174,22 +180,24 @@ def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma
     rc = np.empty(wq, np.float32)
     for y in range(H):
         y0, fy = y0s[y], fys[y]
+        ya, yb = np.uint64(y0), np.uint64(y0 + 1)  # (unsigned: see _U)
         for j in range(wq):
-            rx[j] = xl[y0, j] + fy * (xl[y0 + 1, j] - xl[y0, j])
-            ry[j] = yl[y0, j] + fy * (yl[y0 + 1, j] - yl[y0, j])
-            rc[j] = cl[y0, j] + fy * (cl[y0 + 1, j] - cl[y0, j])
+            rx[j] = xl[ya, j] + fy * (xl[yb, j] - xl[ya, j])
+            ry[j] = yl[ya, j] + fy * (yl[yb, j] - yl[ya, j])
+            rc[j] = cl[ya, j] + fy * (cl[yb, j] - cl[ya, j])
         for x in range(W):
             ok = False
             cos_g = cos_gamma[y, x]
-            x0, fx = x0s[x], fxs[x]
+            x0, fx = np.uint64(x0s[x]), fxs[x]
+            x1 = x0 + np.uint64(1)
             mx = my = np.float32(0.0)
             # the caller's cones first: invalid whatever the ball shows
             if not ((use_max and not cos_g > c_max) or (use_min and not cos_g < c_min)):
-                mx = rx[x0] + fx * (rx[x0 + 1] - rx[x0])
+                mx = rx[x0] + fx * (rx[x1] - rx[x0])
                 ok = math.isfinite(mx)  # NaN: interpolates an invalid low-res texel
                 if ok and refine_band and cos_g < c_rim and cos_g > c_max:
                     # Near the rim the map bends too fast to interpolate: solve this texel itself.
-                    t = y * W + x
+                    t = np.uint64(y * W + x)
                     bu, bv, ok = _solve_one(float(full_rows[0, t]), float(full_rows[1, t]), float(full_rows[2, t]),
                                             float(xg_full[t]), R, c, r, v0_c, ab, K)
                     if ok:
@@ -197,12 +205,12 @@ def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma
                         lo_x, lo_y = min(lo_x, bu), min(lo_y, bv)
                         hi_x, hi_y = max(hi_x, bu), max(hi_y, bv)
                 elif ok:
-                    my = ry[x0] + fx * (ry[x0 + 1] - ry[x0])
+                    my = ry[x0] + fx * (ry[x1] - ry[x0])
             valid[y, x] = ok
             if ok:
                 if write_xy:
                     xy[y, x, 0], xy[y, x, 1] = mx, my
-                cf[y, x] = rc[x0] + fx * (rc[x0 + 1] - rc[x0])
+                cf[y, x] = rc[x0] + fx * (rc[x1] - rc[x0])
                 _fixed_point(mx, my, m1, m2, y, x)
             else:  # as cv2.convertMaps gives (-1, -1): fraction 0
                 if write_xy:
