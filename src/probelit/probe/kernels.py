@@ -647,6 +647,7 @@ def _axis_taps(n_fine, n_coarse, wrap):
 @njit(**_JIT)
 def _bilinear3(a, ya, yb, fy, xa, xb, fx, dst, y, x):
     """dst[y, x, :3] = bilinear value of ``a`` (h, w, 3) between rows ya, yb and columns xa, xb."""
+    ya, yb, xa, xb = np.uint64(ya), np.uint64(yb), np.uint64(xa), np.uint64(xb)  # (taps in range; unsigned: see _U)
     for ch in range(3):
         top = a[ya, xa, ch] + fx * (a[ya, xb, ch] - a[ya, xa, ch])
         bot = a[yb, xa, ch] + fx * (a[yb, xb, ch] - a[yb, xa, ch])
@@ -733,14 +734,15 @@ def fill_holes_kernel(img, valid, k, wrap, cap_quantile, max_levels, in_place):
             n = 0
             r = g = b = np.float32(0.0)
             for y in range(yy * k, yy * k + k):
-                t = y * W + xx * k
+                t = np.uint64(y * W + xx * k)  # (unsigned: see _U)
                 for x in range(k):
-                    if vf[t + x]:
+                    tx = t + np.uint64(x)
+                    if vf[tx]:
                         n += 1
-                        o = 3 * (t + x)
+                        o = np.uint64(3) * tx
                         r += fl[o]
-                        g += fl[o + 1]
-                        b += fl[o + 2]
+                        g += fl[o + np.uint64(1)]
+                        b += fl[o + np.uint64(2)]
             if n > 0:
                 inv = np.float32(1.0 / n)
                 own[yy, xx, 0], own[yy, xx, 1], own[yy, xx, 2] = r * inv, g * inv, b * inv
