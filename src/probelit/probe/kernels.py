@@ -89,6 +89,29 @@ def _fixed_point(mx, my, m1, m2, y, x):
 
 
 @njit(**_JIT)
+def blend_table_rows(planes, j, w):
+    """(P, N) float64 ``(1 - w) planes[:, j] + w planes[:, j + 1]`` of ``planes`` (P, M, N)
+    float64, j < M - 1: :func:`probelit.probe.unwrap.table_row`'s blend of two reflection table
+    rows, as NumPy evaluates it (the same two products and sum per element), in one call."""
+    n_p, n = planes.shape[0], planes.shape[2]
+    out = np.empty((n_p, n))
+    a = 1.0 - w
+    for k in range(n_p):
+        for i in range(n):
+            out[k, i] = a * planes[k, j, i] + w * planes[k, j + 1, i]
+    return out
+
+
+@njit(**_JIT)
+def last_index_at_least(q, scale, level):
+    """The last index i of ``q`` (N,) float64 with q[i] * scale >= level (NaN: no), -1 if none."""
+    for i in range(q.shape[0] - 1, -1, -1):
+        if q[i] * scale >= level:
+            return i
+    return -1
+
+
+@njit(**_JIT)
 def reference_density(v0_m, eps, R, c, r, v0_c, ab, K):
     """Frame pixels per steradian at the ball's camera-facing point ``v0_m`` (3,) (unit, M): the
     Jacobian determinant of the table solve by central differences of step ``eps`` (radians)

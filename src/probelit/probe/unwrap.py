@@ -229,19 +229,20 @@ def _table_planes() -> np.ndarray:
     return planes
 
 
-def _table_row_planes(distance_ratio: float, which: str) -> np.ndarray:
-    """``which`` "ab": (2, _N_GAMMA) contiguous rows a and b of :func:`table_row`; "q":
-    (_N_GAMMA,) its q. The same values, blended on the contiguous planes (cheaper than a
-    strided column of the (a, b, q) row; the last of each is kept, read-only)."""
-    last = _LAST_PLANES.get(which)
+def _table_row_planes(distance_ratio: float) -> np.ndarray:
+    """(3, _N_GAMMA) contiguous rows a, b and q of :func:`table_row`: the same values, blended
+    on the contiguous planes in one compiled call (a strided column of the (a, b, q) row and a
+    transposed copy cost more; the last is kept, read-only)."""
+    last = _LAST_PLANES.get("rows")
     if last is not None and last[0] == distance_ratio:
         return last[1]
+    from probelit.probe.kernels import blend_table_rows
+
     j, w = _row_weights(distance_ratio)
-    P = _table_planes()[:2] if which == "ab" else _table_planes()[2]
-    row = (1.0 - w) * P[..., j, :] + w * P[..., j + 1, :]
-    row.setflags(write=False)
-    _LAST_PLANES[which] = (distance_ratio, row)
-    return row
+    rows = blend_table_rows(_table_planes(), j, float(w))
+    rows.setflags(write=False)
+    _LAST_PLANES["rows"] = (distance_ratio, rows)
+    return rows
 
 
 _LAST_PLANES: dict = {}
@@ -255,9 +256,10 @@ def max_gamma(distance_ratio: float) -> float:
 def rim_gamma(view: BallView, radius_px: float, rim_px: float) -> float:
     """The angle gamma (radians) beyond which the ball point lies within ``rim_px`` pixels of
     the outline (for a ball whose outline radius is ``radius_px``)."""
-    q = _table_row_planes(view.distance_ratio, "q")
-    idx = np.flatnonzero(q * radius_px >= rim_px)  # NaN compares False
-    return float(np.pi * idx[-1] / (_N_GAMMA - 1)) if len(idx) else 0.0
+    from probelit.probe.kernels import last_index_at_least
+
+    i = last_index_at_least(_table_row_planes(view.distance_ratio)[2], float(radius_px), float(rim_px))
+    return float(np.pi * i / (_N_GAMMA - 1)) if i >= 0 else 0.0
 
 
 def direction_to_pixel(view: BallView, d_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -310,7 +312,7 @@ def direction_to_pixel_rows(view: BallView, d_m_rows: np.ndarray) -> tuple[np.nd
 
 def _table_row_ab(distance_ratio: float) -> np.ndarray:
     """(2, _N_GAMMA) contiguous rows a and b of :func:`table_row`, read-only."""
-    return _table_row_planes(distance_ratio, "ab")
+    return _table_row_planes(distance_ratio)[:2]
 
 
 # --- equirect maps ----------------------------------------------------------------------------
@@ -507,7 +509,8 @@ def equirect_maps(view: BallView, width: int = 256, height: int = 128, lowres: i
 def gamma_index(cos_gamma: np.ndarray) -> np.ndarray:
     """Continuous reflection-table index (same shape) of gamma for its cosine (any shape;
     float32 in, float32 out: NumPy's vectorised arccos)."""
-    x = np.arccos(np.clip(cos_gamma, -1.0, 1.0))
+    x = np.clip(cos_gamma, -1.0, 1.0)
+    x = np.arccos(x, out=x) if isinstance(x, np.ndarray) else np.arccos(x)  # (in place: one temporary, not two)
     x *= x.dtype.type((_N_GAMMA - 1) / np.pi)
     return x
 
