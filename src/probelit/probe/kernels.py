@@ -823,13 +823,14 @@ def warm_up() -> None:
     included), so that the first real call does not pay for it."""
     from probelit.core.types import Camera, Pose
     from probelit.probe.formats import convert
-    from probelit.probe.unwrap import BallView, equirect_maps
+    from probelit.probe.unwrap import BallView, equirect_maps, rim_gamma
 
     cam = Camera.from_fov(64, 48, 60)
     pose = Pose.look_at((0.3, -0.35, 0.35), (0.0, 0.05, 0.03))
     view = BallView(cam, pose.R, pose.to_camera([0.0, 0.11, 0.035]), 0.025, np.ones(3))
     equirect_maps(view, 32, 16, 4, max_gamma_deg=170.0, min_gamma_deg=8.0)
     maps = equirect_maps(view, 32, 16, 4)
+    rim_gamma(view, 8.0, 1.5)
     convert(np.ones((16, 16, 3), np.float32), "ball", "equirect", 32)
     from probelit.probe.capture import BallSampler, sample_ball
     from probelit.probe.extract import edge_sharpness, refine_offset
