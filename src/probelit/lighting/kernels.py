@@ -143,21 +143,23 @@ def upper_moments(env, sa, dx, dy, dz, block):
     inv = np.float32(1.0 / (block * block))
     for i in range(h):
         for j in range(w):
-            acc = np.zeros(7, np.float32)
+            # (seven scalar sums: a small array per cell is a heap allocation in numba)
+            a0 = a1 = a2 = a3 = a4 = a5 = a6 = np.float32(0.0)
             for y in range(i * block, (i + 1) * block):
                 for x in range(j * block, (j + 1) * block):
                     wt = sa[y, x]
                     r, g, b = env[y, x, 0] * wt, env[y, x, 1] * wt, env[y, x, 2] * wt
                     lum = np.float32(0.2126) * r + np.float32(0.7152) * g + np.float32(0.0722) * b
-                    acc[0] += r
-                    acc[1] += g
-                    acc[2] += b
-                    acc[3] += lum * dx[y, x]
-                    acc[4] += lum * dy[y, x]
-                    acc[5] += lum * dz[y, x]
-                    acc[6] += lum
-            for c in range(7):
-                out[i, j, c] = acc[c] * inv
+                    # (each sum rounded to float32 at every step, as the float32 array was)
+                    a0 = np.float32(a0 + r)
+                    a1 = np.float32(a1 + g)
+                    a2 = np.float32(a2 + b)
+                    a3 = np.float32(a3 + lum * dx[y, x])
+                    a4 = np.float32(a4 + lum * dy[y, x])
+                    a5 = np.float32(a5 + lum * dz[y, x])
+                    a6 = np.float32(a6 + lum)
+            out[i, j, 0], out[i, j, 1], out[i, j, 2] = a0 * inv, a1 * inv, a2 * inv
+            out[i, j, 3], out[i, j, 4], out[i, j, 5], out[i, j, 6] = a3 * inv, a4 * inv, a5 * inv, a6 * inv
     return out
 
 
