@@ -393,8 +393,9 @@ def _sample_clamped(a, x, y):
     x0, y0 = int(x), int(y)
     x1, y1 = min(x0 + 1, W - 1), min(y0 + 1, H - 1)
     fx, fy = x - x0, y - y0
-    top = a[y0, x0] + fx * (a[y0, x1] - a[y0, x0])
-    bot = a[y1, x0] + fx * (a[y1, x1] - a[y1, x0])
+    ux0, uy0, ux1, uy1 = np.uint64(x0), np.uint64(y0), np.uint64(x1), np.uint64(y1)  # (in range; unsigned: see _U)
+    top = a[uy0, ux0] + fx * (a[uy0, ux1] - a[uy0, ux0])
+    bot = a[uy1, ux0] + fx * (a[uy1, ux1] - a[uy1, ux0])
     return top + fy * (bot - top)
 
 
@@ -438,15 +439,16 @@ def edge_score_grid(gx, gy, outline, normals, offs_x, offs_y, floor_frac):
     ty = np.empty(H)
     for ix in range(mx):
         for i in range(n):
-            x0, x1, fx = xa[ix, i], xb[ix, i], xf[ix, i]
+            x0, x1, fx = np.uint64(xa[ix, i]), np.uint64(xb[ix, i]), xf[ix, i]  # (unsigned: see _U)
             lo, hi = H, -1
             for iy in range(my):
                 lo, hi = min(lo, ya[iy, i]), max(hi, yb[iy, i])
             for yr in range(lo, hi + 1):
-                tx[yr] = gx[yr, x0] + fx * (gx[yr, x1] - gx[yr, x0])
-                ty[yr] = gy[yr, x0] + fx * (gy[yr, x1] - gy[yr, x0])
+                ur = np.uint64(yr)
+                tx[ur] = gx[ur, x0] + fx * (gx[ur, x1] - gx[ur, x0])
+                ty[ur] = gy[ur, x0] + fx * (gy[ur, x1] - gy[ur, x0])
             for iy in range(my):
-                y0, y1, fy = ya[iy, i], yb[iy, i], yf[iy, i]
+                y0, y1, fy = np.uint64(ya[iy, i]), np.uint64(yb[iy, i]), yf[iy, i]
                 sx = tx[y0] + fy * (tx[y1] - tx[y0])
                 sy = ty[y0] + fy * (ty[y1] - ty[y0])
                 v = abs(sx * normals[i, 0] + sy * normals[i, 1])
