@@ -128,7 +128,8 @@ def sample_ball(frame: np.ndarray, sampler: BallSampler, scale: np.ndarray,
         s = np.empty(3)
         s[...] = scale  # (3,) or a scalar (np.broadcast_to costs more)
         box = np.array([x0, y0, x1, y1], np.int64)
-        return sample_and_clip_flags(np.ascontiguousarray(frame), box, sampler.map1, sampler.map2, _remap_weights(),
+        return sample_and_clip_flags(np.ascontiguousarray(frame), box, np.ascontiguousarray(sampler.map1),
+                                     np.ascontiguousarray(sampler.map2), _remap_weights(),
                                      float(clip_level), s)
     if x1 <= x0 or y1 <= y0:
         if not maps.valid.any():

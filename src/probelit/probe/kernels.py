@@ -520,12 +520,13 @@ def sample_and_clip_flags(frame, box, m1, m2, wtab, clip_level, scale):
     exclusive, that holds every valid footprint. Flags: per channel, whether a footprint pixel
     with non-zero weight is at or above ``clip_level``. ``frame`` (H, W, 3) float32. Returns
     radiance (h, w, 3) float32, clipped_rgb (h, w, 3) bool and clipped (h, w) bool (any
-    channel).
+    channel). ``m1``, ``m2`` C-contiguous.
 
     The box and one more row and column are copied first into a small zero-padded array (0
     beyond the frame's edge, as cv2's border taps), with the pixels' clipped bits beside it: the
-    texel loop then reads compact memory with no frame-edge tests. Footprints outside it (none
-    but the invalid texels' (-1, -1), in maps that come with their box) read the frame itself.
+    texel loop then reads compact memory with no frame-edge tests, through flat unsigned indices
+    (see _U). Footprints outside it (none but the invalid texels' (-1, -1), in maps that come
+    with their box) read the frame itself.
     """
     h, w = m1.shape[:2]
     H, W = frame.shape[0], frame.shape[1]
@@ -543,6 +544,9 @@ def sample_and_clip_flags(frame, box, m1, m2, wtab, clip_level, scale):
             if y < y1 and x < x1:
                 code[y - y0, x - x0] = (r >= clip) | ((g >= clip) << 1) | ((b >= clip) << 2)
     s0, s1, s2 = np.float32(scale[0]), np.float32(scale[1]), np.float32(scale[2])
+    sc = np.empty(3, np.float32)
+    sc[0], sc[1], sc[2] = s0, s1, s2
+    wflat = wtab.reshape(-1)
     # An invalid texel's footprint (-1, -1), fraction 0: weight 1 on an off-frame 0 and 0 on
     # frame[0, 0] (so 0, or NaN where that pixel is not finite, as cv2 gives)
     inv = np.empty(3, np.float32)
@@ -552,33 +556,44 @@ def sample_and_clip_flags(frame, box, m1, m2, wtab, clip_level, scale):
     radiance = np.empty((h, w, 3), np.float32)
     crgb = np.zeros((h, w, 3), np.bool_)
     cany = np.zeros((h, w), np.bool_)
+    rf = radiance.reshape(-1)
+    m1f = m1.reshape(-1)
+    m2f = m2.reshape(-1)
+    subf = sub.reshape(-1)
+    codef = code.reshape(-1)
+    crgbf = crgb.reshape(-1)
+    canyf = cany.reshape(-1)
+    sw = np.uint64(bw + 1)
+    one, three = np.uint64(1), np.uint64(3)
     for y in range(h):
         for x in range(w):
-            sx, sy = np.int64(m1[y, x, 0]), np.int64(m1[y, x, 1])
-            fi = np.int64(m2[y, x])
+            t = np.uint64(y * w + x)  # (unsigned: see _U)
+            sx, sy = np.int64(m1f[np.uint64(2) * t]), np.int64(m1f[np.uint64(2) * t + one])
+            fi = np.int64(m2f[t])
             px, py = sx - x0, sy - y0
             if px >= 0 and py >= 0 and px < bw and py < bh:
-                w0, w1, w2, w3 = wtab[fi, 0], wtab[fi, 1], wtab[fi, 2], wtab[fi, 3]
+                uf = np.uint64(4) * np.uint64(fi)
+                w0, w1, w2, w3 = wflat[uf], wflat[uf + one], wflat[uf + np.uint64(2)], wflat[uf + three]
+                p = np.uint64(py) * sw + np.uint64(px)  # the footprint's top-left in the box copy
+                q = p + sw
                 # (interpolated, then scaled: the rounding of remap followed by a multiply)
-                radiance[y, x, 0] = (sub[py, px, 0] * w0 + sub[py, px + 1, 0] * w1
-                                     + sub[py + 1, px, 0] * w2 + sub[py + 1, px + 1, 0] * w3) * s0
-                radiance[y, x, 1] = (sub[py, px, 1] * w0 + sub[py, px + 1, 1] * w1
-                                     + sub[py + 1, px, 1] * w2 + sub[py + 1, px + 1, 1] * w3) * s1
-                radiance[y, x, 2] = (sub[py, px, 2] * w0 + sub[py, px + 1, 2] * w1
-                                     + sub[py + 1, px, 2] * w2 + sub[py + 1, px + 1, 2] * w3) * s2
+                for ch in range(3):
+                    k = np.uint64(ch)
+                    rf[three * t + k] = (subf[three * p + k] * w0 + subf[three * (p + one) + k] * w1
+                                         + subf[three * q + k] * w2 + subf[three * (q + one) + k] * w3) * sc[ch]
                 fx, fy = (fi & 31) != 0, (fi >> 5) != 0
-                c = code[py, px]
+                c = codef[p]
                 if fx:
-                    c |= code[py, px + 1]
+                    c |= codef[p + one]
                 if fy:
-                    c |= code[py + 1, px]
+                    c |= codef[q]
                     if fx:
-                        c |= code[py + 1, px + 1]
+                        c |= codef[q + one]
                 if c:
-                    cany[y, x] = True
-                    crgb[y, x, 0] = (c & 1) != 0
-                    crgb[y, x, 1] = (c & 2) != 0
-                    crgb[y, x, 2] = (c & 4) != 0
+                    canyf[t] = True
+                    crgbf[three * t] = (c & 1) != 0
+                    crgbf[three * t + one] = (c & 2) != 0
+                    crgbf[three * t + np.uint64(2)] = (c & 4) != 0
             elif sx == -1 and sy == -1 and fi == 0:
                 radiance[y, x, 0], radiance[y, x, 1], radiance[y, x, 2] = inv[0], inv[1], inv[2]
             else:  # (not met with maps that come with their box)

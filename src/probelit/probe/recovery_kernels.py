@@ -490,11 +490,13 @@ def unclipped_block_means(env, clipped, rows, k):
         for j in range(w):
             r = g = b = np.float32(0.0)
             for y in range(i * k, i * k + k):
+                uy = np.uint64(y)  # (unsigned: see kernels._U)
                 for x in range(j * k, j * k + k):
-                    if not clipped[y, x]:
-                        r += env[y, x, 0]
-                        g += env[y, x, 1]
-                        b += env[y, x, 2]
+                    ux = np.uint64(x)
+                    if not clipped[uy, ux]:
+                        r += env[uy, ux, 0]
+                        g += env[uy, ux, 1]
+                        b += env[uy, ux, 2]
             out[i, j, 0], out[i, j, 1], out[i, j, 2] = r * inv, g * inv, b * inv
     return out
 
