@@ -252,7 +252,7 @@ def _core_extents(env: np.ndarray, directions: np.ndarray, window_rad: float, co
 
         omega = core_solid_angles(np.ascontiguousarray(env[: H // 2], np.float32), d_rows, w,
                                   np.ascontiguousarray(directions, np.float64), np.float32(np.cos(window_rad)))
-        return np.arccos(np.clip(1.0 - omega / (2 * np.pi), -1.0, 1.0))
+        return np.arccos((1.0 - omega / (2 * np.pi)).clip(-1.0, 1.0))  # (the method: np.clip's wrappers cost more)
     lum = np.ascontiguousarray(env[: H // 2]).reshape(-1, 3) @ _LUM  # (N,)
     near = np.asarray(directions, np.float32) @ d_rows >= np.cos(window_rad)  # (K, N)
     win = np.where(near, lum, np.float32(0.0))
@@ -260,7 +260,7 @@ def _core_extents(env: np.ndarray, directions: np.ndarray, window_rad: float, co
     # (K,) solid angle above half the peak (float32 operands: a BLAS product; a bool one is not)
     above = (win >= 0.5 * peak[:, None]).view(np.uint8).astype(np.float32)
     omega = np.where(peak > 0, (above @ w).astype(np.float64), 0.0)
-    return np.arccos(np.clip(1.0 - omega / (2 * np.pi), -1.0, 1.0))
+    return np.arccos((1.0 - omega / (2 * np.pi)).clip(-1.0, 1.0))  # (the method: np.clip's wrappers cost more)
 
 
 def _lights_from_sums(env: np.ndarray, sums: np.ndarray, window_rad: float, min_extent_rad: float,

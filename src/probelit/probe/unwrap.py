@@ -54,17 +54,22 @@ class BallView:
     @cached_property
     def distance_ratio(self) -> float:
         """|c| / r: camera distance in ball radii (infinite for an orthographic view)."""
-        return float(np.linalg.norm(self.center_c) / self.radius_m)
+        return float(_norm(self.center_c) / self.radius_m)
 
     @cached_property
     def view_dir_c(self) -> np.ndarray:
         """(3,) unit vector from the ball centre towards the camera, in C."""
-        return -self.center_c / np.linalg.norm(self.center_c)
+        return -self.center_c / _norm(self.center_c)
 
     @cached_property
     def view_dir_m(self) -> np.ndarray:
         """(3,) unit vector from the ball centre towards the camera, in M."""
         return self.R.T @ self.view_dir_c
+
+
+def _norm(v: np.ndarray):
+    """np.linalg.norm(v) of a float vector (its value: sqrt(v . v)), without its per-call cost."""
+    return np.sqrt(v.dot(v)) if v.ndim == 1 and v.dtype.kind == "f" else np.linalg.norm(v)
 
 
 def project_c(camera: Camera, p_c: np.ndarray) -> np.ndarray:
@@ -509,7 +514,7 @@ def equirect_maps(view: BallView, width: int = 256, height: int = 128, lowres: i
 def gamma_index(cos_gamma: np.ndarray) -> np.ndarray:
     """Continuous reflection-table index (same shape) of gamma for its cosine (any shape;
     float32 in, float32 out: NumPy's vectorised arccos)."""
-    x = np.clip(cos_gamma, -1.0, 1.0)
+    x = np.asarray(cos_gamma).clip(-1.0, 1.0)  # (the method: np.clip's wrappers cost more)
     x = np.arccos(x, out=x) if isinstance(x, np.ndarray) else np.arccos(x)  # (in place: one temporary, not two)
     x *= x.dtype.type((_N_GAMMA - 1) / np.pi)
     return x
