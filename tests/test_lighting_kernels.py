@@ -84,3 +84,22 @@ def test_compiled_map_check_agrees_with_the_reference():
     L = lighting_from_env(dirty)
     clean = np.maximum(np.nan_to_num(dirty, nan=0.0, posinf=0.0, neginf=0.0), 0.0)
     assert np.array_equal(L.sh, lighting_from_env(clean).sh) and np.array_equal(L.env.equirect, clean)
+
+
+def test_half_size_check_and_resize_equal_cv2_and_the_check():
+    """The one-pass half-size area resize and map check against cv2.resize (INTER_AREA) and
+    finite_nonnegative, on a map with a lamp, and with NaN, inf and negative values."""
+    import cv2
+
+    rng = np.random.default_rng(3)
+    base = (rng.random((64, 128, 3)) ** 6 * 300.0).astype(np.float32)
+    base[10:13, 40:44] = 5e4
+    cases = [base, -np.zeros_like(base)]
+    for bad in (np.nan, np.inf, -1e-6):
+        m = base.copy()
+        m[33, 71, 2] = bad
+        cases.append(m)
+    for m in cases:
+        small, ok = kernels.half_area_checked(m)
+        assert np.array_equal(small, cv2.resize(m, (64, 32), interpolation=cv2.INTER_AREA), equal_nan=True)
+        assert ok == kernels.finite_nonnegative(m)

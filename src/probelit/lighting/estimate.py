@@ -75,12 +75,21 @@ def lighting_from_env(env: np.ndarray | Environment, *, method: str = "median_cu
     eq = np.asarray(environment.equirect if environment is not None else env, np.float32)
     if eq.ndim != 3 or eq.shape[2] != 3 or eq.shape[1] != 2 * eq.shape[0]:
         raise ProbelitError(f"environment map of shape {eq.shape}: expected a 2:1 RGB equirect map")
-    # A copy is made only when the map needs cleaning.
-    if _needs_cleaning(eq):
-        eq = np.maximum(np.nan_to_num(eq, nan=0.0, posinf=0.0, neginf=0.0), 0.0)
-    work = eq
-    if work_width and work_width < eq.shape[1]:
-        work = resize_equirect(eq, int(work_width), int(work_width) // 2)
+    work = None
+    if (work_width and 2 * int(work_width) == eq.shape[1] and eq.shape[0] % 2 == 0 and eq.dtype == np.float32
+            and eq.flags.c_contiguous):
+        # Half size (a probe map in a live loop): the check and the area resize in one pass.
+        from probelit.lighting.kernels import half_area_checked
+
+        small, ok = half_area_checked(eq)
+        work = small if ok else None  # (else: cleaned and resized below, as always)
+    if work is None:
+        # A copy is made only when the map needs cleaning.
+        if _needs_cleaning(eq):
+            eq = np.maximum(np.nan_to_num(eq, nan=0.0, posinf=0.0, neginf=0.0), 0.0)
+        work = eq
+        if work_width and work_width < eq.shape[1]:
+            work = resize_equirect(eq, int(work_width), int(work_width) // 2)
     sh = irradiance_sh(work)
     if method == "median_cut":
         lights = find_lights(work, "median_cut", max_lights=max_lights, **light_kw)

@@ -303,6 +303,28 @@ def finite_nonnegative(a):
     return ok
 
 
+@njit(**_JIT)
+def half_area_checked(a):
+    """``a`` (H, W, 3) float32, C-contiguous, H and W even, area-resized to (H/2, W/2, 3): the
+    2 x 2 means as cv2.resize(.., INTER_AREA) gives them at half size, to the bit (((top-left +
+    top-right) + bottom-left) + bottom-right) x 0.25), and :func:`finite_nonnegative` of ``a``,
+    in one pass (the map's check and resize read it once, not twice)."""
+    h, w = a.shape[0] // 2, a.shape[1] // 2
+    out = np.empty((h, w, 3), np.float32)
+    q = np.float32(0.25)
+    ok = True
+    for y in range(h):
+        r0, r1 = a[2 * y], a[2 * y + 1]
+        for x in range(w):
+            for ch in range(3):
+                p00, p01 = r0[2 * x, ch], r0[2 * x + 1, ch]
+                p10, p11 = r1[2 * x, ch], r1[2 * x + 1, ch]
+                out[y, x, ch] = (((p00 + p01) + p10) + p11) * q
+                ok &= ((p00 >= 0) & (p00 < np.inf) & (p01 >= 0) & (p01 < np.inf)
+                       & (p10 >= 0) & (p10 < np.inf) & (p11 >= 0) & (p11 < np.inf))
+    return out, ok
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) the kernels through the code that calls them, on a
     small map (the argument types of real calls)."""
@@ -315,3 +337,6 @@ def warm_up() -> None:
     median_cut(env, 2)
     median_cut_lights(env)
     finite_nonnegative(env)
+    from probelit.lighting.estimate import lighting_from_env
+
+    lighting_from_env(np.ones((64, 128, 3), np.float32), work_width=64)  # (half_area_checked)
