@@ -137,7 +137,7 @@ def reference_density(v0_m, eps, R, c, r, v0_c, ab, K):
 
 @njit(**_JIT)
 def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma, H, W, k, omega_low, R, c, r, v0_c, ab, K,
-                         cam_w, cam_h, density_ref, c_max, c_min, c_rim, refine_band, use_max, use_min, write_xy):
+                         cam_w, cam_h, view_dir_m, eps, c_max, c_min, c_rim, refine_band, use_max, use_min, write_xy):
     """Fused :func:`probelit.probe.unwrap.equirect_maps` (undistorted camera, ``lowres`` k > 1).
 
     ``low_rows`` (3, hp * wp) float32 directions of the low-res grid padded by 2 texels;
@@ -145,7 +145,8 @@ def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma
     (H * W,) their gamma table indices (:func:`_solve_one`; NumPy's vectorised arccos costs a
     tenth of a scalar acos per texel); ``cos_gamma`` (H, W) float32 cosine of gamma of the
     full-res texels; ``omega_low`` (hp - 2, wp - 2) texel
-    solid angles; ``density_ref`` frame pixels per steradian; cosine limits ``c_max``/``c_min``
+    solid angles; ``view_dir_m`` (3,) float64 and ``eps``: :func:`reference_density`'s (the
+    density the confidence is relative to, frame pixels per steradian); cosine limits ``c_max``/``c_min``
     (applied where ``use_max``/``use_min``) and ``c_rim`` (full-res solve between c_max and
     c_rim where ``refine_band``). Returns map_xy (H, W, 2) float32 (-1 where invalid; a
     (1, 1, 2) placeholder unless ``write_xy``: the fixed-point form below serves remap), valid
@@ -154,6 +155,7 @@ def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma
     and cv2's fixed-point form of the map (what cv2.convertMaps(map_xy, None, CV_16SC2) gives):
     map1 (H, W, 2) int16, map2 (H, W) uint16 (:class:`probelit.probe.capture.BallSampler`).
     """
+    density_ref = reference_density(view_dir_m, eps, R, c, r, v0_c, ab, K)  # (here: one call less)
     n_low = hp * wp
     u = np.empty(n_low)
     v = np.empty(n_low)
@@ -244,7 +246,7 @@ def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma
     box = np.array([lo_x, lo_y, hi_x, hi_y])
     if not lo_x <= hi_x:
         box[:] = np.nan
-    return xy, valid, cf, box, m1, m2
+    return xy, valid, cf, box, m1, m2, density_ref
 
 
 # --- offline unwrap: one remap with the blind spot zeroed ---------------------------------

@@ -540,22 +540,28 @@ def _equirect_maps_compiled(view: BallView, grid: _EquirectGrid, width: int, hei
     hp, wp = grid.low_shape
     kview = _kernel_view(view)
     R, c, r, v0_c, ab, K = kview
-    # Central-difference stencil at the camera-facing point; eps as in the reference below.
-    density_ref = kernels.reference_density(np.ascontiguousarray(view.view_dir_m, np.float64), 1e-2, *kview)
-    c_max = float(np.float32(np.cos(np.radians(max_gamma_deg))))
-    c_min = float(np.float32(np.cos(np.radians(min_gamma_deg))))
-    c_rim = float(np.float32(np.cos(np.radians(rim_refine_deg))))
+    c_max, c_min, c_rim = _cos32(max_gamma_deg), _cos32(min_gamma_deg), _cos32(rim_refine_deg)
     cam = view.camera
     v0_m = view.view_dir_m.astype(np.float32)
     cos_gamma = equirect_cos_gamma(grid, v0_m)
-    xy, valid, cf, box, m1, m2 = kernels.equirect_maps_kernel(
+    # (the kernel works out the density at the camera-facing point too: a central-difference
+    # stencil, eps as in the reference below)
+    xy, valid, cf, box, m1, m2, density_ref = kernels.equirect_maps_kernel(
         grid.low_rows, gamma_index(v0_m @ grid.low_rows), hp, wp, grid.full_rows, gamma_index(cos_gamma).reshape(-1),
-        cos_gamma, height, width, k, grid.omega_low, R, c, r, v0_c, ab, K, cam.width, cam.height, density_ref,
-        c_max, c_min, c_rim, rim_refine_deg < max_gamma_deg, max_gamma_deg < 180.0, min_gamma_deg > 0.0,
-        bool(float_map))
+        cos_gamma, height, width, k, grid.omega_low, R, c, r, v0_c, ab, K, cam.width, cam.height,
+        np.ascontiguousarray(view.view_dir_m, np.float64), 1e-2, c_max, c_min, c_rim, rim_refine_deg < max_gamma_deg,
+        max_gamma_deg < 180.0, min_gamma_deg > 0.0, bool(float_map))
+    density_ref = float(density_ref)
     lo, hi = (None, None) if np.isnan(box[0]) else (box[:2], box[2:])
     return EquirectMaps(xy if float_map else None, valid, cos_gamma, cf, density_ref, _footprint_box(cam, lo, hi), (m1, m2),
                         view.view_dir_m)
+
+
+@lru_cache(maxsize=64)
+def _cos32(deg: float) -> float:
+    """cos(deg) rounded to float32, as a Python float (the kernels' cone limits; a few angles
+    recur every frame)."""
+    return float(np.float32(np.cos(np.radians(deg))))
 
 
 def _footprint_box(cam: Camera, lo: np.ndarray | None, hi: np.ndarray | None) -> tuple[int, int, int, int]:
