@@ -850,6 +850,9 @@ def warm_up() -> None:
     equirect_maps(view, 32, 16, 4, max_gamma_deg=170.0, min_gamma_deg=8.0)
     maps = equirect_maps(view, 32, 16, 4)
     rim_gamma(view, 8.0, 1.5)
+    from probelit.probe.unwrap import _kernel_view
+
+    reference_density(np.ascontiguousarray(view.view_dir_m, np.float64), 1e-2, *_kernel_view(view))  # (also on its own)
     convert(np.ones((16, 16, 3), np.float32), "ball", "equirect", 32)
     from probelit.probe.capture import BallSampler, sample_ball
     from probelit.probe.extract import edge_sharpness, refine_offset
