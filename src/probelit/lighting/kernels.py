@@ -143,21 +143,23 @@ def upper_moments(env, sa, dx, dy, dz, block):
     inv = np.float32(1.0 / (block * block))
     for i in range(h):
         for j in range(w):
-            acc = np.zeros(7, np.float32)
+            # (seven scalar sums: a small array per cell is a heap allocation in numba)
+            a0 = a1 = a2 = a3 = a4 = a5 = a6 = np.float32(0.0)
             for y in range(i * block, (i + 1) * block):
                 for x in range(j * block, (j + 1) * block):
                     wt = sa[y, x]
                     r, g, b = env[y, x, 0] * wt, env[y, x, 1] * wt, env[y, x, 2] * wt
                     lum = np.float32(0.2126) * r + np.float32(0.7152) * g + np.float32(0.0722) * b
-                    acc[0] += r
-                    acc[1] += g
-                    acc[2] += b
-                    acc[3] += lum * dx[y, x]
-                    acc[4] += lum * dy[y, x]
-                    acc[5] += lum * dz[y, x]
-                    acc[6] += lum
-            for c in range(7):
-                out[i, j, c] = acc[c] * inv
+                    # (each sum rounded to float32 at every step, as the float32 array was)
+                    a0 = np.float32(a0 + r)
+                    a1 = np.float32(a1 + g)
+                    a2 = np.float32(a2 + b)
+                    a3 = np.float32(a3 + lum * dx[y, x])
+                    a4 = np.float32(a4 + lum * dy[y, x])
+                    a5 = np.float32(a5 + lum * dz[y, x])
+                    a6 = np.float32(a6 + lum)
+            out[i, j, 0], out[i, j, 1], out[i, j, 2] = a0 * inv, a1 * inv, a2 * inv
+            out[i, j, 3], out[i, j, 4], out[i, j, 5], out[i, j, 6] = a3 * inv, a4 * inv, a5 * inv, a6 * inv
     return out
 
 
@@ -301,6 +303,28 @@ def finite_nonnegative(a):
     return ok
 
 
+@njit(**_JIT)
+def half_area_checked(a):
+    """``a`` (H, W, 3) float32, C-contiguous, H and W even, area-resized to (H/2, W/2, 3): the
+    2 x 2 means as cv2.resize(.., INTER_AREA) gives them at half size, to the bit (((top-left +
+    top-right) + bottom-left) + bottom-right) x 0.25), and :func:`finite_nonnegative` of ``a``,
+    in one pass (the map's check and resize read it once, not twice)."""
+    h, w = a.shape[0] // 2, a.shape[1] // 2
+    out = np.empty((h, w, 3), np.float32)
+    q = np.float32(0.25)
+    ok = True
+    for y in range(h):
+        r0, r1 = a[2 * y], a[2 * y + 1]
+        for x in range(w):
+            for ch in range(3):
+                p00, p01 = r0[2 * x, ch], r0[2 * x + 1, ch]
+                p10, p11 = r1[2 * x, ch], r1[2 * x + 1, ch]
+                out[y, x, ch] = (((p00 + p01) + p10) + p11) * q
+                ok &= ((p00 >= 0) & (p00 < np.inf) & (p01 >= 0) & (p01 < np.inf)
+                       & (p10 >= 0) & (p10 < np.inf) & (p11 >= 0) & (p11 < np.inf))
+    return out, ok
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) the kernels through the code that calls them, on a
     small map (the argument types of real calls)."""
@@ -313,3 +337,6 @@ def warm_up() -> None:
     median_cut(env, 2)
     median_cut_lights(env)
     finite_nonnegative(env)
+    from probelit.lighting.estimate import lighting_from_env
+
+    lighting_from_env(np.ones((64, 128, 3), np.float32), work_width=64)  # (half_area_checked)

@@ -20,6 +20,11 @@ from numba import njit, prange
 
 _JIT = dict(cache=True, fastmath=False, nogil=True)
 
+# _U: where a kernel indexes with a value it loaded or computed (a table's tap, a texel's
+# pixel), the index is made unsigned once it is known to be in range: numba wraps a negative
+# signed index on every access it cannot prove non-negative, which in the inner loops cost as
+# much as the arithmetic.
+
 
 @njit(**_JIT)
 def _floor_int(v):
@@ -57,8 +62,9 @@ def _solve_one(dx, dy, dz, xg, R, c, r, v0, ab, K):
     n = ab.shape[1]
     i0 = min(int(xg), n - 2)
     f = xg - i0
-    a = ab[0, i0] + f * (ab[0, i0 + 1] - ab[0, i0])
-    b = ab[1, i0] + f * (ab[1, i0 + 1] - ab[1, i0])
+    u0, u1, r0, r1 = np.uint64(i0), np.uint64(i0 + 1), np.uint64(0), np.uint64(1)  # (unsigned: see _U)
+    a = ab[r0, u0] + f * (ab[r0, u1] - ab[r0, u0])
+    b = ab[r1, u0] + f * (ab[r1, u1] - ab[r1, u0])
     if not math.isfinite(a):
         return math.nan, math.nan, False
     ra, rb = r * a, r * b
@@ -80,6 +86,29 @@ def _fixed_point(mx, my, m1, m2, y, x):
     m1[y, x, 0] = ix >> 5
     m1[y, x, 1] = iy >> 5
     m2[y, x] = ((iy & 31) << 5) | (ix & 31)
+
+
+@njit(**_JIT)
+def blend_table_rows(planes, j, w):
+    """(P, N) float64 ``(1 - w) planes[:, j] + w planes[:, j + 1]`` of ``planes`` (P, M, N)
+    float64, j < M - 1: :func:`probelit.probe.unwrap.table_row`'s blend of two reflection table
+    rows, as NumPy evaluates it (the same two products and sum per element), in one call."""
+    n_p, n = planes.shape[0], planes.shape[2]
+    out = np.empty((n_p, n))
+    a = 1.0 - w
+    for k in range(n_p):
+        for i in range(n):
+            out[k, i] = a * planes[k, j, i] + w * planes[k, j + 1, i]
+    return out
+
+
+@njit(**_JIT)
+def last_index_at_least(q, scale, level):
+    """The last index i of ``q`` (N,) float64 with q[i] * scale >= level (NaN: no), -1 if none."""
+    for i in range(q.shape[0] - 1, -1, -1):
+        if q[i] * scale >= level:
+            return i
+    return -1
 
 
 @njit(**_JIT)
@@ -108,7 +137,7 @@ def reference_density(v0_m, eps, R, c, r, v0_c, ab, K):
 
 @njit(**_JIT)
 def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma, H, W, k, omega_low, R, c, r, v0_c, ab, K,
-                         cam_w, cam_h, density_ref, c_max, c_min, c_rim, refine_band, use_max, use_min, write_xy):
+                         cam_w, cam_h, view_dir_m, eps, c_max, c_min, c_rim, refine_band, use_max, use_min, write_xy):
     """Fused :func:`probelit.probe.unwrap.equirect_maps` (undistorted camera, ``lowres`` k > 1).
 
     ``low_rows`` (3, hp * wp) float32 directions of the low-res grid padded by 2 texels;
@@ -116,7 +145,8 @@ def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma
     (H * W,) their gamma table indices (:func:`_solve_one`; NumPy's vectorised arccos costs a
     tenth of a scalar acos per texel); ``cos_gamma`` (H, W) float32 cosine of gamma of the
     full-res texels; ``omega_low`` (hp - 2, wp - 2) texel
-    solid angles; ``density_ref`` frame pixels per steradian; cosine limits ``c_max``/``c_min``
+    solid angles; ``view_dir_m`` (3,) float64 and ``eps``: :func:`reference_density`'s (the
+    density the confidence is relative to, frame pixels per steradian); cosine limits ``c_max``/``c_min``
     (applied where ``use_max``/``use_min``) and ``c_rim`` (full-res solve between c_max and
     c_rim where ``refine_band``). Returns map_xy (H, W, 2) float32 (-1 where invalid; a
     (1, 1, 2) placeholder unless ``write_xy``: the fixed-point form below serves remap), valid
@@ -125,6 +155,7 @@ def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma
     and cv2's fixed-point form of the map (what cv2.convertMaps(map_xy, None, CV_16SC2) gives):
     map1 (H, W, 2) int16, map2 (H, W) uint16 (:class:`probelit.probe.capture.BallSampler`).
     """
+    density_ref = reference_density(view_dir_m, eps, R, c, r, v0_c, ab, K)  # (here: one call less)
     n_low = hp * wp
     u = np.empty(n_low)
     v = np.empty(n_low)
@@ -174,22 +205,24 @@ def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma
     rc = np.empty(wq, np.float32)
     for y in range(H):
         y0, fy = y0s[y], fys[y]
+        ya, yb = np.uint64(y0), np.uint64(y0 + 1)  # (unsigned: see _U)
         for j in range(wq):
-            rx[j] = xl[y0, j] + fy * (xl[y0 + 1, j] - xl[y0, j])
-            ry[j] = yl[y0, j] + fy * (yl[y0 + 1, j] - yl[y0, j])
-            rc[j] = cl[y0, j] + fy * (cl[y0 + 1, j] - cl[y0, j])
+            rx[j] = xl[ya, j] + fy * (xl[yb, j] - xl[ya, j])
+            ry[j] = yl[ya, j] + fy * (yl[yb, j] - yl[ya, j])
+            rc[j] = cl[ya, j] + fy * (cl[yb, j] - cl[ya, j])
         for x in range(W):
             ok = False
             cos_g = cos_gamma[y, x]
-            x0, fx = x0s[x], fxs[x]
+            x0, fx = np.uint64(x0s[x]), fxs[x]
+            x1 = x0 + np.uint64(1)
             mx = my = np.float32(0.0)
             # the caller's cones first: invalid whatever the ball shows
             if not ((use_max and not cos_g > c_max) or (use_min and not cos_g < c_min)):
-                mx = rx[x0] + fx * (rx[x0 + 1] - rx[x0])
+                mx = rx[x0] + fx * (rx[x1] - rx[x0])
                 ok = math.isfinite(mx)  # NaN: interpolates an invalid low-res texel
                 if ok and refine_band and cos_g < c_rim and cos_g > c_max:
                     # Near the rim the map bends too fast to interpolate: solve this texel itself.
-                    t = y * W + x
+                    t = np.uint64(y * W + x)
                     bu, bv, ok = _solve_one(float(full_rows[0, t]), float(full_rows[1, t]), float(full_rows[2, t]),
                                             float(xg_full[t]), R, c, r, v0_c, ab, K)
                     if ok:
@@ -197,12 +230,12 @@ def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma
                         lo_x, lo_y = min(lo_x, bu), min(lo_y, bv)
                         hi_x, hi_y = max(hi_x, bu), max(hi_y, bv)
                 elif ok:
-                    my = ry[x0] + fx * (ry[x0 + 1] - ry[x0])
+                    my = ry[x0] + fx * (ry[x1] - ry[x0])
             valid[y, x] = ok
             if ok:
                 if write_xy:
                     xy[y, x, 0], xy[y, x, 1] = mx, my
-                cf[y, x] = rc[x0] + fx * (rc[x0 + 1] - rc[x0])
+                cf[y, x] = rc[x0] + fx * (rc[x1] - rc[x0])
                 _fixed_point(mx, my, m1, m2, y, x)
             else:  # as cv2.convertMaps gives (-1, -1): fraction 0
                 if write_xy:
@@ -213,7 +246,7 @@ def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma
     box = np.array([lo_x, lo_y, hi_x, hi_y])
     if not lo_x <= hi_x:
         box[:] = np.nan
-    return xy, valid, cf, box, m1, m2
+    return xy, valid, cf, box, m1, m2, density_ref
 
 
 # --- offline unwrap: one remap with the blind spot zeroed ---------------------------------
@@ -362,8 +395,9 @@ def _sample_clamped(a, x, y):
     x0, y0 = int(x), int(y)
     x1, y1 = min(x0 + 1, W - 1), min(y0 + 1, H - 1)
     fx, fy = x - x0, y - y0
-    top = a[y0, x0] + fx * (a[y0, x1] - a[y0, x0])
-    bot = a[y1, x0] + fx * (a[y1, x1] - a[y1, x0])
+    ux0, uy0, ux1, uy1 = np.uint64(x0), np.uint64(y0), np.uint64(x1), np.uint64(y1)  # (in range; unsigned: see _U)
+    top = a[uy0, ux0] + fx * (a[uy0, ux1] - a[uy0, ux0])
+    bot = a[uy1, ux0] + fx * (a[uy1, ux1] - a[uy1, ux0])
     return top + fy * (bot - top)
 
 
@@ -401,17 +435,24 @@ def edge_score_grid(gx, gy, outline, normals, offs_x, offs_y, floor_frac):
             ya[j, i], yb[j, i], yf[j, i] = _clamped_axis(outline[i, 1] + offs_y[j], H)
     s = np.empty((mx, my, n))
     peak = np.zeros(n)
+    # Per shifted column of taps, each frame row's x-interpolated gradients once (the shifts
+    # along y reuse them: a row is the top of one y shift and the bottom of the next).
+    tx = np.empty(H)
+    ty = np.empty(H)
     for ix in range(mx):
-        for iy in range(my):
-            for i in range(n):
-                x0, x1, fx = xa[ix, i], xb[ix, i], xf[ix, i]
-                y0, y1, fy = ya[iy, i], yb[iy, i], yf[iy, i]
-                top = gx[y0, x0] + fx * (gx[y0, x1] - gx[y0, x0])
-                bot = gx[y1, x0] + fx * (gx[y1, x1] - gx[y1, x0])
-                sx = top + fy * (bot - top)
-                top = gy[y0, x0] + fx * (gy[y0, x1] - gy[y0, x0])
-                bot = gy[y1, x0] + fx * (gy[y1, x1] - gy[y1, x0])
-                sy = top + fy * (bot - top)
+        for i in range(n):
+            x0, x1, fx = np.uint64(xa[ix, i]), np.uint64(xb[ix, i]), xf[ix, i]  # (unsigned: see _U)
+            lo, hi = H, -1
+            for iy in range(my):
+                lo, hi = min(lo, ya[iy, i]), max(hi, yb[iy, i])
+            for yr in range(lo, hi + 1):
+                ur = np.uint64(yr)
+                tx[ur] = gx[ur, x0] + fx * (gx[ur, x1] - gx[ur, x0])
+                ty[ur] = gy[ur, x0] + fx * (gy[ur, x1] - gy[ur, x0])
+            for iy in range(my):
+                y0, y1, fy = np.uint64(ya[iy, i]), np.uint64(yb[iy, i]), yf[iy, i]
+                sx = tx[y0] + fy * (tx[y1] - tx[y0])
+                sy = ty[y0] + fy * (ty[y1] - ty[y0])
                 v = abs(sx * normals[i, 0] + sy * normals[i, 1])
                 s[ix, iy, i] = v
                 peak[i] = max(peak[i], v)
@@ -481,54 +522,143 @@ def sample_and_clip_flags(frame, box, m1, m2, wtab, clip_level, scale):
     exclusive, that holds every valid footprint. Flags: per channel, whether a footprint pixel
     with non-zero weight is at or above ``clip_level``. ``frame`` (H, W, 3) float32. Returns
     radiance (h, w, 3) float32, clipped_rgb (h, w, 3) bool and clipped (h, w) bool (any
-    channel)."""
+    channel). ``m1``, ``m2`` C-contiguous.
+
+    The box and one more row and column are copied first into a small zero-padded array (0
+    beyond the frame's edge, as cv2's border taps), with the pixels' clipped bits beside it: the
+    texel loop then reads compact memory with no frame-edge tests, through flat unsigned indices
+    (see _U). Footprints outside it (none but the invalid texels' (-1, -1), in maps that come
+    with their box) read the frame itself.
+    """
     h, w = m1.shape[:2]
     H, W = frame.shape[0], frame.shape[1]
     x0, y0, x1, y1 = box[0], box[1], box[2], box[3]
+    bw, bh = x1 - x0, y1 - y0
     clip = np.float32(clip_level)
-    code = np.zeros((y1 - y0 + 1, x1 - x0 + 1), np.uint8)
-    for y in range(y0, y1):
-        for x in range(x0, x1):
-            code[y - y0, x - x0] = ((frame[y, x, 0] >= clip) | ((frame[y, x, 1] >= clip) << 1)
-                                    | ((frame[y, x, 2] >= clip) << 2))
+    sub = np.zeros((bh + 1, bw + 1, 3), np.float32)
+    code = np.zeros((bh + 1, bw + 1), np.uint8)  # clipped bits 1, 2, 4 (R, G, B) of the box's pixels
+    for y in range(y0, min(y1 + 1, H)):
+        for x in range(x0, min(x1 + 1, W)):
+            r, g, b = frame[y, x, 0], frame[y, x, 1], frame[y, x, 2]
+            sub[y - y0, x - x0, 0] = r
+            sub[y - y0, x - x0, 1] = g
+            sub[y - y0, x - x0, 2] = b
+            if y < y1 and x < x1:
+                code[y - y0, x - x0] = (r >= clip) | ((g >= clip) << 1) | ((b >= clip) << 2)
     s0, s1, s2 = np.float32(scale[0]), np.float32(scale[1]), np.float32(scale[2])
-    radiance = np.zeros((h, w, 3), np.float32)
+    sc = np.empty(3, np.float32)
+    sc[0], sc[1], sc[2] = s0, s1, s2
+    wflat = wtab.reshape(-1)
+    # An invalid texel's footprint (-1, -1), fraction 0: weight 1 on an off-frame 0 and 0 on
+    # frame[0, 0] (so 0, or NaN where that pixel is not finite, as cv2 gives)
+    inv = np.empty(3, np.float32)
+    for ch in range(3):
+        inv[ch] = (np.float32(0.0) * wtab[0, 0] + np.float32(0.0) * wtab[0, 1] + np.float32(0.0) * wtab[0, 2]
+                   + frame[0, 0, ch] * wtab[0, 3])
+    radiance = np.empty((h, w, 3), np.float32)
     crgb = np.zeros((h, w, 3), np.bool_)
     cany = np.zeros((h, w), np.bool_)
+    rf = radiance.reshape(-1)
+    m1f = m1.reshape(-1)
+    m2f = m2.reshape(-1)
+    subf = sub.reshape(-1)
+    codef = code.reshape(-1)
+    crgbf = crgb.reshape(-1)
+    canyf = cany.reshape(-1)
+    sw = np.uint64(bw + 1)
+    one, three = np.uint64(1), np.uint64(3)
     for y in range(h):
         for x in range(w):
-            sx, sy = np.int64(m1[y, x, 0]), np.int64(m1[y, x, 1])
-            fi = np.int64(m2[y, x])
-            w0, w1, w2, w3 = wtab[fi, 0], wtab[fi, 1], wtab[fi, 2], wtab[fi, 3]
-            if sx >= 0 and sy >= 0 and sx < W - 1 and sy < H - 1:
+            t = np.uint64(y * w + x)  # (unsigned: see _U)
+            sx, sy = np.int64(m1f[np.uint64(2) * t]), np.int64(m1f[np.uint64(2) * t + one])
+            fi = np.int64(m2f[t])
+            px, py = sx - x0, sy - y0
+            if px >= 0 and py >= 0 and px < bw and py < bh:
+                uf = np.uint64(4) * np.uint64(fi)
+                w0, w1, w2, w3 = wflat[uf], wflat[uf + one], wflat[uf + np.uint64(2)], wflat[uf + three]
+                p = np.uint64(py) * sw + np.uint64(px)  # the footprint's top-left in the box copy
+                q = p + sw
+                # (interpolated, then scaled: the rounding of remap followed by a multiply)
                 for ch in range(3):
-                    radiance[y, x, ch] = (frame[sy, sx, ch] * w0 + frame[sy, sx + 1, ch] * w1
-                                          + frame[sy + 1, sx, ch] * w2 + frame[sy + 1, sx + 1, ch] * w3)
-            elif sx < W and sx + 1 >= 0 and sy < H and sy + 1 >= 0:  # the footprint crosses the frame's edge
+                    k = np.uint64(ch)
+                    rf[three * t + k] = (subf[three * p + k] * w0 + subf[three * (p + one) + k] * w1
+                                         + subf[three * q + k] * w2 + subf[three * (q + one) + k] * w3) * sc[ch]
+                fx, fy = (fi & 31) != 0, (fi >> 5) != 0
+                c = codef[p]
+                if fx:
+                    c |= codef[p + one]
+                if fy:
+                    c |= codef[q]
+                    if fx:
+                        c |= codef[q + one]
+                if c:
+                    canyf[t] = True
+                    crgbf[three * t] = (c & 1) != 0
+                    crgbf[three * t + one] = (c & 2) != 0
+                    crgbf[three * t + np.uint64(2)] = (c & 4) != 0
+            elif sx == -1 and sy == -1 and fi == 0:
+                radiance[y, x, 0], radiance[y, x, 1], radiance[y, x, 2] = inv[0], inv[1], inv[2]
+            else:  # (not met with maps that come with their box)
+                w0, w1, w2, w3 = wtab[fi, 0], wtab[fi, 1], wtab[fi, 2], wtab[fi, 3]
                 for ch in range(3):
                     radiance[y, x, ch] = (_remap_tap(frame, sy, sx, ch) * w0 + _remap_tap(frame, sy, sx + 1, ch) * w1
                                           + _remap_tap(frame, sy + 1, sx, ch) * w2
                                           + _remap_tap(frame, sy + 1, sx + 1, ch) * w3)
-            px, py = sx - x0, sy - y0
-            if px < 0 or py < 0:
-                continue  # invalid texel (its sample is 0)
-            radiance[y, x, 0] *= s0
-            radiance[y, x, 1] *= s1
-            radiance[y, x, 2] *= s2
-            fx, fy = (fi & 31) != 0, (fi >> 5) != 0
-            c = code[py, px]
-            if fx:
-                c |= code[py, px + 1]
-            if fy:
-                c |= code[py + 1, px]
-                if fx:
-                    c |= code[py + 1, px + 1]
-            if c:
-                cany[y, x] = True
-                crgb[y, x, 0] = (c & 1) != 0
-                crgb[y, x, 1] = (c & 2) != 0
-                crgb[y, x, 2] = (c & 4) != 0
+                if px < 0 or py < 0:
+                    continue  # outside the box: no scale, no flags
+                radiance[y, x, 0] *= s0
+                radiance[y, x, 1] *= s1
+                radiance[y, x, 2] *= s2
+                fx, fy = (fi & 31) != 0, (fi >> 5) != 0
+                cc = np.uint8(0)
+                for yy in range(py, min(py + 1 + fy, bh + 1)):
+                    for xx in range(px, min(px + 1 + fx, bw + 1)):
+                        cc |= code[yy, xx]
+                if cc:
+                    cany[y, x] = True
+                    crgb[y, x, 0] = (cc & 1) != 0
+                    crgb[y, x, 1] = (cc & 2) != 0
+                    crgb[y, x, 2] = (cc & 4) != 0
     return radiance, crgb, cany
+
+
+# --- cube faces: cv2.remap with BORDER_WRAP, to the bit --------------------------------------
+
+
+@njit(**_JIT)
+def remap_wrap_rgb(src, m1, m2, wtab):
+    """What cv2.remap(src, m1, m2, INTER_LINEAR, borderMode=BORDER_WRAP) gives, to the bit, for
+    ``src`` (H, W, 3) float32 and cv2's fixed-point map of n texels: ``m1`` (n, 2) int16
+    (footprint top-left pixel x, y), ``m2`` (n,) uint16 (fraction index, y fraction * 32 + x
+    fraction in 1/32 pixel); ``wtab`` (1024, 4) float32 cv2's weights of the top-left,
+    top-right, bottom-left and bottom-right pixel, summed in that order. Taps beyond an edge
+    wrap round to the other side. Returns (n, 3) float32.
+
+    (Indices are unsigned once in range: numba wraps a signed index that it cannot prove
+    non-negative on every access, which cost more than the arithmetic here.)"""
+    H, W = src.shape[0], src.shape[1]
+    n = m2.shape[0]
+    s = src.reshape(-1)
+    out = np.empty((n, 3), np.float32)
+    o = out.reshape(-1)
+    row = np.uint64(3 * W)
+    for t in range(n):
+        sx, sy = np.int64(m1[t, 0]), np.int64(m1[t, 1])
+        fi = np.uint64(m2[t])
+        w0, w1 = wtab[fi, np.uint64(0)], wtab[fi, np.uint64(1)]
+        w2, w3 = wtab[fi, np.uint64(2)], wtab[fi, np.uint64(3)]
+        if sx >= 0 and sy >= 0 and sx < W - 1 and sy < H - 1:
+            a = np.uint64((sy * W + sx) * 3)
+            b, c, d = a + np.uint64(3), a + row, a + row + np.uint64(3)
+        else:  # a footprint over an edge (cv2's borderInterpolate, BORDER_WRAP)
+            xa, xb, ya, yb = sx % W, (sx + 1) % W, sy % H, (sy + 1) % H
+            a, b = np.uint64((ya * W + xa) * 3), np.uint64((ya * W + xb) * 3)
+            c, d = np.uint64((yb * W + xa) * 3), np.uint64((yb * W + xb) * 3)
+        u = np.uint64(3 * t)
+        for ch in range(3):
+            k = np.uint64(ch)
+            o[u + k] = s[a + k] * w0 + s[b + k] * w1 + s[c + k] * w2 + s[d + k] * w3
+    return out
 
 
 # --- hole fill: push-pull on a coarse grid -------------------------------------------------
@@ -559,6 +689,7 @@ def _axis_taps(n_fine, n_coarse, wrap):
 @njit(**_JIT)
 def _bilinear3(a, ya, yb, fy, xa, xb, fx, dst, y, x):
     """dst[y, x, :3] = bilinear value of ``a`` (h, w, 3) between rows ya, yb and columns xa, xb."""
+    ya, yb, xa, xb = np.uint64(ya), np.uint64(yb), np.uint64(xa), np.uint64(xb)  # (taps in range; unsigned: see _U)
     for ch in range(3):
         top = a[ya, xa, ch] + fx * (a[ya, xb, ch] - a[ya, xa, ch])
         bot = a[yb, xa, ch] + fx * (a[yb, xb, ch] - a[yb, xa, ch])
@@ -645,14 +776,15 @@ def fill_holes_kernel(img, valid, k, wrap, cap_quantile, max_levels, in_place):
             n = 0
             r = g = b = np.float32(0.0)
             for y in range(yy * k, yy * k + k):
-                t = y * W + xx * k
+                t = np.uint64(y * W + xx * k)  # (unsigned: see _U)
                 for x in range(k):
-                    if vf[t + x]:
+                    tx = t + np.uint64(x)
+                    if vf[tx]:
                         n += 1
-                        o = 3 * (t + x)
+                        o = np.uint64(3) * tx
                         r += fl[o]
-                        g += fl[o + 1]
-                        b += fl[o + 2]
+                        g += fl[o + np.uint64(1)]
+                        b += fl[o + np.uint64(2)]
             if n > 0:
                 inv = np.float32(1.0 / n)
                 own[yy, xx, 0], own[yy, xx, 1], own[yy, xx, 2] = r * inv, g * inv, b * inv
@@ -710,13 +842,17 @@ def warm_up() -> None:
     included), so that the first real call does not pay for it."""
     from probelit.core.types import Camera, Pose
     from probelit.probe.formats import convert
-    from probelit.probe.unwrap import BallView, equirect_maps
+    from probelit.probe.unwrap import BallView, equirect_maps, rim_gamma
 
     cam = Camera.from_fov(64, 48, 60)
     pose = Pose.look_at((0.3, -0.35, 0.35), (0.0, 0.05, 0.03))
     view = BallView(cam, pose.R, pose.to_camera([0.0, 0.11, 0.035]), 0.025, np.ones(3))
     equirect_maps(view, 32, 16, 4, max_gamma_deg=170.0, min_gamma_deg=8.0)
     maps = equirect_maps(view, 32, 16, 4)
+    rim_gamma(view, 8.0, 1.5)
+    from probelit.probe.unwrap import _kernel_view
+
+    reference_density(np.ascontiguousarray(view.view_dir_m, np.float64), 1e-2, *_kernel_view(view))  # (also on its own)
     convert(np.ones((16, 16, 3), np.float32), "ball", "equirect", 32)
     from probelit.probe.capture import BallSampler, sample_ball
     from probelit.probe.extract import edge_sharpness, refine_offset
@@ -727,6 +863,9 @@ def warm_up() -> None:
     valid = np.ones((16, 32), bool)
     valid[:4] = False
     fill_holes(radiance, valid)
+    from probelit.probe.cube import equirect_to_cube
+
+    equirect_to_cube(radiance, 8)
     outline = np.stack([32 + 8 * np.cos(np.arange(16) / 2.5), 24 + 8 * np.sin(np.arange(16) / 2.5)], 1)
     normals = (outline - (32, 24)) / 8.0
     outline_normals(outline)

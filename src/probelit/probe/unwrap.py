@@ -18,6 +18,7 @@ Inverse (direction -> pixel), used to fill environment maps:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
 
@@ -53,12 +54,12 @@ class BallView:
     @cached_property
     def distance_ratio(self) -> float:
         """|c| / r: camera distance in ball radii (infinite for an orthographic view)."""
-        return float(np.linalg.norm(self.center_c) / self.radius_m)
+        return float(_norm(self.center_c) / self.radius_m)
 
     @cached_property
     def view_dir_c(self) -> np.ndarray:
         """(3,) unit vector from the ball centre towards the camera, in C."""
-        return -self.center_c / np.linalg.norm(self.center_c)
+        return -self.center_c / _norm(self.center_c)
 
     @cached_property
     def view_dir_m(self) -> np.ndarray:
@@ -66,15 +67,22 @@ class BallView:
         return self.R.T @ self.view_dir_c
 
 
+def _norm(v: np.ndarray):
+    """np.linalg.norm(v) of a float vector (its value: sqrt(v . v)), without its per-call cost."""
+    return np.sqrt(v.dot(v)) if v.ndim == 1 and v.dtype.kind == "f" else np.linalg.norm(v)
+
+
 def project_c(camera: Camera, p_c: np.ndarray) -> np.ndarray:
     """Pixels (..., 2) of points ``p_c`` (..., 3) in C (with the camera's distortion)."""
     p = np.asarray(p_c, np.float64)
     shape = p.shape[:-1]
     if not camera.has_distortion:
+        K = camera.K
         z = p[..., 2]
-        u = camera.K[0, 0] * p[..., 0] / z + camera.K[0, 1] * p[..., 1] / z + camera.K[0, 2]
-        v = camera.K[1, 1] * p[..., 1] / z + camera.K[1, 2]
-        return np.stack([u, v], -1)
+        out = np.empty(shape + (2,))  # (filled in place: np.stack costs more on small arrays)
+        out[..., 0] = K[0, 0] * p[..., 0] / z + K[0, 1] * p[..., 1] / z + K[0, 2]
+        out[..., 1] = K[1, 1] * p[..., 1] / z + K[1, 2]
+        return out
     pts, _ = cv2.projectPoints(p.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), camera.K, camera.dist)
     return pts.reshape(*shape, 2)
 
@@ -196,12 +204,7 @@ def table_row(distance_ratio: float, column: int | None = None) -> np.ndarray:
     if last is not None and last[0] == distance_ratio:
         row = last[1]
         return row if column is None else row[:, column]
-    s = 0.0 if not np.isfinite(distance_ratio) else 1.0 / distance_ratio
-    if s > _S_MAX:
-        raise ValueError(f"camera too close to the ball: |c|/r = {distance_ratio:.2f}")
-    x = s / _S_MAX * (_N_S - 1)
-    j = min(int(x), _N_S - 2)
-    w = x - j
+    j, w = _row_weights(distance_ratio)
     T = reflection_table()
     row = (1.0 - w) * T[j] + w * T[j + 1]
     row.setflags(write=False)
@@ -212,17 +215,56 @@ def table_row(distance_ratio: float, column: int | None = None) -> np.ndarray:
 _LAST_ROW: tuple | None = None
 
 
+def _row_weights(distance_ratio: float) -> tuple[int, float]:
+    """The table rows j, j + 1 and the weight w of row j + 1 that :func:`table_row` blends."""
+    s = 0.0 if not math.isfinite(distance_ratio) else 1.0 / distance_ratio
+    if s > _S_MAX:
+        raise ValueError(f"camera too close to the ball: |c|/r = {distance_ratio:.2f}")
+    x = s / _S_MAX * (_N_S - 1)
+    j = min(int(x), _N_S - 2)
+    return j, x - j
+
+
+@lru_cache(maxsize=1)
+def _table_planes() -> np.ndarray:
+    """(3, _N_S, _N_GAMMA) float64, read-only: :func:`reflection_table`'s a, b and q, each
+    contiguous along gamma."""
+    planes = np.ascontiguousarray(np.moveaxis(reflection_table(), 2, 0))
+    planes.setflags(write=False)
+    return planes
+
+
+def _table_row_planes(distance_ratio: float) -> np.ndarray:
+    """(3, _N_GAMMA) contiguous rows a, b and q of :func:`table_row`: the same values, blended
+    on the contiguous planes in one compiled call (a strided column of the (a, b, q) row and a
+    transposed copy cost more; the last is kept, read-only)."""
+    last = _LAST_PLANES.get("rows")
+    if last is not None and last[0] == distance_ratio:
+        return last[1]
+    from probelit.probe.kernels import blend_table_rows
+
+    j, w = _row_weights(distance_ratio)
+    rows = blend_table_rows(_table_planes(), j, float(w))
+    rows.setflags(write=False)
+    _LAST_PLANES["rows"] = (distance_ratio, rows)
+    return rows
+
+
+_LAST_PLANES: dict = {}
+
+
 def max_gamma(distance_ratio: float) -> float:
     """Largest angle (radians) between a direction the ball shows and v0: pi - asin(r/|c|)."""
-    return float(np.pi - np.arcsin(1.0 / distance_ratio)) if np.isfinite(distance_ratio) else np.pi
+    return float(np.pi - np.arcsin(1.0 / distance_ratio)) if math.isfinite(distance_ratio) else np.pi
 
 
 def rim_gamma(view: BallView, radius_px: float, rim_px: float) -> float:
     """The angle gamma (radians) beyond which the ball point lies within ``rim_px`` pixels of
     the outline (for a ball whose outline radius is ``radius_px``)."""
-    q = table_row(view.distance_ratio, column=2)
-    idx = np.flatnonzero(q * radius_px >= rim_px)  # NaN compares False
-    return float(np.pi * idx[-1] / (_N_GAMMA - 1)) if len(idx) else 0.0
+    from probelit.probe.kernels import last_index_at_least
+
+    i = last_index_at_least(_table_row_planes(view.distance_ratio)[2], float(radius_px), float(rim_px))
+    return float(np.pi * i / (_N_GAMMA - 1)) if i >= 0 else 0.0
 
 
 def direction_to_pixel(view: BallView, d_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -274,8 +316,8 @@ def direction_to_pixel_rows(view: BallView, d_m_rows: np.ndarray) -> tuple[np.nd
 
 
 def _table_row_ab(distance_ratio: float) -> np.ndarray:
-    """(2, _N_GAMMA) contiguous rows a and b of :func:`table_row`."""
-    return np.ascontiguousarray(table_row(distance_ratio)[:, :2].T)
+    """(2, _N_GAMMA) contiguous rows a and b of :func:`table_row`, read-only."""
+    return _table_row_planes(distance_ratio)[:2]
 
 
 # --- equirect maps ----------------------------------------------------------------------------
@@ -358,6 +400,8 @@ class EquirectMaps:
     box_px: tuple[int, int, int, int] = (0, 0, 0, 0)
     # (map1, map2) of the sampler when the compiled path computed them with the map, else None
     fixed_point: tuple | None = None
+    # (3,) the unit direction (M) that ``cos_gamma`` is measured from, where known
+    view_dir_m: np.ndarray | None = None
 
     @property
     def map_x(self) -> np.ndarray:
@@ -464,13 +508,14 @@ def equirect_maps(view: BallView, width: int = 256, height: int = 128, lowres: i
         cv2.copyTo(_constant(height, width, 2, -1.0), bad, xy)  # masked fill; NumPy's is slower
         cv2.copyTo(_constant(height, width, 1, 0.0), bad, cf)
     # cf >= 0 already: the low-res confidence is, and bilinear weights are non-negative.
-    return EquirectMaps(xy, valid, cos_gamma, cf, density_ref, _footprint_box(view.camera, lo, hi))
+    return EquirectMaps(xy, valid, cos_gamma, cf, density_ref, _footprint_box(view.camera, lo, hi), view_dir_m=v0)
 
 
 def gamma_index(cos_gamma: np.ndarray) -> np.ndarray:
     """Continuous reflection-table index (same shape) of gamma for its cosine (any shape;
     float32 in, float32 out: NumPy's vectorised arccos)."""
-    x = np.arccos(np.clip(cos_gamma, -1.0, 1.0))
+    x = np.asarray(cos_gamma).clip(-1.0, 1.0)  # (the method: np.clip's wrappers cost more)
+    x = np.arccos(x, out=x) if isinstance(x, np.ndarray) else np.arccos(x)  # (in place: one temporary, not two)
     x *= x.dtype.type((_N_GAMMA - 1) / np.pi)
     return x
 
@@ -495,32 +540,42 @@ def _equirect_maps_compiled(view: BallView, grid: _EquirectGrid, width: int, hei
     hp, wp = grid.low_shape
     kview = _kernel_view(view)
     R, c, r, v0_c, ab, K = kview
-    # Central-difference stencil at the camera-facing point; eps as in the reference below.
-    density_ref = kernels.reference_density(np.ascontiguousarray(view.view_dir_m, np.float64), 1e-2, *kview)
-    c_max = float(np.float32(np.cos(np.radians(max_gamma_deg))))
-    c_min = float(np.float32(np.cos(np.radians(min_gamma_deg))))
-    c_rim = float(np.float32(np.cos(np.radians(rim_refine_deg))))
+    c_max, c_min, c_rim = _cos32(max_gamma_deg), _cos32(min_gamma_deg), _cos32(rim_refine_deg)
     cam = view.camera
     v0_m = view.view_dir_m.astype(np.float32)
     cos_gamma = equirect_cos_gamma(grid, v0_m)
-    xy, valid, cf, box, m1, m2 = kernels.equirect_maps_kernel(
+    # (the kernel works out the density at the camera-facing point too: a central-difference
+    # stencil, eps as in the reference below)
+    xy, valid, cf, box, m1, m2, density_ref = kernels.equirect_maps_kernel(
         grid.low_rows, gamma_index(v0_m @ grid.low_rows), hp, wp, grid.full_rows, gamma_index(cos_gamma).reshape(-1),
-        cos_gamma, height, width, k, grid.omega_low, R, c, r, v0_c, ab, K, cam.width, cam.height, density_ref,
-        c_max, c_min, c_rim, rim_refine_deg < max_gamma_deg, max_gamma_deg < 180.0, min_gamma_deg > 0.0,
-        bool(float_map))
+        cos_gamma, height, width, k, grid.omega_low, R, c, r, v0_c, ab, K, cam.width, cam.height,
+        np.ascontiguousarray(view.view_dir_m, np.float64), 1e-2, c_max, c_min, c_rim, rim_refine_deg < max_gamma_deg,
+        max_gamma_deg < 180.0, min_gamma_deg > 0.0, bool(float_map))
+    density_ref = float(density_ref)
     lo, hi = (None, None) if np.isnan(box[0]) else (box[:2], box[2:])
-    return EquirectMaps(xy if float_map else None, valid, cos_gamma, cf, density_ref, _footprint_box(cam, lo, hi), (m1, m2))
+    return EquirectMaps(xy if float_map else None, valid, cos_gamma, cf, density_ref, _footprint_box(cam, lo, hi), (m1, m2),
+                        view.view_dir_m)
+
+
+@lru_cache(maxsize=64)
+def _cos32(deg: float) -> float:
+    """cos(deg) rounded to float32, as a Python float (the kernels' cone limits; a few angles
+    recur every frame)."""
+    return float(np.float32(np.cos(np.radians(deg))))
 
 
 def _footprint_box(cam: Camera, lo: np.ndarray | None, hi: np.ndarray | None) -> tuple[int, int, int, int]:
     """Frame region (x0, y0, x1, y1), end exclusive, holding the bilinear footprints of pixel
     coordinates between ``lo`` (2,) and ``hi`` (2,); empty for None."""
-    if lo is None or not np.all(np.isfinite(lo)) or not np.all(np.isfinite(hi)):
+    if lo is None:
         return (0, 0, 0, 0)
-    x0 = min(max(int(np.floor(lo[0])), 0), cam.width)
-    y0 = min(max(int(np.floor(lo[1])), 0), cam.height)
-    x1 = min(max(int(np.floor(hi[0])) + 2, x0), cam.width)
-    y1 = min(max(int(np.floor(hi[1])) + 2, y0), cam.height)
+    lx, ly, hx, hy = float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])  # (math on floats: cheaper than NumPy's on scalars)
+    if not (math.isfinite(lx) and math.isfinite(ly) and math.isfinite(hx) and math.isfinite(hy)):
+        return (0, 0, 0, 0)
+    x0 = min(max(math.floor(lx), 0), cam.width)
+    y0 = min(max(math.floor(ly), 0), cam.height)
+    x1 = min(max(math.floor(hx) + 2, x0), cam.width)
+    y1 = min(max(math.floor(hy) + 2, y0), cam.height)
     return (x0, y0, x1, y1)
 
 
