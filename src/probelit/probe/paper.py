@@ -952,7 +952,12 @@ def _use_shadow_memory(memory, extra: np.ndarray, measured: np.ndarray, part_irr
     memory.begin_frame(lum(paper3) / max(lum(E_pred), 1e-12))
     recalled = memory.recall(idx, lab, omega, w, h)
     cs = np.flatnonzero(measured)
-    if len(cs):
+    # Where every region was measured, their shares must add up to what the paper says is
+    # missing; where they are far off (a lamp and a sky clipped as one region, its shadow read
+    # as the sky's), this frame's shadows are not worth keeping.
+    off = abs(lum(extra[cs].sum(0)) / max(lum(missing3), 1e-12) - 1.0)
+    consistent = bool((~measured).any()) or off <= _MEMORY_CONSISTENCY
+    if len(cs) and consistent:
         dirs = dir_sums / np.maximum(np.linalg.norm(dir_sums, axis=1, keepdims=True), 1e-12)
         near = np.einsum("ij,ij->i", tex_dirs, dirs[lab])  # (N,) each texel's cosine to its region's mean
         reps = []
@@ -971,6 +976,7 @@ def _use_shadow_memory(memory, extra: np.ndarray, measured: np.ndarray, part_irr
     memory.last_recalled = len(fill)
 
 
+_MEMORY_CONSISTENCY = 0.3  # a frame whose regions were all measured is remembered if they add up to within 30 %
 _GLOW_WHITE = (0.6, 0.9)  # the fractions of a region's texels clipped in all three channels over which
 # its rim factor goes from not applying to applying in full (see _glow_factors)
 
