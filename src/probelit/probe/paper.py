@@ -301,8 +301,9 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     out: list[np.ndarray | None] = [None] * K
     L_open = np.asarray(open_radiance, np.float64).reshape(3)
     d = np.asarray(directions_m, np.float64).reshape(K, 3)
-    look = np.flatnonzero(d[:, 2] >= np.sin(np.radians(min_elevation_deg)))
-    if len(look) == 0 or not np.all(L_open > 0):
+    look = np.flatnonzero(d[:, 2] >= _sin_deg(min_elevation_deg))
+    lo = L_open.tolist()  # (Python scalars: tiny NumPy reductions cost microseconds each)
+    if len(look) == 0 or not (lo[0] > 0 and lo[1] > 0 and lo[2] > 0):
         return out
     d = d[look]  # (J, 3) directions high enough to cast a shadow near the ball
     r = float(rig.probe.radius_m)
@@ -310,7 +311,8 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
             "reach_m": reach_m, "ball_center_px": ball_center_px, "ball_radius_px": ball_radius_px,
             "ball_margin": ball_margin, "known_upper": known_upper, "compiled": compiled}
     rel, darkness, counts = _shadow_samples(d, _DISC_UV, **disc)
-    if not (counts >= min_samples).any():
+    seen_j = [j for j, c in enumerate(counts.tolist()) if c >= min_samples]
+    if not seen_j:
         return out
     # Shadows of lights a few tens of degrees apart overlap: a sample may sit in several. Its
     # darkness is the sum of the shares of the lights the ball hides from it, so the shares
@@ -319,65 +321,75 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     if sources is None:
         src_d, src_w, j_of = _NO_PARTS
     else:
-        slot = np.full(K, -1, np.int64)
-        slot[look] = np.arange(len(look))
         src_d = np.ascontiguousarray(sources[0], np.float64)
         src_w = np.ascontiguousarray(sources[1], np.float64)
-        j_of = slot[np.asarray(sources[2], np.int64)]  # (P,) column of each part, -1: too low
+        j_of = np.asarray(sources[2], np.int64)  # (P,) column of each part, -1: too low
+        if len(look) < K:  # (else each look is its own column)
+            slot = np.full(K, -1, np.int64)
+            slot[look] = np.arange(len(look))
+            j_of = slot[j_of]
     A = _shadow_design(rel, d, r, src_d, src_w, j_of, compiled)  # (N, J)
     shares = _nnls3(A, darkness, compiled)  # (J, 3)
     if point_search is not None:
         point_search["result"] = None
-        seen_j = np.flatnonzero(counts >= min_samples)
-        if len(seen_j):
-            lum_w = np.array([0.2126, 0.7152, 0.0722])
-            j = int(seen_j[np.argmax(shares[seen_j] @ lum_w)])  # the strongest light seen
-            cand, region = point_search["dirs"], int(point_search["regions"][look[j]])
+        lum_w = _LUM_W
+        # the strongest light seen
+        j = int(seen_j[np.argmax((shares if len(seen_j) == len(d) else shares[seen_j]) @ lum_w)])
+        cand, region = point_search["dirs"], int(point_search["regions"][look[j]])
 
-            def located(A_s: np.ndarray, dark_s: np.ndarray, rel_s: np.ndarray, min_share: float = min_point_share):
-                """(set, shares with the point, its share) where the search locates the light
-                and the point gives at least ``min_share`` of the region's light, else None."""
-                found = _locate_point(A_s, dark_s @ lum_w, rel_s, r, cand, point_search["idx"],
-                                      point_search["region"], region, int(point_search["width"]), compiled=compiled)
-                if found is None:
-                    return None
-                # the shares again with the located light's own shadow as a column of its
-                # own (the region's share is both columns'): with the region's light where
-                # it is, the other regions' columns no longer take up what the region
-                # alone could not explain
-                S, best = found
-                h = _shadow_design(rel_s, cand[best][None].astype(np.float64), r, *_NO_PARTS, compiled)  # (N, 1)
-                x2 = _nnls3(np.concatenate([A_s, h], axis=1), dark_s, compiled)  # (J + 1, 3)
-                both = x2[:-1].copy()
-                both[j] += x2[-1]
-                alpha = float(x2[-1] @ lum_w) / max(float(both[j] @ lum_w), 1e-12)
-                return (S, both, alpha) if alpha >= min_share else None  # (else: as it was)
+        def located(A_s: np.ndarray, dark_s: np.ndarray, rel_s: np.ndarray, min_share: float = min_point_share):
+            """(set, shares with the point, its share) where the search locates the light
+            and the point gives at least ``min_share`` of the region's light, else None."""
+            found = _locate_point(A_s, dark_s @ lum_w, rel_s, r, cand, point_search["idx"],
+                                  point_search["region"], region, int(point_search["width"]), compiled=compiled)
+            if found is None:
+                return None
+            # the shares again with the located light's own shadow as a column of its
+            # own (the region's share is both columns'): with the region's light where
+            # it is, the other regions' columns no longer take up what the region
+            # alone could not explain
+            S, best = found
+            h = _shadow_design(rel_s, cand[best][None].astype(np.float64), r, *_NO_PARTS, compiled)  # (N, 1)
+            x2 = _nnls3(np.concatenate([A_s, h], axis=1), dark_s, compiled)  # (J + 1, 3)
+            both = x2[:-1].copy()
+            both[j] += x2[-1]
+            alpha = float(x2[-1] @ lum_w) / max(float(both[j] @ lum_w), 1e-12)
+            return (S, both, alpha) if alpha >= min_share else None  # (else: as it was)
 
-            got = None
-            mine = j_of == j
-            if search_parts > 0 and np.count_nonzero(mine) >= 2 and np.count_nonzero(
-                    point_search["region"] == region) >= search_min_texels:
-                # A wide region's lamp may cast its shadow off the region's own (round its mean
-                # direction's shadow, where the discs lie): the search reads the paper round
-                # the shadows of the region's largest parts as well (and where that leaves it
-                # unsure, the discs alone, as for a smaller region).
-                parts = src_d[mine][np.argsort(-src_w[mine], kind="stable")[:search_parts]]
-                parts = np.ascontiguousarray(parts[parts[:, 2] >= np.sin(np.radians(min_elevation_deg))])
-                if len(parts):
-                    rel2, dark2, _ = _shadow_samples(parts, _PART_UV, **disc)
-                    if len(rel2):
-                        got = located(np.concatenate([A, _shadow_design(rel2, d, r, src_d, src_w, j_of, compiled)]),
-                                      np.concatenate([darkness, dark2]), np.concatenate([rel, rel2]), search_min_share)
-            if got is None:
-                got = located(A, darkness, rel)
-            if got is not None:
-                S, shares, alpha = got
-                point_search["result"] = (int(look[j]), S, float(min(alpha, 1.0)))
+        got = None
+        mine = j_of == j
+        if search_parts > 0 and np.count_nonzero(mine) >= 2 and np.count_nonzero(
+                point_search["region"] == region) >= search_min_texels:
+            # A wide region's lamp may cast its shadow off the region's own (round its mean
+            # direction's shadow, where the discs lie): the search reads the paper round
+            # the shadows of the region's largest parts as well (and where that leaves it
+            # unsure, the discs alone, as for a smaller region).
+            parts = src_d[mine][np.argsort(-src_w[mine], kind="stable")[:search_parts]]
+            parts = np.ascontiguousarray(parts[parts[:, 2] >= _sin_deg(min_elevation_deg)])
+            if len(parts):
+                rel2, dark2, _ = _shadow_samples(parts, _PART_UV, **disc)
+                if len(rel2):
+                    got = located(np.concatenate([A, _shadow_design(rel2, d, r, src_d, src_w, j_of, compiled)]),
+                                  np.concatenate([darkness, dark2]), np.concatenate([rel, rel2]), search_min_share)
+        if got is None:
+            got = located(A, darkness, rel)
+        if got is not None:
+            S, shares, alpha = got
+            point_search["result"] = (int(look[j]), S, float(min(alpha, 1.0)))
     shares = np.clip(shares, 0.0, 1.0)
-    for j, k in enumerate(look.tolist()):
-        if counts[j] >= min_samples:
-            out[k] = shares[j]
+    for j in seen_j:
+        out[int(look[j])] = shares[j]
     return out
+
+
+_LUM_W = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709 luminance weights, float64
+_LUM_W.setflags(write=False)
+
+
+@lru_cache(maxsize=8)
+def _sin_deg(deg: float) -> float:
+    """np.sin(np.radians(deg)) as a Python float (NumPy's own sine: the same bits as before)."""
+    return float(np.sin(np.radians(deg)))
 
 
 def _shadow_samples(d: np.ndarray, uv: np.ndarray, *, frame_linear_rgb, camera: Camera, rig: Rig, pose: Pose,
@@ -389,26 +401,39 @@ def _shadow_samples(d: np.ndarray, uv: np.ndarray, *, frame_linear_rgb, camera: 
     hides there, less what ``known_upper`` puts into that shadow, in [0, 1]) and the count per
     direction (J,), direction by direction."""
     c, r = rig.probe.center_m, float(rig.probe.radius_m)
-    reach = c[2] / d[:, 2]  # (J,) from each shadow's centre to the ball's centre, metres
     half = rig.marker.size_m / 2 + 0.004
     if compiled and not camera.has_distortion:
-        from probelit.probe.recovery_kernels import shadow_disc_samples
+        # one kernel for the samples, the known sky in their shadows and the darkness (the
+        # NumPy steps below, each a call of a few microseconds on tens of samples)
+        from probelit.probe.recovery_kernels import shadow_sample_darkness
 
         ball_min = -1.0 if ball_center_px is None or ball_radius_px is None else ball_margin * ball_radius_px + 1.0
         bc = (0.0, 0.0) if ball_center_px is None else ball_center_px
-        kept, rgb, counts = shadow_disc_samples(d, np.asarray(c, np.float64), r, uv, half, reach_m, pose.R,
-                                                pose.t, camera.K, camera.width, camera.height, float(bc[0]),
-                                                float(bc[1]), float(ball_min),
-                                                np.asarray(frame_linear_rgb, np.float32))
-    else:
-        kept, rgb, counts = _shadow_disc_samples(frame_linear_rgb, camera, pose, d, c, r, reach, half, reach_m,
-                                                 ball_center_px, ball_radius_px, ball_margin, uv)
+        known, k_dirs, k_wts = _NO_KNOWN if known_upper is None else _known_texels(known_upper)
+        return shadow_sample_darkness(d, np.asarray(c, np.float64), r, uv, half, reach_m, pose.R, pose.t, camera.K,
+                                      camera.width, camera.height, float(bc[0]), float(bc[1]), float(ball_min),
+                                      np.asarray(frame_linear_rgb, np.float32), L_open, known, k_dirs, k_wts,
+                                      float(rig.paper_albedo) / np.pi)
+    reach = c[2] / d[:, 2]  # (J,) from each shadow's centre to the ball's centre, metres
+    kept, rgb, counts = _shadow_disc_samples(frame_linear_rgb, camera, pose, d, c, r, reach, half, reach_m,
+                                             ball_center_px, ball_radius_px, ball_margin, uv)
     darkness = 1.0 - rgb / L_open  # (N, 3) the share of the floor's light the ball hides there
     if known_upper is not None and len(kept):
         hidden = hidden_irradiance(known_upper, d, reach, r, compiled=compiled)  # (J, 3) of it, from the known map
         disc = np.repeat(np.arange(len(d)), counts)  # (N,) each sample's own shadow disc
         darkness -= hidden[disc] * (float(rig.paper_albedo) / np.pi) / L_open[None]  # E_open = pi L_open / albedo
     return np.ascontiguousarray(c[None] - kept), np.clip(darkness, 0.0, 1.0), counts
+
+
+_NO_KNOWN = (np.zeros((0, 3), np.float32), np.zeros((0, 3)), np.zeros(0))  # no known sky (shadow_sample_darkness)
+
+
+def _known_texels(known_upper: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(N, 3) float32 texels of the coarse upper map ``known_upper`` (h/2, w, 3), their (N, 3)
+    directions and (N,) max(d.z, 0) dω (as :func:`hidden_irradiance` reads them)."""
+    hh, w = known_upper.shape[:2]
+    dirs, wts = _coarse_grid(w, 2 * hh)
+    return np.ascontiguousarray(known_upper, np.float32).reshape(-1, 3), dirs, wts
 
 
 def _shadow_design(rel: np.ndarray, d: np.ndarray, radius_m: float, src_d: np.ndarray, src_w: np.ndarray,

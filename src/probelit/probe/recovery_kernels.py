@@ -902,6 +902,45 @@ def hidden_known_irradiance(known, dirs, wts, d, dist, radius):
 
 
 @njit(**_JIT)
+def shadow_sample_darkness(d, c, r, uv, half, reach_m, R, t, K, width, height, ball_cx, ball_cy, ball_min_px, frame,
+                           L_open, known, known_dirs, known_wts, albedo_over_pi):
+    """:func:`probelit.probe.paper._shadow_samples` (undistorted camera) in one call: the samples
+    of :func:`shadow_disc_samples` (same arguments) turned into (N, 3) from each sample to the
+    ball's centre ``c``, (N, 3) darkness 1 - RGB / ``L_open`` (3,) less, where ``known`` (M, 3)
+    float32 has texels (M > 0; directions ``known_dirs`` (M, 3), weights ``known_wts`` (M,)),
+    the irradiance it puts into the sample's shadow disc (:func:`hidden_known_irradiance`) times
+    ``albedo_over_pi`` / ``L_open``, clipped to [0, 1]; and the count per direction (J,)."""
+    kept, rgb, counts = shadow_disc_samples(d, c, r, uv, half, reach_m, R, t, K, width, height, ball_cx, ball_cy,
+                                            ball_min_px, frame)
+    N, J = kept.shape[0], d.shape[0]
+    dark = np.empty((N, 3))
+    for s_ in range(N):
+        for ch in range(3):
+            dark[s_, ch] = 1.0 - rgb[s_, ch] / L_open[ch]
+    if known.shape[0] > 0 and N > 0:
+        reach = np.empty(J)
+        for j in range(J):
+            reach[j] = c[2] / d[j, 2]
+        hidden = hidden_known_irradiance(known, known_dirs, known_wts, d, reach, r)
+        s_ = 0
+        for j in range(J):
+            for _ in range(counts[j]):
+                for ch in range(3):
+                    dark[s_, ch] -= hidden[j, ch] * albedo_over_pi / L_open[ch]
+                s_ += 1
+    rel = np.empty((N, 3))
+    for s_ in range(N):
+        for ch in range(3):
+            rel[s_, ch] = c[ch] - kept[s_, ch]
+            v = dark[s_, ch]  # (as np.clip: NaN and -0.0 stay)
+            if v < 0.0:
+                dark[s_, ch] = 0.0
+            elif v > 1.0:
+                dark[s_, ch] = 1.0
+    return rel, dark, counts
+
+
+@njit(**_JIT)
 def shadow_design(rel, d, radius, src_d, src_w, src_j):
     """(N, J) fraction of each looked-up light the ball hides from each paper sample (``rel``
     (N, 3) from the sample to the ball's centre, ``radius`` m): a light j is the parts p with
