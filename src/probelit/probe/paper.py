@@ -601,12 +601,13 @@ def _region_parts(idx: np.ndarray, width: int, dirs: np.ndarray, weight: np.ndar
     ``lab`` (N,)) gathered into ``cell`` x ``cell`` texel cells. Returns (P, 3) unit
     weighted-mean directions, (P,) summed weights and (P,) the index into ``looks`` of each
     (``compiled``: :func:`probelit.probe.recovery_kernels.region_cell_parts`, the same parts)."""
+    if compiled:
+        from probelit.probe.recovery_kernels import looked_up_parts
+
+        return looked_up_parts(idx, int(width), dirs, np.asarray(weight, np.float64), lab,
+                               np.asarray(looks, np.int64), int(cell))
     slot = np.full(int(lab.max()) + 1, -1, np.int64)
     slot[looks] = np.arange(len(looks))
-    if compiled:
-        from probelit.probe.recovery_kernels import region_cell_parts
-
-        return region_cell_parts(idx, int(width), dirs, np.asarray(weight, np.float64), lab, slot, len(looks), int(cell))
     j = slot[lab]
     sel = np.flatnonzero(j >= 0)
     cw = width // cell
@@ -844,7 +845,7 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     if shadow_memory is not None:
         shadow_memory.last_recalled = 0
     missing = np.asarray(paper_E, np.float64) - E_pred
-    if not upper.any() or np.all(missing <= 0):
+    if not upper.any() or all(m <= 0 for m in missing.tolist()):
         return env, scale, E_pred
     from probelit.probe import recovery_kernels as kernels
 
@@ -868,12 +869,17 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     # pixel) widens a clipped blob by a pixel all round, so a lamp's light sits at its blob's
     # core, deeper than a pixel from the unclipped; a window's fills its interior evenly.
     # Profile: depth (texels from the unclipped) in frame pixels, at most 1.
-    if pixel_density is not None:
+    if pixel_density is not None and compiled and depth.dtype == np.float32:
+        pixel_texels, profile, part_weight = kernels.clipped_profile(np.asarray(pixel_density).reshape(-1), idx,
+                                                                     depth, wflat, h)
+    elif pixel_density is not None:
         px_sr = np.maximum(np.asarray(pixel_density).reshape(-1).take(idx).astype(np.float64), 1e-3)  # (taken first)
         pixel_texels = 1.0 / np.sqrt(px_sr) / (np.pi / h)  # one frame pixel's width, in map texels
         profile = np.clip((depth - 0.5) / pixel_texels, 1e-3, 1.0)
+        part_weight = wflat * profile
     else:
         profile = np.ones(len(idx))
+        part_weight = wflat * profile
     part_irr = luminance(part_irr3.astype(np.float32)).astype(np.float64)
     prior = (max(omega.min(), min_region_sr) / np.maximum(omega, min_region_sr)) ** float(size_prior)
     # ...and high regions over low ones: light near the horizon gives the floor little, so a
@@ -891,8 +897,11 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     point_search = None
     if shadow_shares is not None:
         looks = np.argsort(-omega)[:8]  # the largest regions, at most 8 looks
-        dvecs = (dir_sums / np.maximum(np.linalg.norm(dir_sums, axis=1, keepdims=True), 1e-12))[looks]  # (<= 8, 3)
-        parts = _region_parts(idx, w, tex_dirs, wflat * profile, lab, looks, compiled=compiled)
+        if compiled:
+            dvecs = kernels.unit_rows(dir_sums, looks)
+        else:
+            dvecs = (dir_sums / np.maximum(np.linalg.norm(dir_sums, axis=1, keepdims=True), 1e-12))[looks]  # (<= 8, 3)
+        parts = _region_parts(idx, w, tex_dirs, part_weight, lab, looks, compiled=compiled)
         if locate_in_regions:  # candidates: the clipped texels, of region looks[k] for look k
             point_search = {"dirs": tex_dirs, "idx": idx, "region": lab, "regions": looks, "width": w}
             shares = shadow_shares(dvecs, parts, point_search=point_search)
@@ -901,8 +910,10 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
         got = [(c, share) for c, share in zip(looks.tolist(), shares) if share is not None]
         if got:
             cs = np.array([c for c, _ in got])
-            # (m, 3) the floor's light from each, per channel (a share is (3,) or a scalar)
-            lit = np.array([np.broadcast_to(np.asarray(share, np.float64), (3,)) for _, share in got]) * paper3
+            # (m, 3) the floor's light from each, per channel (a share is (3,) or a scalar;
+            # ball_shadow_shares gives (3,) float64 arrays, stacked as they are)
+            lit = np.array([share if type(share) is np.ndarray and share.shape == (3,) and share.dtype == np.float64
+                            else np.broadcast_to(np.asarray(share, np.float64), (3,)) for _, share in got]) * paper3
             extra[cs] = np.maximum(lit - part_irr3[cs], 0.0)
             seen = (luminance(lit.astype(np.float32)) >= 0.5 * part_irr[cs]).tolist()
     measured = np.isfinite(extra[:, 0])

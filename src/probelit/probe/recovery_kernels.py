@@ -402,6 +402,62 @@ def region_cell_parts(idx, width, dirs, weight, lab, slot, n_looks, cell):
 
 
 @njit(**_JIT)
+def looked_up_parts(idx, width, dirs, weight, lab, looks, cell):
+    """:func:`region_cell_parts` of the regions ``looks`` (n_looks,) (the k-th look: region
+    looks[k]), the slot of each region built here (as :func:`probelit.probe.paper._region_parts`)."""
+    top = 0
+    for t in range(lab.shape[0]):
+        top = max(top, lab[t])
+    slot = np.full(top + 1, -1, np.int64)
+    for k in range(looks.shape[0]):
+        slot[looks[k]] = k
+    return region_cell_parts(idx, width, dirs, weight, lab, slot, looks.shape[0], cell)
+
+
+@njit(**_JIT)
+def clipped_profile(pixel_density, idx, depth, wflat, h):
+    """:func:`probelit.probe.paper.recover_clipped_energy`'s light profile of the clipped texels
+    ``idx`` (N,) (flat, of a map ``h`` rows high): one frame pixel's width in texels (N,) from
+    ``pixel_density`` (H*W,) frame pixels per steradian (at least 1e-3), the profile
+    clip((``depth`` - 0.5) / it, 1e-3, 1) (N,) (``depth`` (N,) float32, the subtraction in
+    float32 as NumPy does it) and the weights ``wflat`` (N,) times the profile."""
+    N = idx.shape[0]
+    texel = math.pi / h
+    pixel_texels = np.empty(N)
+    profile = np.empty(N)
+    weight = np.empty(N)
+    for t in range(N):
+        v = np.float64(pixel_density[idx[t]])
+        if v < 1e-3:  # (np.maximum: NaN stays)
+            v = 1e-3
+        pt = 1.0 / math.sqrt(v) / texel
+        q = np.float64(np.float32(depth[t]) - np.float32(0.5)) / pt
+        if q < 1e-3:  # (np.clip: NaN stays)
+            q = 1e-3
+        elif q > 1.0:
+            q = 1.0
+        pixel_texels[t] = pt
+        profile[t] = q
+        weight[t] = wflat[t] * q
+    return pixel_texels, profile, weight
+
+
+@njit(**_JIT)
+def unit_rows(v, rows):
+    """(len(rows), 3) rows ``rows`` of ``v`` (n, 3) over their norms (at least 1e-12; the norm
+    summed in np.linalg.norm's order)."""
+    out = np.empty((rows.shape[0], 3))
+    for k in range(rows.shape[0]):
+        i = rows[k]
+        nrm = math.sqrt(v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2])
+        if nrm < 1e-12:
+            nrm = 1e-12
+        for a in range(3):
+            out[k, a] = v[i, a] / nrm
+    return out
+
+
+@njit(**_JIT)
 def clipped_blob_directions(clipped, k, dirs_low, max_lights):
     """:func:`probelit.probe.capture.light_directions`: (<= max_lights, 3) unit mean directions
     of the largest 8-connected clipped regions above the horizon of ``clipped`` (H, W) bool, on
