@@ -638,6 +638,102 @@ def _chamfer_distance(mask, r0, r1):
 
 
 @njit(**_JIT)
+def _band_regions(m, W, idx, base, lab):
+    """:func:`_flood_regions` (with the seam) of a band of rows: ``m`` (Hb*W,) the flat mask,
+    W wide, ``idx`` - ``base`` (N,) its True texels in raster order (each region is seeded at
+    its first, so numbered as there), ``lab`` (Hb*W,) int32 zeros, set to the labels. Returns
+    the count. (Unsigned flat indices: see _U in probelit.probe.kernels.)"""
+    N = idx.shape[0]
+    L = m.shape[0]
+    stack = np.empty(N, np.uint64)
+    uW = np.uint64(W)
+    one = np.uint64(1)
+    n = 0
+    for t in range(N):
+        p0 = np.uint64(idx[t] - base)
+        if lab[p0]:
+            continue
+        n += 1
+        lab[p0] = n
+        stack[0] = p0
+        top = 1
+        while top > 0:
+            top -= 1
+            p = stack[top]
+            y = p // uW
+            x = p - y * uW
+            xl = x - one if x > 0 else x
+            xr = x + one if x + one < uW else x
+            ylo = y - one if y > 0 else y
+            yhi = y + one if (y + one) * uW < np.uint64(L) else y
+            yy = ylo
+            while yy <= yhi:
+                row = yy * uW
+                xx = xl
+                while xx <= xr:
+                    q = row + xx
+                    if m[q] and not lab[q]:
+                        lab[q] = n
+                        stack[top] = q
+                        top += 1
+                    xx += one
+                yy += one
+            if x == 0 or x == uW - one:
+                q = y * uW + (uW - one if x == 0 else np.uint64(0))
+                if m[q] and not lab[q]:
+                    lab[q] = n
+                    stack[top] = q
+                    top += 1
+    return n
+
+
+@njit(**_JIT)
+def _texel_chamfer(m, Hb, W, idx, base):
+    """:func:`_chamfer_distance` (Hb*W,) float32 of a band of rows (``m`` (Hb*W,) the flat mask,
+    W wide), visiting its True texels ``idx`` - ``base`` (N,, ascending) only: the others are 0,
+    and each pass reads only texels before (forward) or after (backward) the one it sets in
+    raster order, so going down the list and back up is the two full passes (a tenth of the
+    texels of a typical band)."""
+    a, b = np.float32(0.955), np.float32(1.3693)
+    d = np.zeros(Hb * W, np.float32)
+    uW = np.uint64(W)
+    one = np.uint64(1)
+    last = np.uint64((Hb - 1) * W)
+    N = idx.shape[0]
+    for t in range(N):
+        i = np.uint64(idx[t] - base)
+        y = i // uW
+        x = i - y * uW
+        v = _FLT_MAX
+        if y > 0:
+            up = i - uW
+            v = min(v, d[up] + a)
+            if x > 0:
+                v = min(v, d[up - one] + b)
+            if x + one < uW:
+                v = min(v, d[up + one] + b)
+        if x > 0:
+            v = min(v, d[i - one] + a)
+        d[i] = v
+    for t in range(N - 1, -1, -1):
+        i = np.uint64(idx[t] - base)
+        y = i // uW
+        x = i - y * uW
+        v = d[i]
+        if i < last:
+            dn = i + uW
+            v = min(v, d[dn] + a)
+            if x > 0:
+                v = min(v, d[dn - one] + b)
+            if x + one < uW:
+                v = min(v, d[dn + one] + b)
+        if x + one < uW:
+            v = min(v, d[i + one] + a)
+        d[i] = v
+    return d
+
+
+@njit(**_JIT)
 def clipped_regions(upper, core_fraction, min_core, dynamic, neck):
     """The clipped regions of :func:`probelit.probe.paper.recover_clipped_energy` in one pass:
     regions of ``upper`` (h, W) bool (8-connected, joined across the seam), the clipped texels'
@@ -656,47 +752,59 @@ def clipped_regions(upper, core_fraction, min_core, dynamic, neck):
     N = 0
     first_row, last_row = h, -1
     for y in range(h):
+        c = 0
         for x in range(W):
-            if upper[y, x]:
-                N += 1
-                first_row = min(first_row, y)
-                last_row = max(last_row, y)
+            c += upper[y, x]  # (branch-free: vectorised)
+        if c > 0:
+            N += c
+            first_row = min(first_row, y)
+            last_row = y
     idx = np.empty(N, np.int64)
     depth = np.empty(N, np.float32)
     if N == 0:
         return 0, labels, idx, depth, False, np.zeros((0, W), np.int32)
     r0, r1 = max(first_row - 1, 0), min(last_row + 2, h)
-    band = upper[r0:r1]
-    n, band_labels = _flood_regions(band, True)
-    labels[r0:r1] = band_labels
-    dist = _chamfer_distance(upper, r0, r1)
-    reach = np.zeros(n + 1, np.float32)
+    Hb = r1 - r0
+    base = r0 * W
+    m = np.empty(Hb * W, np.bool_)
     t = 0
-    for y in range(r1 - r0):
+    for y in range(Hb):
         for x in range(W):
-            if band[y, x]:
-                idx[t] = (y + r0) * W + x
-                v = dist[y, x]
-                depth[t] = v
-                reach[band_labels[y, x]] = max(reach[band_labels[y, x]], v)
-                t += 1
-    core = np.zeros((r1 - r0, W), np.bool_)
+            m[y * W + x] = upper[r0 + y, x]
+    for i in range(Hb * W):
+        if m[i]:
+            idx[t] = base + i
+            t += 1
+    lab = labels.reshape(-1)[base: base + Hb * W]
+    n = _band_regions(m, W, idx, base, lab)
+    dist = _texel_chamfer(m, Hb, W, idx, base)
+    reach = np.zeros(n + 1, np.float32)
+    for t in range(N):
+        p = np.uint64(idx[t] - base)
+        v = dist[p]
+        depth[t] = v
+        r = np.uint64(lab[p])
+        reach[r] = max(reach[r], v)
+    core = np.zeros(Hb * W, np.bool_)
     n_core = 0
-    for y in range(r1 - r0):
-        for x in range(W):
-            if band[y, x]:
-                if dist[y, x] >= max(np.float32(core_fraction) * reach[band_labels[y, x]], np.float32(min_core)):
-                    core[y, x] = True
-                    n_core += 1
-    n_core += blob_cores(dist, band_labels, reach, core_fraction, min_core, dynamic, neck, core)
+    cf, mc = np.float32(core_fraction), np.float32(min_core)
+    for t in range(N):
+        p = np.uint64(idx[t] - base)
+        if dist[p] >= max(cf * reach[np.uint64(lab[p])], mc):
+            core[p] = True
+            n_core += 1
+    core2 = core.reshape(Hb, W)
+    band_labels = lab.reshape(Hb, W)
+    n_core += _blob_cores_at(dist.reshape(Hb, W), band_labels, reach, core_fraction, min_core, dynamic, neck, core2,
+                             idx, base)
     none = np.zeros((0, W), np.int32)
     if n_core < 2:
         return n, labels, idx, depth, False, none
-    nc, core_labels = _flood_regions(core, True)
+    nc, core_labels = _flood_regions(core2, True)
     first_core = np.zeros(n + 1, np.int64)  # per region: the label of its first core
-    for y in range(r1 - r0):
+    for y in range(Hb):
         for x in range(W):
-            if core[y, x]:
+            if core2[y, x]:
                 reg, cl = band_labels[y, x], core_labels[y, x]
                 if first_core[reg] == 0:
                     first_core[reg] = cl
@@ -728,6 +836,15 @@ def blob_cores(dist, labels, reach, core_fraction, min_core, dynamic, neck, core
     part is its core. Blobs are taken deepest first, leaving out one whose part holds a blob's
     core already taken. Returns the number of blob cores marked."""
     Hb, W = dist.shape
+    texels = np.arange(Hb * W)  # (every texel: the unclipped ones are skipped)
+    return _blob_cores_at(dist, labels, reach, core_fraction, min_core, dynamic, neck, core, texels, 0)
+
+
+@njit(**_JIT)
+def _blob_cores_at(dist, labels, reach, core_fraction, min_core, dynamic, neck, core, texels, base):
+    """:func:`blob_cores` with its peaks looked for among ``texels`` - ``base`` (N,) only, flat
+    indices into the band in ascending order (the clipped texels: the others are skipped)."""
+    Hb, W = dist.shape
     low = max(min_core, dynamic + 0.955)  # (0.955: the shallowest neck, one chamfer step)
     deep = False  # a region whose core level leaves room for a blob under it (most frames: none)
     for reg in range(1, reach.shape[0]):
@@ -735,27 +852,28 @@ def blob_cores(dist, labels, reach, core_fraction, min_core, dynamic, neck, core
     if not deep:
         return 0
     n_cand = 0
-    cand = np.empty(Hb * W, np.int64)
-    for y in range(Hb):
-        for x in range(W):
-            reg = labels[y, x]
-            if reg == 0:
-                continue
-            d = dist[y, x]
-            if d < low or d >= max(np.float32(core_fraction) * reach[reg], np.float32(min_core)):
-                continue
-            peak = True  # a local peak: no neighbour deeper (the rest cannot pass the test below)
-            for yy in range(max(y - 1, 0), min(y + 2, Hb)):
-                for xx in range(max(x - 1, 0), min(x + 2, W)):
-                    if (yy != y or xx != x) and _deeper(dist, y, x, yy, xx, W):
-                        peak = False
-            if W > 1 and x == 0 and _deeper(dist, y, x, y, W - 1, W):
-                peak = False
-            if W > 1 and x == W - 1 and _deeper(dist, y, x, y, 0, W):
-                peak = False
-            if peak:
-                cand[n_cand] = y * W + x
-                n_cand += 1
+    cand = np.empty(texels.shape[0], np.int64)
+    for t in range(texels.shape[0]):
+        p = texels[t] - base
+        y, x = p // W, p % W
+        reg = labels[y, x]
+        if reg == 0:
+            continue
+        d = dist[y, x]
+        if d < low or d >= max(np.float32(core_fraction) * reach[reg], np.float32(min_core)):
+            continue
+        peak = True  # a local peak: no neighbour deeper (the rest cannot pass the test below)
+        for yy in range(max(y - 1, 0), min(y + 2, Hb)):
+            for xx in range(max(x - 1, 0), min(x + 2, W)):
+                if (yy != y or xx != x) and _deeper(dist, y, x, yy, xx, W):
+                    peak = False
+        if W > 1 and x == 0 and _deeper(dist, y, x, y, W - 1, W):
+            peak = False
+        if W > 1 and x == W - 1 and _deeper(dist, y, x, y, 0, W):
+            peak = False
+        if peak:
+            cand[n_cand] = y * W + x
+            n_cand += 1
     if n_cand == 0:
         return 0
     key = np.empty(n_cand)
