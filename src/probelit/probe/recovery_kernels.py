@@ -1150,23 +1150,30 @@ def _point_residuals(At, rel, r2, cand, Ginv, r0, R0, which, res):
     J, N = At.shape
     rx, ry, rz = rel[:, 0].copy(), rel[:, 1].copy(), rel[:, 2].copy()
     rr = rx * rx + ry * ry + rz * rz
-    h = np.empty(N)
+    ins = np.empty(N, np.bool_)  # the samples the candidate's shadow covers
+    hit = np.empty(N, np.uint64)  # ... listed, ascending
     t = np.empty(J)
     for q in which:
         dx, dy, dz = cand[q, 0], cand[q, 1], cand[q, 2]
-        hsum = 0.0
-        hr = 0.0
-        for s_ in range(N):
+        for s_ in range(N):  # (no dependence between samples: vectorised)
             along = rx[s_] * dx + ry[s_] * dy + rz[s_] * dz
-            v = 1.0 if (along > 0) & (rr[s_] - along * along < r2) else 0.0
-            h[s_] = v
-            hsum += v
-            hr += v * r0[s_]
-        hh = hsum
+            ins[s_] = (along > 0) & (rr[s_] - along * along < r2)
+        m = 0
+        for s_ in range(N):
+            hit[m] = s_  # (written always, kept where inside: no branch)
+            m += ins[s_]
+        # h^T h, h^T r0 and A^T h summed over the covered samples only, in the same order: the
+        # others add zeros (exactly: the design's entries are finite and non-negative; h^T r0
+        # can differ in the sign of a zero, which the tests below do not see), and these
+        # sums, chains of dependent adds, took most of the time over all samples
+        hh = float(m)
+        hr = 0.0
+        for k in range(m):
+            hr += r0[hit[k]]
         for a in range(J):
             acc = 0.0
-            for s_ in range(N):
-                acc += At[a, s_] * h[s_]
+            for k in range(m):
+                acc += At[a, hit[k]]
             t[a] = acc
         for a in range(J):
             z = 0.0
@@ -1245,14 +1252,17 @@ def _locate_in(A, b, rel, radius, cand, cand_idx, width, stride, max_residual, t
         G[a, a] += ridge
     Ginv = _solve_small(G, np.eye(J))
     Atb = A.T @ b
+    x = np.zeros(J)  # the regions' fit (once, not per sample: the same sums)
+    for a in range(J):
+        x_a = 0.0
+        for c in range(J):
+            x_a += Ginv[a, c] * Atb[c]
+        x[a] = x_a
     r0 = b.copy()
     R0 = 0.0
     for s_ in range(N):
         for a in range(J):
-            x_a = 0.0
-            for c in range(J):
-                x_a += Ginv[a, c] * Atb[c]
-            r0[s_] -= A[s_, a] * x_a
+            r0[s_] -= A[s_, a] * x[a]
         R0 += r0[s_] * r0[s_]
     if R0 <= 1e-12:
         return -1, none
@@ -1260,8 +1270,18 @@ def _locate_in(A, b, rel, radius, cand, cand_idx, width, stride, max_residual, t
     res = np.full(Q, np.inf)
     tried = np.zeros(Q, np.bool_)
     n_tried = 0
+    # (one integer division per candidate, and a mask for a power-of-two stride: 64-bit
+    # divisions cost tens of cycles each)
+    pow2 = stride > 0 and (stride & (stride - 1)) == 0
     for q in range(Q):
-        if (cand_idx[q] // width) % stride == 0 and (cand_idx[q] % width) % stride == 0:
+        i = cand_idx[q]
+        y = i // width
+        x = i - y * width
+        if pow2 and i >= 0:
+            on = (y & (stride - 1)) == 0 and (x & (stride - 1)) == 0
+        else:
+            on = y % stride == 0 and x % stride == 0
+        if on:
             tried[q] = True
             n_tried += 1
     if n_tried == 0:
