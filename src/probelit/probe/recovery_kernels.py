@@ -79,13 +79,19 @@ def apply_clipped_gains(out, idx, lab, part, wflat, full, g, missing, max_scale,
     N = idx.shape[0]
     n = g.shape[0]
     top = max_scale - 1.0
-    C = np.zeros(3)
-    C_plain = np.zeros(3)
+    # (the sums in scalars, not in arrays: a chain of adds through memory is twice as slow)
+    c0 = c1 = c2 = p0 = p1 = p2 = 0.0
     for t in range(N):
-        for ch in range(3):
-            wp = wflat[t] * part[t, ch]
-            C[ch] += wp * g[lab[t], ch]
-            C_plain[ch] += wp
+        w_, gt = wflat[t], g[lab[t]]
+        wp0, wp1, wp2 = w_ * part[t, 0], w_ * part[t, 1], w_ * part[t, 2]
+        c0 += wp0 * gt[0]
+        c1 += wp1 * gt[1]
+        c2 += wp2 * gt[2]
+        p0 += wp0
+        p1 += wp1
+        p2 += wp2
+    C = np.array([c0, c1, c2])
+    C_plain = np.array([p0, p1, p2])
     k = np.zeros(3)
     for ch in range(3):
         if C[ch] > 1e-12 and missing[ch] > 0:
@@ -142,12 +148,16 @@ def apply_clipped_gains(out, idx, lab, part, wflat, full, g, missing, max_scale,
                     o_more[ch] = orphan[ch] / cap_all[ch]
                 elif plain_all[ch] > 1e-12:
                     o_flat[ch] = orphan[ch] / plain_all[ch]
-        C[:] = 0.0
+        c0 = c1 = c2 = 0.0
         for t in range(N):
-            for ch in range(3):
-                if full[t]:
+            if full[t]:
+                for ch in range(3):
                     gain[t, ch] = min(gain[t, ch] * (1.0 + o_more[ch]) + o_flat[ch], top)
-                C[ch] += wflat[t] * part[t, ch] * gain[t, ch]
+            w_ = wflat[t]
+            c0 += w_ * part[t, 0] * gain[t, 0]
+            c1 += w_ * part[t, 1] * gain[t, 1]
+            c2 += w_ * part[t, 2] * gain[t, 2]
+        C[0], C[1], C[2] = c0, c1, c2
         k[:] = 1.0  # C now holds what the gains add
     for t in range(N):
         i = idx[t]
@@ -470,6 +480,17 @@ def clipped_blob_directions(clipped, k, dirs_low, max_lights):
     low = np.zeros((h, w), np.bool_)
     half = (k * k) // 2
     for i in range(h):
+        up = False
+        for j in range(w):
+            up |= dirs_low[i, j, 2] > 0
+        if not up:
+            continue
+        hits = 0  # (a row of cells with nothing clipped, most of them, in one vectorised count)
+        for y in range(i * k, i * k + k):
+            for x in range(W):
+                hits += clipped[y, x]
+        if hits == 0:
+            continue
         for j in range(w):
             if dirs_low[i, j, 2] <= 0:
                 continue
@@ -542,8 +563,40 @@ def unclipped_block_means(env, clipped, rows, k):
     h, w = rows // k, W // k
     out = np.zeros((h, w, 3), np.float32)
     inv = np.float32(1.0 / (k * k))
+    w4 = w - w % 4
     for i in range(h):
-        for j in range(w):
+        # four blocks at a time: each block's sums are chains of dependent adds (kept in their
+        # order: the same bits), and four independent chains overlap
+        for j in range(0, w4, 4):
+            r0 = g0 = b0 = r1 = g1 = b1 = r2 = g2 = b2 = r3 = g3 = b3 = np.float32(0.0)
+            for y in range(i * k, i * k + k):
+                uy = np.uint64(y)  # (unsigned: see kernels._U)
+                for x in range(j * k, j * k + k):
+                    u0 = np.uint64(x)
+                    u1 = u0 + np.uint64(k)
+                    u2 = u1 + np.uint64(k)
+                    u3 = u2 + np.uint64(k)
+                    if not clipped[uy, u0]:
+                        r0 += env[uy, u0, 0]
+                        g0 += env[uy, u0, 1]
+                        b0 += env[uy, u0, 2]
+                    if not clipped[uy, u1]:
+                        r1 += env[uy, u1, 0]
+                        g1 += env[uy, u1, 1]
+                        b1 += env[uy, u1, 2]
+                    if not clipped[uy, u2]:
+                        r2 += env[uy, u2, 0]
+                        g2 += env[uy, u2, 1]
+                        b2 += env[uy, u2, 2]
+                    if not clipped[uy, u3]:
+                        r3 += env[uy, u3, 0]
+                        g3 += env[uy, u3, 1]
+                        b3 += env[uy, u3, 2]
+            out[i, j, 0], out[i, j, 1], out[i, j, 2] = r0 * inv, g0 * inv, b0 * inv
+            out[i, j + 1, 0], out[i, j + 1, 1], out[i, j + 1, 2] = r1 * inv, g1 * inv, b1 * inv
+            out[i, j + 2, 0], out[i, j + 2, 1], out[i, j + 2, 2] = r2 * inv, g2 * inv, b2 * inv
+            out[i, j + 3, 0], out[i, j + 3, 1], out[i, j + 3, 2] = r3 * inv, g3 * inv, b3 * inv
+        for j in range(w4, w):
             r = g = b = np.float32(0.0)
             for y in range(i * k, i * k + k):
                 uy = np.uint64(y)  # (unsigned: see kernels._U)
