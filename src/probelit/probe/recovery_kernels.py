@@ -531,7 +531,10 @@ def paper_samples(pts, ball_c, ball_r, margin, light_dirs, R, t, K, width, heigh
     N, L = pts.shape[0], light_dirs.shape[0]
     vals = np.empty((N, 3))
     rr = (margin * ball_r) ** 2
-    m = 0
+    # The frame's pixels are far apart and seldom in cache: the pixels are found first and read
+    # in a loop of independent loads after (the misses overlap; within the tests' loop they
+    # waited on each other)
+    pix_y, pix_x = np.empty(N, np.uint64), np.empty(N, np.uint64)  # (in the frame: unsigned, see _U)
     n_in = 0
     for i in range(N):
         x, y, z = pts[i, 0], pts[i, 1], pts[i, 2]
@@ -546,7 +549,11 @@ def paper_samples(pts, ball_c, ball_r, margin, light_dirs, R, t, K, width, heigh
         ok, ix, iy = _floor_point_pixel(x, y, z, R, t, K, width, height, ball_cx, ball_cy, ball_min_px)
         if not ok:
             continue
+        pix_y[n_in], pix_x[n_in] = iy, ix
         n_in += 1
+    m = 0
+    for a in range(n_in):
+        iy, ix = pix_y[a], pix_x[a]
         r, g, b = frame[iy, ix, 0], frame[iy, ix, 1], frame[iy, ix, 2]
         if r < clip_level and g < clip_level and b < clip_level:
             vals[m, 0], vals[m, 1], vals[m, 2] = r, g, b
