@@ -1036,11 +1036,13 @@ def cores_in_regions(labels, n, idx, cores):
     lab = _texel_regions(labels, idx)
     nc = 0
     core = np.zeros((h, W), np.bool_)
-    for y in range(h):
-        for x in range(W):
-            if cores[y, x] > 0:
-                core[y, x] = True
-                nc = max(nc, cores[y, x])
+    core_flat, cores_flat = core.reshape(-1), cores.reshape(-1)
+    for t in range(idx.shape[0]):  # (cores are clipped texels: the others need no look)
+        i = np.uint64(idx[t])
+        c = cores_flat[i]
+        if c > 0:
+            core_flat[i] = True
+            nc = max(nc, c)
     return _cores_split(n, idx, lab, nc, core, cores)
 
 
