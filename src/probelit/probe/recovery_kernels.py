@@ -79,13 +79,19 @@ def apply_clipped_gains(out, idx, lab, part, wflat, full, g, missing, max_scale,
     N = idx.shape[0]
     n = g.shape[0]
     top = max_scale - 1.0
-    C = np.zeros(3)
-    C_plain = np.zeros(3)
+    # (the sums in scalars, not in arrays: a chain of adds through memory is twice as slow)
+    c0 = c1 = c2 = p0 = p1 = p2 = 0.0
     for t in range(N):
-        for ch in range(3):
-            wp = wflat[t] * part[t, ch]
-            C[ch] += wp * g[lab[t], ch]
-            C_plain[ch] += wp
+        w_, gt = wflat[t], g[lab[t]]
+        wp0, wp1, wp2 = w_ * part[t, 0], w_ * part[t, 1], w_ * part[t, 2]
+        c0 += wp0 * gt[0]
+        c1 += wp1 * gt[1]
+        c2 += wp2 * gt[2]
+        p0 += wp0
+        p1 += wp1
+        p2 += wp2
+    C = np.array([c0, c1, c2])
+    C_plain = np.array([p0, p1, p2])
     k = np.zeros(3)
     for ch in range(3):
         if C[ch] > 1e-12 and missing[ch] > 0:
@@ -142,12 +148,16 @@ def apply_clipped_gains(out, idx, lab, part, wflat, full, g, missing, max_scale,
                     o_more[ch] = orphan[ch] / cap_all[ch]
                 elif plain_all[ch] > 1e-12:
                     o_flat[ch] = orphan[ch] / plain_all[ch]
-        C[:] = 0.0
+        c0 = c1 = c2 = 0.0
         for t in range(N):
-            for ch in range(3):
-                if full[t]:
+            if full[t]:
+                for ch in range(3):
                     gain[t, ch] = min(gain[t, ch] * (1.0 + o_more[ch]) + o_flat[ch], top)
-                C[ch] += wflat[t] * part[t, ch] * gain[t, ch]
+            w_ = wflat[t]
+            c0 += w_ * part[t, 0] * gain[t, 0]
+            c1 += w_ * part[t, 1] * gain[t, 1]
+            c2 += w_ * part[t, 2] * gain[t, 2]
+        C[0], C[1], C[2] = c0, c1, c2
         k[:] = 1.0  # C now holds what the gains add
     for t in range(N):
         i = idx[t]
@@ -402,6 +412,62 @@ def region_cell_parts(idx, width, dirs, weight, lab, slot, n_looks, cell):
 
 
 @njit(**_JIT)
+def looked_up_parts(idx, width, dirs, weight, lab, looks, cell):
+    """:func:`region_cell_parts` of the regions ``looks`` (n_looks,) (the k-th look: region
+    looks[k]), the slot of each region built here (as :func:`probelit.probe.paper._region_parts`)."""
+    top = 0
+    for t in range(lab.shape[0]):
+        top = max(top, lab[t])
+    slot = np.full(top + 1, -1, np.int64)
+    for k in range(looks.shape[0]):
+        slot[looks[k]] = k
+    return region_cell_parts(idx, width, dirs, weight, lab, slot, looks.shape[0], cell)
+
+
+@njit(**_JIT)
+def clipped_profile(pixel_density, idx, depth, wflat, h):
+    """:func:`probelit.probe.paper.recover_clipped_energy`'s light profile of the clipped texels
+    ``idx`` (N,) (flat, of a map ``h`` rows high): one frame pixel's width in texels (N,) from
+    ``pixel_density`` (H*W,) frame pixels per steradian (at least 1e-3), the profile
+    clip((``depth`` - 0.5) / it, 1e-3, 1) (N,) (``depth`` (N,) float32, the subtraction in
+    float32 as NumPy does it) and the weights ``wflat`` (N,) times the profile."""
+    N = idx.shape[0]
+    texel = math.pi / h
+    pixel_texels = np.empty(N)
+    profile = np.empty(N)
+    weight = np.empty(N)
+    for t in range(N):
+        v = np.float64(pixel_density[idx[t]])
+        if v < 1e-3:  # (np.maximum: NaN stays)
+            v = 1e-3
+        pt = 1.0 / math.sqrt(v) / texel
+        q = np.float64(np.float32(depth[t]) - np.float32(0.5)) / pt
+        if q < 1e-3:  # (np.clip: NaN stays)
+            q = 1e-3
+        elif q > 1.0:
+            q = 1.0
+        pixel_texels[t] = pt
+        profile[t] = q
+        weight[t] = wflat[t] * q
+    return pixel_texels, profile, weight
+
+
+@njit(**_JIT)
+def unit_rows(v, rows):
+    """(len(rows), 3) rows ``rows`` of ``v`` (n, 3) over their norms (at least 1e-12; the norm
+    summed in np.linalg.norm's order)."""
+    out = np.empty((rows.shape[0], 3))
+    for k in range(rows.shape[0]):
+        i = rows[k]
+        nrm = math.sqrt(v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2])
+        if nrm < 1e-12:
+            nrm = 1e-12
+        for a in range(3):
+            out[k, a] = v[i, a] / nrm
+    return out
+
+
+@njit(**_JIT)
 def clipped_blob_directions(clipped, k, dirs_low, max_lights):
     """:func:`probelit.probe.capture.light_directions`: (<= max_lights, 3) unit mean directions
     of the largest 8-connected clipped regions above the horizon of ``clipped`` (H, W) bool, on
@@ -414,6 +480,17 @@ def clipped_blob_directions(clipped, k, dirs_low, max_lights):
     low = np.zeros((h, w), np.bool_)
     half = (k * k) // 2
     for i in range(h):
+        up = False
+        for j in range(w):
+            up |= dirs_low[i, j, 2] > 0
+        if not up:
+            continue
+        hits = 0  # (a row of cells with nothing clipped, most of them, in one vectorised count)
+        for y in range(i * k, i * k + k):
+            for x in range(W):
+                hits += clipped[y, x]
+        if hits == 0:
+            continue
         for j in range(w):
             if dirs_low[i, j, 2] <= 0:
                 continue
@@ -454,7 +531,10 @@ def paper_samples(pts, ball_c, ball_r, margin, light_dirs, R, t, K, width, heigh
     N, L = pts.shape[0], light_dirs.shape[0]
     vals = np.empty((N, 3))
     rr = (margin * ball_r) ** 2
-    m = 0
+    # The frame's pixels are far apart and seldom in cache: the pixels are found first and read
+    # in a loop of independent loads after (the misses overlap; within the tests' loop they
+    # waited on each other)
+    pix_y, pix_x = np.empty(N, np.uint64), np.empty(N, np.uint64)  # (in the frame: unsigned, see _U)
     n_in = 0
     for i in range(N):
         x, y, z = pts[i, 0], pts[i, 1], pts[i, 2]
@@ -469,7 +549,11 @@ def paper_samples(pts, ball_c, ball_r, margin, light_dirs, R, t, K, width, heigh
         ok, ix, iy = _floor_point_pixel(x, y, z, R, t, K, width, height, ball_cx, ball_cy, ball_min_px)
         if not ok:
             continue
+        pix_y[n_in], pix_x[n_in] = iy, ix
         n_in += 1
+    m = 0
+    for a in range(n_in):
+        iy, ix = pix_y[a], pix_x[a]
         r, g, b = frame[iy, ix, 0], frame[iy, ix, 1], frame[iy, ix, 2]
         if r < clip_level and g < clip_level and b < clip_level:
             vals[m, 0], vals[m, 1], vals[m, 2] = r, g, b
@@ -486,8 +570,40 @@ def unclipped_block_means(env, clipped, rows, k):
     h, w = rows // k, W // k
     out = np.zeros((h, w, 3), np.float32)
     inv = np.float32(1.0 / (k * k))
+    w4 = w - w % 4
     for i in range(h):
-        for j in range(w):
+        # four blocks at a time: each block's sums are chains of dependent adds (kept in their
+        # order: the same bits), and four independent chains overlap
+        for j in range(0, w4, 4):
+            r0 = g0 = b0 = r1 = g1 = b1 = r2 = g2 = b2 = r3 = g3 = b3 = np.float32(0.0)
+            for y in range(i * k, i * k + k):
+                uy = np.uint64(y)  # (unsigned: see kernels._U)
+                for x in range(j * k, j * k + k):
+                    u0 = np.uint64(x)
+                    u1 = u0 + np.uint64(k)
+                    u2 = u1 + np.uint64(k)
+                    u3 = u2 + np.uint64(k)
+                    if not clipped[uy, u0]:
+                        r0 += env[uy, u0, 0]
+                        g0 += env[uy, u0, 1]
+                        b0 += env[uy, u0, 2]
+                    if not clipped[uy, u1]:
+                        r1 += env[uy, u1, 0]
+                        g1 += env[uy, u1, 1]
+                        b1 += env[uy, u1, 2]
+                    if not clipped[uy, u2]:
+                        r2 += env[uy, u2, 0]
+                        g2 += env[uy, u2, 1]
+                        b2 += env[uy, u2, 2]
+                    if not clipped[uy, u3]:
+                        r3 += env[uy, u3, 0]
+                        g3 += env[uy, u3, 1]
+                        b3 += env[uy, u3, 2]
+            out[i, j, 0], out[i, j, 1], out[i, j, 2] = r0 * inv, g0 * inv, b0 * inv
+            out[i, j + 1, 0], out[i, j + 1, 1], out[i, j + 1, 2] = r1 * inv, g1 * inv, b1 * inv
+            out[i, j + 2, 0], out[i, j + 2, 1], out[i, j + 2, 2] = r2 * inv, g2 * inv, b2 * inv
+            out[i, j + 3, 0], out[i, j + 3, 1], out[i, j + 3, 2] = r3 * inv, g3 * inv, b3 * inv
+        for j in range(w4, w):
             r = g = b = np.float32(0.0)
             for y in range(i * k, i * k + k):
                 uy = np.uint64(y)  # (unsigned: see kernels._U)
@@ -582,6 +698,102 @@ def _chamfer_distance(mask, r0, r1):
 
 
 @njit(**_JIT)
+def _band_regions(m, W, idx, base, lab):
+    """:func:`_flood_regions` (with the seam) of a band of rows: ``m`` (Hb*W,) the flat mask,
+    W wide, ``idx`` - ``base`` (N,) its True texels in raster order (each region is seeded at
+    its first, so numbered as there), ``lab`` (Hb*W,) int32 zeros, set to the labels. Returns
+    the count. (Unsigned flat indices: see _U in probelit.probe.kernels.)"""
+    N = idx.shape[0]
+    L = m.shape[0]
+    stack = np.empty(N, np.uint64)
+    uW = np.uint64(W)
+    one = np.uint64(1)
+    n = 0
+    for t in range(N):
+        p0 = np.uint64(idx[t] - base)
+        if lab[p0]:
+            continue
+        n += 1
+        lab[p0] = n
+        stack[0] = p0
+        top = 1
+        while top > 0:
+            top -= 1
+            p = stack[top]
+            y = p // uW
+            x = p - y * uW
+            xl = x - one if x > 0 else x
+            xr = x + one if x + one < uW else x
+            ylo = y - one if y > 0 else y
+            yhi = y + one if (y + one) * uW < np.uint64(L) else y
+            yy = ylo
+            while yy <= yhi:
+                row = yy * uW
+                xx = xl
+                while xx <= xr:
+                    q = row + xx
+                    if m[q] and not lab[q]:
+                        lab[q] = n
+                        stack[top] = q
+                        top += 1
+                    xx += one
+                yy += one
+            if x == 0 or x == uW - one:
+                q = y * uW + (uW - one if x == 0 else np.uint64(0))
+                if m[q] and not lab[q]:
+                    lab[q] = n
+                    stack[top] = q
+                    top += 1
+    return n
+
+
+@njit(**_JIT)
+def _texel_chamfer(m, Hb, W, idx, base):
+    """:func:`_chamfer_distance` (Hb*W,) float32 of a band of rows (``m`` (Hb*W,) the flat mask,
+    W wide), visiting its True texels ``idx`` - ``base`` (N,, ascending) only: the others are 0,
+    and each pass reads only texels before (forward) or after (backward) the one it sets in
+    raster order, so going down the list and back up is the two full passes (a tenth of the
+    texels of a typical band)."""
+    a, b = np.float32(0.955), np.float32(1.3693)
+    d = np.zeros(Hb * W, np.float32)
+    uW = np.uint64(W)
+    one = np.uint64(1)
+    last = np.uint64((Hb - 1) * W)
+    N = idx.shape[0]
+    for t in range(N):
+        i = np.uint64(idx[t] - base)
+        y = i // uW
+        x = i - y * uW
+        v = _FLT_MAX
+        if y > 0:
+            up = i - uW
+            v = min(v, d[up] + a)
+            if x > 0:
+                v = min(v, d[up - one] + b)
+            if x + one < uW:
+                v = min(v, d[up + one] + b)
+        if x > 0:
+            v = min(v, d[i - one] + a)
+        d[i] = v
+    for t in range(N - 1, -1, -1):
+        i = np.uint64(idx[t] - base)
+        y = i // uW
+        x = i - y * uW
+        v = d[i]
+        if i < last:
+            dn = i + uW
+            v = min(v, d[dn] + a)
+            if x > 0:
+                v = min(v, d[dn - one] + b)
+            if x + one < uW:
+                v = min(v, d[dn + one] + b)
+        if x + one < uW:
+            v = min(v, d[i + one] + a)
+        d[i] = v
+    return d
+
+
+@njit(**_JIT)
 def clipped_regions(upper, core_fraction, min_core, dynamic, neck):
     """The clipped regions of :func:`probelit.probe.paper.recover_clipped_energy` in one pass:
     regions of ``upper`` (h, W) bool (8-connected, joined across the seam), the clipped texels'
@@ -600,47 +812,59 @@ def clipped_regions(upper, core_fraction, min_core, dynamic, neck):
     N = 0
     first_row, last_row = h, -1
     for y in range(h):
+        c = 0
         for x in range(W):
-            if upper[y, x]:
-                N += 1
-                first_row = min(first_row, y)
-                last_row = max(last_row, y)
+            c += upper[y, x]  # (branch-free: vectorised)
+        if c > 0:
+            N += c
+            first_row = min(first_row, y)
+            last_row = y
     idx = np.empty(N, np.int64)
     depth = np.empty(N, np.float32)
     if N == 0:
         return 0, labels, idx, depth, False, np.zeros((0, W), np.int32)
     r0, r1 = max(first_row - 1, 0), min(last_row + 2, h)
-    band = upper[r0:r1]
-    n, band_labels = _flood_regions(band, True)
-    labels[r0:r1] = band_labels
-    dist = _chamfer_distance(upper, r0, r1)
-    reach = np.zeros(n + 1, np.float32)
+    Hb = r1 - r0
+    base = r0 * W
+    m = np.empty(Hb * W, np.bool_)
     t = 0
-    for y in range(r1 - r0):
+    for y in range(Hb):
         for x in range(W):
-            if band[y, x]:
-                idx[t] = (y + r0) * W + x
-                v = dist[y, x]
-                depth[t] = v
-                reach[band_labels[y, x]] = max(reach[band_labels[y, x]], v)
-                t += 1
-    core = np.zeros((r1 - r0, W), np.bool_)
+            m[y * W + x] = upper[r0 + y, x]
+    for i in range(Hb * W):
+        if m[i]:
+            idx[t] = base + i
+            t += 1
+    lab = labels.reshape(-1)[base: base + Hb * W]
+    n = _band_regions(m, W, idx, base, lab)
+    dist = _texel_chamfer(m, Hb, W, idx, base)
+    reach = np.zeros(n + 1, np.float32)
+    for t in range(N):
+        p = np.uint64(idx[t] - base)
+        v = dist[p]
+        depth[t] = v
+        r = np.uint64(lab[p])
+        reach[r] = max(reach[r], v)
+    core = np.zeros(Hb * W, np.bool_)
     n_core = 0
-    for y in range(r1 - r0):
-        for x in range(W):
-            if band[y, x]:
-                if dist[y, x] >= max(np.float32(core_fraction) * reach[band_labels[y, x]], np.float32(min_core)):
-                    core[y, x] = True
-                    n_core += 1
-    n_core += blob_cores(dist, band_labels, reach, core_fraction, min_core, dynamic, neck, core)
+    cf, mc = np.float32(core_fraction), np.float32(min_core)
+    for t in range(N):
+        p = np.uint64(idx[t] - base)
+        if dist[p] >= max(cf * reach[np.uint64(lab[p])], mc):
+            core[p] = True
+            n_core += 1
+    core2 = core.reshape(Hb, W)
+    band_labels = lab.reshape(Hb, W)
+    n_core += _blob_cores_at(dist.reshape(Hb, W), band_labels, reach, core_fraction, min_core, dynamic, neck, core2,
+                             idx, base)
     none = np.zeros((0, W), np.int32)
     if n_core < 2:
         return n, labels, idx, depth, False, none
-    nc, core_labels = _flood_regions(core, True)
+    nc, core_labels = _flood_regions(core2, True)
     first_core = np.zeros(n + 1, np.int64)  # per region: the label of its first core
-    for y in range(r1 - r0):
+    for y in range(Hb):
         for x in range(W):
-            if core[y, x]:
+            if core2[y, x]:
                 reg, cl = band_labels[y, x], core_labels[y, x]
                 if first_core[reg] == 0:
                     first_core[reg] = cl
@@ -672,6 +896,15 @@ def blob_cores(dist, labels, reach, core_fraction, min_core, dynamic, neck, core
     part is its core. Blobs are taken deepest first, leaving out one whose part holds a blob's
     core already taken. Returns the number of blob cores marked."""
     Hb, W = dist.shape
+    texels = np.arange(Hb * W)  # (every texel: the unclipped ones are skipped)
+    return _blob_cores_at(dist, labels, reach, core_fraction, min_core, dynamic, neck, core, texels, 0)
+
+
+@njit(**_JIT)
+def _blob_cores_at(dist, labels, reach, core_fraction, min_core, dynamic, neck, core, texels, base):
+    """:func:`blob_cores` with its peaks looked for among ``texels`` - ``base`` (N,) only, flat
+    indices into the band in ascending order (the clipped texels: the others are skipped)."""
+    Hb, W = dist.shape
     low = max(min_core, dynamic + 0.955)  # (0.955: the shallowest neck, one chamfer step)
     deep = False  # a region whose core level leaves room for a blob under it (most frames: none)
     for reg in range(1, reach.shape[0]):
@@ -679,27 +912,28 @@ def blob_cores(dist, labels, reach, core_fraction, min_core, dynamic, neck, core
     if not deep:
         return 0
     n_cand = 0
-    cand = np.empty(Hb * W, np.int64)
-    for y in range(Hb):
-        for x in range(W):
-            reg = labels[y, x]
-            if reg == 0:
-                continue
-            d = dist[y, x]
-            if d < low or d >= max(np.float32(core_fraction) * reach[reg], np.float32(min_core)):
-                continue
-            peak = True  # a local peak: no neighbour deeper (the rest cannot pass the test below)
-            for yy in range(max(y - 1, 0), min(y + 2, Hb)):
-                for xx in range(max(x - 1, 0), min(x + 2, W)):
-                    if (yy != y or xx != x) and _deeper(dist, y, x, yy, xx, W):
-                        peak = False
-            if W > 1 and x == 0 and _deeper(dist, y, x, y, W - 1, W):
-                peak = False
-            if W > 1 and x == W - 1 and _deeper(dist, y, x, y, 0, W):
-                peak = False
-            if peak:
-                cand[n_cand] = y * W + x
-                n_cand += 1
+    cand = np.empty(texels.shape[0], np.int64)
+    for t in range(texels.shape[0]):
+        p = texels[t] - base
+        y, x = p // W, p % W
+        reg = labels[y, x]
+        if reg == 0:
+            continue
+        d = dist[y, x]
+        if d < low or d >= max(np.float32(core_fraction) * reach[reg], np.float32(min_core)):
+            continue
+        peak = True  # a local peak: no neighbour deeper (the rest cannot pass the test below)
+        for yy in range(max(y - 1, 0), min(y + 2, Hb)):
+            for xx in range(max(x - 1, 0), min(x + 2, W)):
+                if (yy != y or xx != x) and _deeper(dist, y, x, yy, xx, W):
+                    peak = False
+        if W > 1 and x == 0 and _deeper(dist, y, x, y, W - 1, W):
+            peak = False
+        if W > 1 and x == W - 1 and _deeper(dist, y, x, y, 0, W):
+            peak = False
+        if peak:
+            cand[n_cand] = y * W + x
+            n_cand += 1
     if n_cand == 0:
         return 0
     key = np.empty(n_cand)
@@ -802,11 +1036,13 @@ def cores_in_regions(labels, n, idx, cores):
     lab = _texel_regions(labels, idx)
     nc = 0
     core = np.zeros((h, W), np.bool_)
-    for y in range(h):
-        for x in range(W):
-            if cores[y, x] > 0:
-                core[y, x] = True
-                nc = max(nc, cores[y, x])
+    core_flat, cores_flat = core.reshape(-1), cores.reshape(-1)
+    for t in range(idx.shape[0]):  # (cores are clipped texels: the others need no look)
+        i = np.uint64(idx[t])
+        c = cores_flat[i]
+        if c > 0:
+            core_flat[i] = True
+            nc = max(nc, c)
     return _cores_split(n, idx, lab, nc, core, cores)
 
 
@@ -902,6 +1138,45 @@ def hidden_known_irradiance(known, dirs, wts, d, dist, radius):
 
 
 @njit(**_JIT)
+def shadow_sample_darkness(d, c, r, uv, half, reach_m, R, t, K, width, height, ball_cx, ball_cy, ball_min_px, frame,
+                           L_open, known, known_dirs, known_wts, albedo_over_pi):
+    """:func:`probelit.probe.paper._shadow_samples` (undistorted camera) in one call: the samples
+    of :func:`shadow_disc_samples` (same arguments) turned into (N, 3) from each sample to the
+    ball's centre ``c``, (N, 3) darkness 1 - RGB / ``L_open`` (3,) less, where ``known`` (M, 3)
+    float32 has texels (M > 0; directions ``known_dirs`` (M, 3), weights ``known_wts`` (M,)),
+    the irradiance it puts into the sample's shadow disc (:func:`hidden_known_irradiance`) times
+    ``albedo_over_pi`` / ``L_open``, clipped to [0, 1]; and the count per direction (J,)."""
+    kept, rgb, counts = shadow_disc_samples(d, c, r, uv, half, reach_m, R, t, K, width, height, ball_cx, ball_cy,
+                                            ball_min_px, frame)
+    N, J = kept.shape[0], d.shape[0]
+    dark = np.empty((N, 3))
+    for s_ in range(N):
+        for ch in range(3):
+            dark[s_, ch] = 1.0 - rgb[s_, ch] / L_open[ch]
+    if known.shape[0] > 0 and N > 0:
+        reach = np.empty(J)
+        for j in range(J):
+            reach[j] = c[2] / d[j, 2]
+        hidden = hidden_known_irradiance(known, known_dirs, known_wts, d, reach, r)
+        s_ = 0
+        for j in range(J):
+            for _ in range(counts[j]):
+                for ch in range(3):
+                    dark[s_, ch] -= hidden[j, ch] * albedo_over_pi / L_open[ch]
+                s_ += 1
+    rel = np.empty((N, 3))
+    for s_ in range(N):
+        for ch in range(3):
+            rel[s_, ch] = c[ch] - kept[s_, ch]
+            v = dark[s_, ch]  # (as np.clip: NaN and -0.0 stay)
+            if v < 0.0:
+                dark[s_, ch] = 0.0
+            elif v > 1.0:
+                dark[s_, ch] = 1.0
+    return rel, dark, counts
+
+
+@njit(**_JIT)
 def shadow_design(rel, d, radius, src_d, src_w, src_j):
     """(N, J) fraction of each looked-up light the ball hides from each paper sample (``rel``
     (N, 3) from the sample to the ball's centre, ``radius`` m): a light j is the parts p with
@@ -937,23 +1212,30 @@ def _point_residuals(At, rel, r2, cand, Ginv, r0, R0, which, res):
     J, N = At.shape
     rx, ry, rz = rel[:, 0].copy(), rel[:, 1].copy(), rel[:, 2].copy()
     rr = rx * rx + ry * ry + rz * rz
-    h = np.empty(N)
+    ins = np.empty(N, np.bool_)  # the samples the candidate's shadow covers
+    hit = np.empty(N, np.uint64)  # ... listed, ascending
     t = np.empty(J)
     for q in which:
         dx, dy, dz = cand[q, 0], cand[q, 1], cand[q, 2]
-        hsum = 0.0
-        hr = 0.0
-        for s_ in range(N):
+        for s_ in range(N):  # (no dependence between samples: vectorised)
             along = rx[s_] * dx + ry[s_] * dy + rz[s_] * dz
-            v = 1.0 if (along > 0) & (rr[s_] - along * along < r2) else 0.0
-            h[s_] = v
-            hsum += v
-            hr += v * r0[s_]
-        hh = hsum
+            ins[s_] = (along > 0) & (rr[s_] - along * along < r2)
+        m = 0
+        for s_ in range(N):
+            hit[m] = s_  # (written always, kept where inside: no branch)
+            m += ins[s_]
+        # h^T h, h^T r0 and A^T h summed over the covered samples only, in the same order: the
+        # others add zeros (exactly: the design's entries are finite and non-negative; h^T r0
+        # can differ in the sign of a zero, which the tests below do not see), and these
+        # sums, chains of dependent adds, took most of the time over all samples
+        hh = float(m)
+        hr = 0.0
+        for k in range(m):
+            hr += r0[hit[k]]
         for a in range(J):
             acc = 0.0
-            for s_ in range(N):
-                acc += At[a, s_] * h[s_]
+            for k in range(m):
+                acc += At[a, hit[k]]
             t[a] = acc
         for a in range(J):
             z = 0.0
@@ -1032,14 +1314,17 @@ def _locate_in(A, b, rel, radius, cand, cand_idx, width, stride, max_residual, t
         G[a, a] += ridge
     Ginv = _solve_small(G, np.eye(J))
     Atb = A.T @ b
+    x = np.zeros(J)  # the regions' fit (once, not per sample: the same sums)
+    for a in range(J):
+        x_a = 0.0
+        for c in range(J):
+            x_a += Ginv[a, c] * Atb[c]
+        x[a] = x_a
     r0 = b.copy()
     R0 = 0.0
     for s_ in range(N):
         for a in range(J):
-            x_a = 0.0
-            for c in range(J):
-                x_a += Ginv[a, c] * Atb[c]
-            r0[s_] -= A[s_, a] * x_a
+            r0[s_] -= A[s_, a] * x[a]
         R0 += r0[s_] * r0[s_]
     if R0 <= 1e-12:
         return -1, none
@@ -1047,8 +1332,18 @@ def _locate_in(A, b, rel, radius, cand, cand_idx, width, stride, max_residual, t
     res = np.full(Q, np.inf)
     tried = np.zeros(Q, np.bool_)
     n_tried = 0
+    # (one integer division per candidate, and a mask for a power-of-two stride: 64-bit
+    # divisions cost tens of cycles each)
+    pow2 = stride > 0 and (stride & (stride - 1)) == 0
     for q in range(Q):
-        if (cand_idx[q] // width) % stride == 0 and (cand_idx[q] % width) % stride == 0:
+        i = cand_idx[q]
+        y = i // width
+        x = i - y * width
+        if pow2 and i >= 0:
+            on = (y & (stride - 1)) == 0 and (x & (stride - 1)) == 0
+        else:
+            on = y % stride == 0 and x % stride == 0
+        if on:
             tried[q] = True
             n_tried += 1
     if n_tried == 0:
