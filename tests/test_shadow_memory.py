@@ -121,7 +121,7 @@ def test_an_orbit_view_with_the_lamp_behind_the_camera(tmp_path):
     from probelit.core.color import decode_8bit, luminance
     from probelit.core.envmap import equirect_solid_angles, read_env, resize_equirect
     from probelit.core.sh import sh_irradiance
-    from probelit.lighting.estimate import lighting_from_env
+    from probelit.lighting.estimate import estimate_lighting, lighting_from_env
     from probelit.lighting.sh import irradiance_sh
     from probelit.probe.capture import capture_environment
 
@@ -154,8 +154,8 @@ def test_an_orbit_view_with_the_lamp_behind_the_camera(tmp_path):
                                 ball_shadow=True, blur_px=0.5, seed=3)
         img = decode_8bit(fr.image_bgr)
         alone = capture_environment(img, cam, rig, pose)
-        with_memory = capture_environment(img, cam, rig, pose, shadow_memory=mem)
-        errors.append((sh_error(alone), sh_error(with_memory), with_memory.meta["shadow_recalled"]))
+        lit = estimate_lighting(img, cam, rig, pose, shadow_memory=mem)  # (the memory through the lighting stage)
+        errors.append((sh_error(alone), sh_error(lit.env), lit.meta["shadow_recalled"]))
     (first_alone, first_mem, _), (second_alone, second_mem, recalled) = errors
     assert first_alone < 0.05 and first_mem == pytest.approx(first_alone)
     assert recalled >= 1
