@@ -115,7 +115,8 @@ def test_compiled_ball_samples_equal_cv2_remap_to_the_bit(frames):
     """The fused sampling kernel against cv2.remap of the frame (then scaled) and the reference
     path's clipped flags: the same samples to the bit, the same flags; also on footprints that
     cross the frame's edge or lie outside it (cv2's BORDER_CONSTANT taps)."""
-    from probelit.probe.capture import _remap_weights, sample_ball
+    from probelit.probe.capture import sample_ball
+    from probelit.probe.kernels import remap_weights
 
     cam, rig, fr = frames
     scale = np.array([1.25, 1.1, 1.4])
@@ -138,7 +139,7 @@ def test_compiled_ball_samples_equal_cv2_remap_to_the_bit(frames):
     m2[::3] &= 31 << 5  # x fraction 0
     m2[::4] &= 31  # y fraction 0
     box = np.array([0, 0, 30, 20], np.int64)
-    rad, crgb, cany = kernels.sample_and_clip_flags(frame, box, m1, m2, _remap_weights(), 0.999, scale)
+    rad, crgb, cany = kernels.sample_and_clip_flags(frame, box, m1, m2, remap_weights(), 0.999, scale)
     ref = cv2.remap(frame, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
     inside = (m1[..., 0] >= 0) & (m1[..., 1] >= 0)
     ref[inside] *= scale.astype(np.float32)
@@ -146,7 +147,7 @@ def test_compiled_ball_samples_equal_cv2_remap_to_the_bit(frames):
     # the flags: the clipped channels of the footprint's pixels with non-zero weight (footprints
     # in the box, as the maps' are; -1: invalid)
     m1 = np.where(m1 > 0, np.minimum(m1, np.array([29, 19], np.int16)), np.int16(-1))
-    rad, crgb, cany = kernels.sample_and_clip_flags(frame, box, m1, m2, _remap_weights(), 0.999, scale)
+    rad, crgb, cany = kernels.sample_and_clip_flags(frame, box, m1, m2, remap_weights(), 0.999, scale)
     inside = (m1[..., 0] >= 0) & (m1[..., 1] >= 0)
     fx, fy = (m2 & 31) > 0, (m2 >> 5) > 0
     pad = np.zeros((24, 34, 3), bool)

@@ -121,7 +121,7 @@ def sample_ball(frame: np.ndarray, sampler: BallSampler, scale: np.ndarray,
     h, w = maps.valid.shape
     x0, y0, x1, y1 = maps.box_px
     if compiled:
-        from probelit.probe.kernels import sample_and_clip_flags
+        from probelit.probe.kernels import remap_weights, sample_and_clip_flags
 
         if x1 <= x0 or y1 <= y0:
             x0, y0, x1, y1 = 0, 0, W, H
@@ -129,7 +129,7 @@ def sample_ball(frame: np.ndarray, sampler: BallSampler, scale: np.ndarray,
         s[...] = scale  # (3,) or a scalar (np.broadcast_to costs more)
         box = np.array([x0, y0, x1, y1], np.int64)
         return sample_and_clip_flags(np.ascontiguousarray(frame), box, np.ascontiguousarray(sampler.map1),
-                                     np.ascontiguousarray(sampler.map2), _remap_weights(),
+                                     np.ascontiguousarray(sampler.map2), remap_weights(),
                                      float(clip_level), s)
     if x1 <= x0 or y1 <= y0:
         if not maps.valid.any():
@@ -155,19 +155,6 @@ def sample_ball(frame: np.ndarray, sampler: BallSampler, scale: np.ndarray,
     hits = cv2.bitwise_and(packed, sampler.taps)
     clipped = cv2.inRange(hits, (0, 0, 0), (0, 0, 0)) == 0  # any channel
     return radiance, hits != 0, clipped
-
-
-@lru_cache(maxsize=1)
-def _remap_weights() -> np.ndarray:
-    """(1024, 4) float32, read-only: cv2.remap's INTER_LINEAR weights per fraction index (y
-    fraction * 32 + x fraction, in 1/32 pixel) for the top-left, top-right, bottom-left and
-    bottom-right pixel, as cv2 builds them in float (1 - f, f per axis, their products: exact)."""
-    t = np.arange(32, dtype=np.float32) * np.float32(1.0 / 32)
-    tab = np.stack([np.float32(1.0) - t, t], 1)  # (32, 2) per axis
-    w = (tab[:, None, :, None] * tab[None, :, None, :]).reshape(1024, 4)  # [fy, fx, ky, kx]
-    w = np.ascontiguousarray(w, np.float32)
-    w.setflags(write=False)
-    return w
 
 
 @lru_cache(maxsize=2)
@@ -362,7 +349,7 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
             if shadow_memory is not None:
                 meta["shadow_recalled"] = shadow_memory.last_recalled
     clock("recover")
-    meta["cube_faces"] = equirect_to_cube(env, cube_size)
+    meta["cube_faces"] = equirect_to_cube(env, cube_size, compiled=compiled)
     confidence = maps.confidence.copy()  # the maps may be reused by the next frame
     if camera_hides is not None:
         confidence.reshape(-1)[camera_hides] = 0.0

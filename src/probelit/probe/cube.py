@@ -103,10 +103,9 @@ def equirect_to_cube(env: np.ndarray, n: int = 64, compiled: bool = True) -> np.
     m1, m2 = _equirect_to_cube_maps(n, w, h)
     src = np.ascontiguousarray(env, np.float32)
     if compiled and src.ndim == 3 and src.shape[2] == 3:
-        from probelit.probe.capture import _remap_weights
-        from probelit.probe.kernels import remap_wrap_rgb
+        from probelit.probe.kernels import remap_weights, remap_wrap_rgb
 
-        return remap_wrap_rgb(src, m1.reshape(-1, 2), m2.reshape(-1), _remap_weights()).reshape(6, n, n, 3)
+        return remap_wrap_rgb(src, m1.reshape(-1, 2), m2.reshape(-1), remap_weights()).reshape(6, n, n, 3)
     # Rows never leave [-0.5, H - 0.5] for cube directions, so wrapping only matters at the seam.
     out = cv2.remap(src, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
     return out.reshape(6, n, n, *env.shape[2:])

@@ -66,16 +66,6 @@ def sphere_outline_px(camera: Camera, center_c: np.ndarray, radius_m: float, n: 
     return project_c(camera, sphere_outline_c(center_c, radius_m, n))
 
 
-def _project_point(camera: Camera, p_c: np.ndarray) -> np.ndarray:
-    """(2,) pixel of one point ``p_c`` (3,) in C: :func:`~probelit.probe.unwrap.project_c`'s value,
-    in Python floats where the camera has no distortion (NumPy's calls cost more on one point)."""
-    if camera.has_distortion:
-        return project_c(camera, p_c[None])[0]
-    K = camera.K
-    x, y, z = float(p_c[0]), float(p_c[1]), float(p_c[2])
-    return np.array([float(K[0, 0]) * x / z + float(K[0, 1]) * y / z + float(K[0, 2]), float(K[1, 1]) * y / z + float(K[1, 2])])
-
-
 def _outline_normals(outline: np.ndarray) -> np.ndarray:
     """(n, 2) unit outward normals of a closed polygon (n, 2)."""
     nxt = np.concatenate([outline[1:], outline[:1]])
@@ -264,6 +254,6 @@ def locate_probe(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: P
     sharp = edge_sharpness(gray, local[inside], normals[inside], radius_px, compiled=compiled)
     if check_sharpness and sharp < min_sharpness:
         raise ProbeRejected(f"mirror ball: too blurred (edge sharpness {sharp:.2f} < {min_sharpness:g})")
-    center_px = _project_point(camera, c)
+    center_px = project_c(camera, c)
     return ProbeObservation(center_px=center_px, radius_px=radius_px, visible_fraction=visible,
                             sharpness=sharp, outline_px=outline, center_c=c, offset_px=offset)

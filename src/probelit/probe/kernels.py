@@ -14,6 +14,7 @@ clipped-energy recovery) included.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 from numba import njit, prange
@@ -507,6 +508,19 @@ def _remap_tap(frame, y, x, ch):
     if x < 0 or y < 0 or x >= frame.shape[1] or y >= frame.shape[0]:
         return np.float32(0.0)
     return frame[y, x, ch]
+
+
+@lru_cache(maxsize=1)
+def remap_weights() -> np.ndarray:
+    """(1024, 4) float32, read-only: cv2.remap's INTER_LINEAR weights per fraction index (y
+    fraction * 32 + x fraction, in 1/32 pixel) for the top-left, top-right, bottom-left and
+    bottom-right pixel, as cv2 builds them in float (1 - f, f per axis, their products: exact)."""
+    t = np.arange(32, dtype=np.float32) * np.float32(1.0 / 32)
+    tab = np.stack([np.float32(1.0) - t, t], 1)  # (32, 2) per axis
+    w = (tab[:, None, :, None] * tab[None, :, None, :]).reshape(1024, 4)  # [fy, fx, ky, kx]
+    w = np.ascontiguousarray(w, np.float32)
+    w.setflags(write=False)
+    return w
 
 
 @njit(**_JIT)

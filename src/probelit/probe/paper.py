@@ -189,13 +189,11 @@ def hidden_irradiance(known_upper: np.ndarray, directions_m: np.ndarray, distanc
 
     The ball hides a cone of half-angle asin(r / D) round the direction to its centre.
     ``compiled``: :func:`probelit.probe.recovery_kernels.hidden_known_irradiance`."""
-    hh, w = known_upper.shape[:2]
-    dirs, wts = _coarse_grid(w, 2 * hh)
+    known, dirs, wts = _known_texels(known_upper)
     if compiled:
         from probelit.probe.recovery_kernels import hidden_known_irradiance
 
-        return hidden_known_irradiance(np.ascontiguousarray(known_upper, np.float32).reshape(-1, 3), dirs, wts,
-                                       np.ascontiguousarray(directions_m, np.float64),
+        return hidden_known_irradiance(known, dirs, wts, np.ascontiguousarray(directions_m, np.float64),
                                        np.ascontiguousarray(distances_m, np.float64), float(radius_m))
     L = np.asarray(known_upper, np.float64).reshape(-1, 3) * wts[:, None]  # (N, 3)
     cos_half = np.sqrt(np.clip(1.0 - (radius_m / np.maximum(distances_m, radius_m)) ** 2, 0.0, 1.0))

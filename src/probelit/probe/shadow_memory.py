@@ -70,6 +70,11 @@ class ShadowMemory:
         self._ratio = float(ratio)
         self._entries = [e for e in self._entries if self.frame - e.frame <= self.max_age_frames]
 
+    def _usable(self, e: _Entry) -> bool:
+        """Whether the paper's light over the clipped map's is still within ``ratio_tolerance``
+        of its value when ``e`` was measured."""
+        return abs(self._ratio / max(e.ratio, 1e-12) - 1.0) <= self.ratio_tolerance
+
     def _regions_of(self, entries: list[_Entry], idx: np.ndarray, lab: np.ndarray, width: int,
                     height: int) -> np.ndarray:
         """(E,) the region (0..n-1) each entry's direction falls on, -1 for none: its texel of
@@ -98,8 +103,7 @@ class ShadowMemory:
         ``omega_sr`` (n,) the regions' solid angles."""
         n = len(omega_sr)
         out = np.full((n, 3), np.nan)
-        usable = [e for e in self._entries
-                  if abs(self._ratio / max(e.ratio, 1e-12) - 1.0) <= self.ratio_tolerance]
+        usable = [e for e in self._entries if self._usable(e)]
         regions = self._regions_of(usable, idx, lab, width, height)
         for e, c in zip(usable, regions.tolist()):
             if c < 0 or not (e.omega_sr / self.omega_factor <= omega_sr[c] <= e.omega_sr * self.omega_factor):
@@ -114,15 +118,14 @@ class ShadowMemory:
         among this frame's (``idx``, ``lab``, ``omega_sr`` as :meth:`recall`). The entries
         that fall inside these regions are replaced."""
         regions = np.asarray(regions, np.int64)
-        usable = np.array([abs(self._ratio / max(e.ratio, 1e-12) - 1.0) <= self.ratio_tolerance
-                           for e in self._entries], bool)
+        measured = set(regions.tolist())
         old = self._regions_of(self._entries, idx, lab, width, height)
         keep = []
         before: dict[int, tuple[np.ndarray, int]] = {}  # region: (the old shares inside it, summed; their count)
-        for e, c, ok in zip(self._entries, old.tolist(), usable.tolist()):
-            if c not in regions:
+        for e, c in zip(self._entries, old.tolist()):
+            if c not in measured:
                 keep.append(e)
-            elif ok:
+            elif self._usable(e):
                 s, k = before.get(c, (np.zeros(3), 0))
                 before[c] = (s + e.share, max(k, e.count))
         self._entries = keep

@@ -76,6 +76,11 @@ def project_c(camera: Camera, p_c: np.ndarray) -> np.ndarray:
     """Pixels (..., 2) of points ``p_c`` (..., 3) in C (with the camera's distortion)."""
     p = np.asarray(p_c, np.float64)
     shape = p.shape[:-1]
+    if not camera.has_distortion and p.ndim == 1:  # one point: Python floats (NumPy's calls cost more)
+        K = camera.K
+        x, y, z = float(p[0]), float(p[1]), float(p[2])
+        return np.array([float(K[0, 0]) * x / z + float(K[0, 1]) * y / z + float(K[0, 2]),
+                         float(K[1, 1]) * y / z + float(K[1, 2])])
     if not camera.has_distortion:
         K = camera.K
         z = p[..., 2]
