@@ -92,7 +92,7 @@ def _fixed_point(mx, my, m1, m2, y, x):
 @njit(**_JIT)
 def blend_table_rows(planes, j, w):
     """(P, N) float64 ``(1 - w) planes[:, j] + w planes[:, j + 1]`` of ``planes`` (P, M, N)
-    float64, j < M - 1: :func:`probelit.probe.unwrap.table_row`'s blend of two reflection table
+    float64, j < M - 1: :func:`probelit.probe.unwrap._table_row_planes`' blend of two reflection table
     rows, as NumPy evaluates it (the same two products and sum per element), in one call."""
     n_p, n = planes.shape[0], planes.shape[2]
     out = np.empty((n_p, n))

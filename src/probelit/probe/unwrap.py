@@ -200,28 +200,9 @@ def reflection_table() -> np.ndarray:
     return table
 
 
-def table_row(distance_ratio: float, column: int | None = None) -> np.ndarray:
-    """(_N_GAMMA, 3) table row (a, b, q) for a camera ``distance_ratio`` = |c| / r (linear in s);
-    (_N_GAMMA,) of one ``column`` only. (A frame asks for the same row twice: the last one is
-    kept, read-only.)"""
-    global _LAST_ROW
-    last = _LAST_ROW  # (one read: another thread may replace it)
-    if last is not None and last[0] == distance_ratio:
-        row = last[1]
-        return row if column is None else row[:, column]
-    j, w = _row_weights(distance_ratio)
-    T = reflection_table()
-    row = (1.0 - w) * T[j] + w * T[j + 1]
-    row.setflags(write=False)
-    _LAST_ROW = (distance_ratio, row)
-    return row if column is None else row[:, column]
-
-
-_LAST_ROW: tuple | None = None
-
-
 def _row_weights(distance_ratio: float) -> tuple[int, float]:
-    """The table rows j, j + 1 and the weight w of row j + 1 that :func:`table_row` blends."""
+    """The table rows j, j + 1 and the weight w of row j + 1 that :func:`_table_row_planes`
+    blends (the rows are linear in s = r / |c|)."""
     s = 0.0 if not math.isfinite(distance_ratio) else 1.0 / distance_ratio
     if s > _S_MAX:
         raise ValueError(f"camera too close to the ball: |c|/r = {distance_ratio:.2f}")
@@ -240,10 +221,12 @@ def _table_planes() -> np.ndarray:
 
 
 def _table_row_planes(distance_ratio: float) -> np.ndarray:
-    """(3, _N_GAMMA) contiguous rows a, b and q of :func:`table_row`: the same values, blended
-    on the contiguous planes in one compiled call (a strided column of the (a, b, q) row and a
-    transposed copy cost more; the last is kept, read-only)."""
-    last = _LAST_PLANES.get("rows")
+    """(3, _N_GAMMA) contiguous rows a, b and q of the reflection table for a camera
+    ``distance_ratio`` = |c| / r, blended between its two nearest rows (linear in s) on the
+    contiguous planes in one compiled call. (A frame asks for the same row more than once: the
+    last one is kept, read-only.)"""
+    global _LAST_ROWS
+    last = _LAST_ROWS  # (one read: another thread may replace it)
     if last is not None and last[0] == distance_ratio:
         return last[1]
     from probelit.probe.kernels import blend_table_rows
@@ -251,11 +234,11 @@ def _table_row_planes(distance_ratio: float) -> np.ndarray:
     j, w = _row_weights(distance_ratio)
     rows = blend_table_rows(_table_planes(), j, float(w))
     rows.setflags(write=False)
-    _LAST_PLANES["rows"] = (distance_ratio, rows)
+    _LAST_ROWS = (distance_ratio, rows)
     return rows
 
 
-_LAST_PLANES: dict = {}
+_LAST_ROWS: tuple | None = None
 
 
 def max_gamma(distance_ratio: float) -> float:
@@ -321,7 +304,7 @@ def direction_to_pixel_rows(view: BallView, d_m_rows: np.ndarray) -> tuple[np.nd
 
 
 def _table_row_ab(distance_ratio: float) -> np.ndarray:
-    """(2, _N_GAMMA) contiguous rows a and b of :func:`table_row`, read-only."""
+    """(2, _N_GAMMA) contiguous rows a and b of :func:`_table_row_planes`, read-only."""
     return _table_row_planes(distance_ratio)[:2]
 
 
