@@ -17,7 +17,7 @@ machine does not inflate them; cv2 runs with one thread and the process is pinne
    latlong axes aligned to ours first). Timed: one call each, from the float32 photo in memory
    to the filled float32 map, maps cached (ours; the first call is shown too); the best of
    several runs. Two ways, both printed: (a) one core, CPU time of the process, cv2 with one
-   thread (which also holds numba's OpenMP pool to one thread); (b) wall time with every CPU
+   thread and numba's parallel kernels on one thread; (b) wall time with every CPU
    of the machine allowed: our remap kernel splits the texels over numba's threads (one per
    CPU), the fill uses cv2's, and skylibs runs as it does (NumPy/SciPy, single-threaded here):
    what a user waits for. Both are timed the same way within (a) and within (b). The issue's
@@ -62,12 +62,24 @@ def _all_cpus() -> set[int]:
 
 
 def pin_one_core() -> None:
+    """One core, one thread: cv2 with one thread, numba's pool held to one thread (its OpenMP
+    workers, pinned beside the main thread, would spin-wait on the same core and count in the
+    process's CPU time: one-core readings of the offline unwrap ranged 1.5-7 ms), the process on
+    its first CPU."""
     cv2.setNumThreads(1)
+    _set_numba_threads(1)
     try:
         _CPUS_AT_START.update(os.sched_getaffinity(0))
         os.sched_setaffinity(0, {sorted(_CPUS_AT_START)[0]})
     except (AttributeError, OSError):
         pass
+
+
+def _set_numba_threads(n: int | None) -> None:
+    """numba's parallel kernels on ``n`` threads (None: all it started with)."""
+    import numba
+
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS if n is None else n)
 
 
 class _all_cores:
@@ -80,6 +92,7 @@ class _all_cores:
         except (AttributeError, OSError):
             pass
         cv2.setNumThreads(len(_all_cpus()))
+        _set_numba_threads(None)
         return self
 
     def __exit__(self, *exc):

@@ -386,7 +386,8 @@ def convert(img: np.ndarray, src: str, dst: str, size: int, *, src_fov_deg: floa
     :func:`rotation_ypr`): output direction d shows the source's ``rotation @ d``. The maps of
     a conversion are cached, so converting more images of the same shapes costs one remap each.
     ``compiled``: an orthographic ball to an RGB equirect is remapped by the compiled kernel
-    (:func:`probelit.probe.kernels.remap_rgb_kernel_threads`, on all CPUs); False: cv2.remap
+    (:func:`probelit.probe.kernels.remap_rgb_kernel_threads`, on numba's threads; with one,
+    ``remap_rgb_kernel``); False: cv2.remap
     (the reference).
     """
     for f in (src, dst):
@@ -408,9 +409,12 @@ def convert(img: np.ndarray, src: str, dst: str, size: int, *, src_fov_deg: floa
         img = _scale_channels(img, 1.0 / refl)
     if compiled and plan.blocks is not None and nc == 3:
         # One fused loop: exact bilinear weights (cv2's are 1/32-pixel steps), hole texels 0.
-        from probelit.probe.kernels import remap_rgb_kernel_threads
+        import numba
 
-        out = remap_rgb_kernel_threads(np.ascontiguousarray(img), *plan.blocks, np.empty((h, w, 3), np.float32))
+        from probelit.probe.kernels import remap_rgb_kernel, remap_rgb_kernel_threads
+
+        remap = remap_rgb_kernel_threads if numba.get_num_threads() > 1 else remap_rgb_kernel
+        out = remap(np.ascontiguousarray(img), *plan.blocks, np.empty((h, w, 3), np.float32))
     else:
         out = cv2.remap(np.ascontiguousarray(img), plan.map1, plan.map2, cv2.INTER_LINEAR, borderMode=plan.border)
     if out.ndim == 2:
