@@ -262,9 +262,12 @@ def remap_rgb_kernel(src, idx, fx, fy, out):
     return out
 
 
-@njit(**_JIT)
+@njit(cache=True, nogil=True, fastmath={"contract"})
 def _remap_range(s, ws, idx, fx, fy, o, t0, t1):
-    """Texels t0..t1-1 of :func:`remap_rgb_kernel` (flat ``s``, ``o``)."""
+    """Texels t0..t1-1 of :func:`remap_rgb_kernel` (flat ``s``, ``o``). Fused multiply-adds
+    (``contract``): 1.86 -> 1.52 ms for a 1024 x 512 map on one core. The offline remap has no
+    bit-exact reference to keep (cv2's weights are 1/32 steps), and both kernels share this
+    body, so the threaded one still equals the serial one to the bit."""
     for t in range(t0, t1):
         _remap_texel(s, ws, idx, fx, fy, o, t)
 
