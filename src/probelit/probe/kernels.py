@@ -558,8 +558,8 @@ def sample_and_clip_flags(frame, box, m1, m2, wtab, clip_level, scale):
     x0, y0, x1, y1 = box[0], box[1], box[2], box[3]
     bw, bh = x1 - x0, y1 - y0
     clip = np.float32(clip_level)
-    sub = np.zeros((bh + 1, bw + 1, 3), np.float32)
-    code = np.zeros((bh + 1, bw + 1), np.uint8)  # clipped bits 1, 2, 4 (R, G, B) of the box's pixels
+    sub = np.zeros((bh + 1, bw + 1, 4), np.float32)  # (4 floats a pixel: a tap's offset is a shift)
+    code = np.zeros((bh + 2, bw + 2), np.uint8)  # clipped bits 1, 2, 4 (R, G, B) of the box's pixels
     for y in range(y0, min(y1 + 1, H)):
         for x in range(x0, min(x1 + 1, W)):
             r, g, b = frame[y, x, 0], frame[y, x, 1], frame[y, x, 2]
@@ -568,9 +568,15 @@ def sample_and_clip_flags(frame, box, m1, m2, wtab, clip_level, scale):
             sub[y - y0, x - x0, 2] = b
             if y < y1 and x < x1:
                 code[y - y0, x - x0] = (r >= clip) | ((g >= clip) << 1) | ((b >= clip) << 2)
+    # Per box pixel, the clipped bits of its 2 x 2 block to the lower right, 3 bits each (itself
+    # at bits 0-2, right 3-5, below 6-8, below right 9-11): a texel reads one word and masks the
+    # taps its fraction gives no weight.
+    c12 = np.zeros((bh + 1) * (bw + 1), np.uint16)
+    for y in range(bh + 1):
+        for x in range(bw + 1):
+            c12[y * (bw + 1) + x] = (np.uint16(code[y, x]) | (np.uint16(code[y, x + 1]) << 3)
+                                     | (np.uint16(code[y + 1, x]) << 6) | (np.uint16(code[y + 1, x + 1]) << 9))
     s0, s1, s2 = np.float32(scale[0]), np.float32(scale[1]), np.float32(scale[2])
-    sc = np.empty(3, np.float32)
-    sc[0], sc[1], sc[2] = s0, s1, s2
     wflat = wtab.reshape(-1)
     # An invalid texel's footprint (-1, -1), fraction 0: weight 1 on an off-frame 0 and 0 on
     # frame[0, 0] (so 0, or NaN where that pixel is not finite, as cv2 gives)
@@ -585,11 +591,15 @@ def sample_and_clip_flags(frame, box, m1, m2, wtab, clip_level, scale):
     m1f = m1.reshape(-1)
     m2f = m2.reshape(-1)
     subf = sub.reshape(-1)
-    codef = code.reshape(-1)
     crgbf = crgb.reshape(-1)
     canyf = cany.reshape(-1)
     sw = np.uint64(bw + 1)
-    one, three = np.uint64(1), np.uint64(3)
+    one, three, four = np.uint64(1), np.uint64(3), np.uint64(4)
+    # Texels whose footprint lies outside the box (none but the invalid texels' (-1, -1) in maps
+    # that come with their box) are listed and sampled after the loop: kept out of it, their
+    # code leaves the hot loop's variables in registers (15 % faster).
+    rest = np.empty(h * w, np.int64)
+    n_rest = 0
     for y in range(h):
         for x in range(w):
             t = np.uint64(y * w + x)  # (unsigned: see _U)
@@ -597,51 +607,67 @@ def sample_and_clip_flags(frame, box, m1, m2, wtab, clip_level, scale):
             fi = np.int64(m2f[t])
             px, py = sx - x0, sy - y0
             if px >= 0 and py >= 0 and px < bw and py < bh:
-                uf = np.uint64(4) * np.uint64(fi)
+                uf = four * np.uint64(fi)
                 w0, w1, w2, w3 = wflat[uf], wflat[uf + one], wflat[uf + np.uint64(2)], wflat[uf + three]
                 p = np.uint64(py) * sw + np.uint64(px)  # the footprint's top-left in the box copy
-                q = p + sw
+                a = four * p
+                b = a + four
+                c = four * (p + sw)
+                d = c + four
                 # (interpolated, then scaled: the rounding of remap followed by a multiply)
-                for ch in range(3):
-                    k = np.uint64(ch)
-                    rf[three * t + k] = (subf[three * p + k] * w0 + subf[three * (p + one) + k] * w1
-                                         + subf[three * q + k] * w2 + subf[three * (q + one) + k] * w3) * sc[ch]
-                fx, fy = (fi & 31) != 0, (fi >> 5) != 0
-                c = codef[p]
-                if fx:
-                    c |= codef[p + one]
-                if fy:
-                    c |= codef[q]
-                    if fx:
-                        c |= codef[q + one]
-                if c:
+                r0 = (subf[a] * w0 + subf[b] * w1 + subf[c] * w2 + subf[d] * w3) * s0
+                r1 = (subf[a + one] * w0 + subf[b + one] * w1 + subf[c + one] * w2 + subf[d + one] * w3) * s1
+                two = np.uint64(2)
+                r2 = (subf[a + two] * w0 + subf[b + two] * w1 + subf[c + two] * w2 + subf[d + two] * w3) * s2
+                o = three * t
+                rf[o] = r0
+                rf[o + one] = r1
+                rf[o + np.uint64(2)] = r2
+                m = np.uint16(7)
+                if fi & 31:
+                    m |= np.uint16(7 << 3)
+                if fi >> 5:
+                    m |= np.uint16(7 << 6)
+                    if fi & 31:
+                        m |= np.uint16(7 << 9)
+                v = c12[p] & m
+                if v:
+                    cc = (v | (v >> 3) | (v >> 6) | (v >> 9)) & 7
                     canyf[t] = True
-                    crgbf[three * t] = (c & 1) != 0
-                    crgbf[three * t + one] = (c & 2) != 0
-                    crgbf[three * t + np.uint64(2)] = (c & 4) != 0
+                    crgbf[o] = (cc & 1) != 0
+                    crgbf[o + one] = (cc & 2) != 0
+                    crgbf[o + np.uint64(2)] = (cc & 4) != 0
             elif sx == -1 and sy == -1 and fi == 0:
                 radiance[y, x, 0], radiance[y, x, 1], radiance[y, x, 2] = inv[0], inv[1], inv[2]
-            else:  # (not met with maps that come with their box)
-                w0, w1, w2, w3 = wtab[fi, 0], wtab[fi, 1], wtab[fi, 2], wtab[fi, 3]
-                for ch in range(3):
-                    radiance[y, x, ch] = (_remap_tap(frame, sy, sx, ch) * w0 + _remap_tap(frame, sy, sx + 1, ch) * w1
-                                          + _remap_tap(frame, sy + 1, sx, ch) * w2
-                                          + _remap_tap(frame, sy + 1, sx + 1, ch) * w3)
-                if px < 0 or py < 0:
-                    continue  # outside the box: no scale, no flags
-                radiance[y, x, 0] *= s0
-                radiance[y, x, 1] *= s1
-                radiance[y, x, 2] *= s2
-                fx, fy = (fi & 31) != 0, (fi >> 5) != 0
-                cc = np.uint8(0)
-                for yy in range(py, min(py + 1 + fy, bh + 1)):
-                    for xx in range(px, min(px + 1 + fx, bw + 1)):
-                        cc |= code[yy, xx]
-                if cc:
-                    cany[y, x] = True
-                    crgb[y, x, 0] = (cc & 1) != 0
-                    crgb[y, x, 1] = (cc & 2) != 0
-                    crgb[y, x, 2] = (cc & 4) != 0
+            else:
+                rest[n_rest] = t
+                n_rest += 1
+    for k in range(n_rest):
+        t = rest[k]
+        y, x = t // w, t % w
+        sx, sy = np.int64(m1[y, x, 0]), np.int64(m1[y, x, 1])
+        fi = np.int64(m2[y, x])
+        px, py = sx - x0, sy - y0
+        w0, w1, w2, w3 = wtab[fi, 0], wtab[fi, 1], wtab[fi, 2], wtab[fi, 3]
+        for ch in range(3):
+            radiance[y, x, ch] = (_remap_tap(frame, sy, sx, ch) * w0 + _remap_tap(frame, sy, sx + 1, ch) * w1
+                                  + _remap_tap(frame, sy + 1, sx, ch) * w2
+                                  + _remap_tap(frame, sy + 1, sx + 1, ch) * w3)
+        if px < 0 or py < 0:
+            continue  # outside the box: no scale, no flags
+        radiance[y, x, 0] *= s0
+        radiance[y, x, 1] *= s1
+        radiance[y, x, 2] *= s2
+        fx, fy = (fi & 31) != 0, (fi >> 5) != 0
+        cc = np.uint8(0)
+        for yy in range(py, min(py + 1 + fy, bh + 1)):
+            for xx in range(px, min(px + 1 + fx, bw + 1)):
+                cc |= code[yy, xx]
+        if cc:
+            cany[y, x] = True
+            crgb[y, x, 0] = (cc & 1) != 0
+            crgb[y, x, 1] = (cc & 2) != 0
+            crgb[y, x, 2] = (cc & 4) != 0
     return radiance, crgb, cany
 
 
@@ -726,29 +752,57 @@ def _push_pull3(own, m, wrap, max_levels):
     texels high or wide (or ``max_levels`` levels), then back up, each level keeping its own
     value where its weight is a quarter of full or more and blending in the bilinear coarser
     fill below that. Columns wrap when ``wrap``."""
-    cols = [own * np.expand_dims(m, 2)]
+    h0, w0 = m.shape
+    c_first = np.empty((h0, w0, 3), np.float32)  # own * m (a loop: numba's broadcast costs more)
+    for y in range(h0):
+        for x in range(w0):
+            wt = m[y, x]
+            c_first[y, x, 0] = own[y, x, 0] * wt
+            c_first[y, x, 1] = own[y, x, 1] * wt
+            c_first[y, x, 2] = own[y, x, 2] * wt
+    cols = [c_first]
     ms = [m.copy()]
+    quarter = np.float32(1.0 / 4)
     while min(ms[-1].shape[0], ms[-1].shape[1]) > 2 and len(ms) < max_levels:
         c0, m0 = cols[-1], ms[-1]
         h, w = m0.shape
         hn, wn = (h + 1) // 2, (w + 1) // 2
-        c1 = np.zeros((hn, wn, 3), np.float32)
-        m1 = np.zeros((hn, wn), np.float32)
+        c1 = np.empty((hn, wn, 3), np.float32)
+        m1 = np.empty((hn, wn), np.float32)
         for y in range(hn):
             for x in range(wn):
-                n = 0
-                for yy in range(2 * y, min(2 * y + 2, h)):
-                    for xx in range(2 * x, min(2 * x + 2, w)):
-                        n += 1
-                        m1[y, x] += m0[yy, xx]
-                        c1[y, x, 0] += c0[yy, xx, 0]
-                        c1[y, x, 1] += c0[yy, xx, 1]
-                        c1[y, x, 2] += c0[yy, xx, 2]
-                inv = np.float32(1.0 / n)
-                m1[y, x] *= inv
-                c1[y, x, 0] *= inv
-                c1[y, x, 1] *= inv
-                c1[y, x, 2] *= inv
+                # Blocks of four (all but an odd last row or column): unrolled, summed in the
+                # order of the general loop below (from 0, row by row)
+                if 2 * y + 1 < h and 2 * x + 1 < w:
+                    ya, yb, xa, xb = np.uint64(2 * y), np.uint64(2 * y + 1), np.uint64(2 * x), np.uint64(2 * x + 1)
+                    s = np.float32(0.0)
+                    s += m0[ya, xa]
+                    s += m0[ya, xb]
+                    s += m0[yb, xa]
+                    s += m0[yb, xb]
+                    m1[y, x] = s * quarter
+                    for ch in range(3):
+                        s = np.float32(0.0)
+                        s += c0[ya, xa, ch]
+                        s += c0[ya, xb, ch]
+                        s += c0[yb, xa, ch]
+                        s += c0[yb, xb, ch]
+                        c1[y, x, ch] = s * quarter
+                else:
+                    n = 0
+                    sm = s0 = s1 = s2 = np.float32(0.0)
+                    for yy in range(2 * y, min(2 * y + 2, h)):
+                        for xx in range(2 * x, min(2 * x + 2, w)):
+                            n += 1
+                            sm += m0[yy, xx]
+                            s0 += c0[yy, xx, 0]
+                            s1 += c0[yy, xx, 1]
+                            s2 += c0[yy, xx, 2]
+                    inv = np.float32(1.0 / n)
+                    m1[y, x] = sm * inv
+                    c1[y, x, 0] = s0 * inv
+                    c1[y, x, 1] = s1 * inv
+                    c1[y, x, 2] = s2 * inv
         cols.append(c1)
         ms.append(m1)
     top = len(ms) - 1
