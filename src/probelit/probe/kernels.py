@@ -57,9 +57,28 @@ def _solve_one(dx, dy, dz, xg, R, c, r, v0, ab, K):
     ``xg``: the continuous table index of gamma, acos(v0 . d) (N - 1) / pi (computed outside:
     NumPy's vectorised arccos costs a tenth of a scalar acos per texel). ``R`` (3, 3) M -> C, ``c`` (3,) ball centre in C (m), ``r`` radius (m), ``v0`` (3,) unit
     centre -> camera in C, ``ab`` (2, N) table rows a, b over gamma in [0, pi], ``K`` (3, 3)."""
-    Dx = R[0, 0] * dx + R[0, 1] * dy + R[0, 2] * dz
-    Dy = R[1, 0] * dx + R[1, 1] * dy + R[1, 2] * dz
-    Dz = R[2, 0] * dx + R[2, 1] * dy + R[2, 2] * dz
+    return _solve_view(dx, dy, dz, xg, R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2], R[2, 0], R[2, 1],
+                       R[2, 2], c[0], c[1], c[2], r, v0[0], v0[1], v0[2], ab, K[0, 0], K[0, 1], K[0, 2], K[1, 1],
+                       K[1, 2])
+
+
+@njit(**_JIT)
+def _view_scalars(R, c, v0, K):
+    """The view's numbers :func:`_solve_view` takes, as scalars: R row by row, c, v0 and
+    K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2] (20 floats)."""
+    return (R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2], R[2, 0], R[2, 1], R[2, 2], c[0], c[1], c[2],
+            v0[0], v0[1], v0[2], K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2])
+
+
+@njit(**_JIT)
+def _solve_view(dx, dy, dz, xg, R00, R01, R02, R10, R11, R12, R20, R21, R22, c0, c1, c2, r, v00, v01, v02, ab,
+                K00, K01, K02, K11, K12):
+    """:func:`_solve_one` with the view's arrays as scalars (the same arithmetic): a loop that
+    solves many texels keeps them in registers (the stores into its output arrays would
+    otherwise make the compiler load them again for every texel)."""
+    Dx = R00 * dx + R01 * dy + R02 * dz
+    Dy = R10 * dx + R11 * dy + R12 * dz
+    Dz = R20 * dx + R21 * dy + R22 * dz
     n = ab.shape[1]
     i0 = min(int(xg), n - 2)
     f = xg - i0
@@ -69,12 +88,12 @@ def _solve_one(dx, dy, dz, xg, R, c, r, v0, ab, K):
     if not math.isfinite(a):
         return math.nan, math.nan, False
     ra, rb = r * a, r * b
-    px = c[0] + ra * Dx + rb * v0[0]
-    py = c[1] + ra * Dy + rb * v0[1]
-    pz = c[2] + ra * Dz + rb * v0[2]
+    px = c0 + ra * Dx + rb * v00
+    py = c1 + ra * Dy + rb * v01
+    pz = c2 + ra * Dz + rb * v02
     iz = 1.0 / pz
-    u = (K[0, 0] * px + K[0, 1] * py) * iz + K[0, 2]
-    v = K[1, 1] * py * iz + K[1, 2]
+    u = (K00 * px + K01 * py) * iz + K02
+    v = K11 * py * iz + K12
     return u, v, True
 
 
@@ -158,12 +177,16 @@ def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma
     """
     density_ref = reference_density(view_dir_m, eps, R, c, r, v0_c, ab, K)  # (here: one call less)
     n_low = hp * wp
+    # (the view's numbers as scalars, once: see _solve_view; 4 % faster)
+    R00, R01, R02, R10, R11, R12, R20, R21, R22, c0, c1, c2, v00, v01, v02, K00, K01, K02, K11, K12 = \
+        _view_scalars(R, c, v0_c, K)
     u = np.empty(n_low)
     v = np.empty(n_low)
     ok = np.empty(n_low, np.bool_)
     for i in range(n_low):
-        uu, vv, o = _solve_one(float(low_rows[0, i]), float(low_rows[1, i]), float(low_rows[2, i]),
-                               float(xg_low[i]), R, c, r, v0_c, ab, K)
+        uu, vv, o = _solve_view(float(low_rows[0, i]), float(low_rows[1, i]), float(low_rows[2, i]), float(xg_low[i]),
+                                R00, R01, R02, R10, R11, R12, R20, R21, R22, c0, c1, c2, r, v00, v01, v02, ab,
+                                K00, K01, K02, K11, K12)
         u[i], v[i] = uu, vv
         ok[i] = o and uu >= 0.0 and uu <= cam_w - 1 and vv >= 0.0 and vv <= cam_h - 1
     # Low-res map and confidence of the 1-padded grid (hp - 2, wp - 2): NaN where the texel or a
@@ -224,8 +247,9 @@ def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma
                 if ok and refine_band and cos_g < c_rim and cos_g > c_max:
                     # Near the rim the map bends too fast to interpolate: solve this texel itself.
                     t = np.uint64(y * W + x)
-                    bu, bv, ok = _solve_one(float(full_rows[0, t]), float(full_rows[1, t]), float(full_rows[2, t]),
-                                            float(xg_full[t]), R, c, r, v0_c, ab, K)
+                    bu, bv, ok = _solve_view(float(full_rows[0, t]), float(full_rows[1, t]), float(full_rows[2, t]),
+                                             float(xg_full[t]), R00, R01, R02, R10, R11, R12, R20, R21, R22, c0,
+                                             c1, c2, r, v00, v01, v02, ab, K00, K01, K02, K11, K12)
                     if ok:
                         mx, my = np.float32(bu), np.float32(bv)
                         lo_x, lo_y = min(lo_x, bu), min(lo_y, bv)
@@ -691,18 +715,32 @@ def remap_wrap_rgb(src, m1, m2, wtab):
     out = np.empty((n, 3), np.float32)
     o = out.reshape(-1)
     row = np.uint64(3 * W)
+    rest = np.empty(n, np.int64)  # the footprints over an edge, sampled after the loop (6 % faster)
+    n_rest = 0
     for t in range(n):
+        sx, sy = np.int64(m1[t, 0]), np.int64(m1[t, 1])
+        if sx >= 0 and sy >= 0 and sx < W - 1 and sy < H - 1:
+            fi = np.uint64(m2[t])
+            w0, w1 = wtab[fi, np.uint64(0)], wtab[fi, np.uint64(1)]
+            w2, w3 = wtab[fi, np.uint64(2)], wtab[fi, np.uint64(3)]
+            a = np.uint64((sy * W + sx) * 3)
+            b, c, d = a + np.uint64(3), a + row, a + row + np.uint64(3)
+            u = np.uint64(3 * t)
+            for ch in range(3):
+                k = np.uint64(ch)
+                o[u + k] = s[a + k] * w0 + s[b + k] * w1 + s[c + k] * w2 + s[d + k] * w3
+        else:  # a footprint over an edge (cv2's borderInterpolate, BORDER_WRAP): below
+            rest[n_rest] = t
+            n_rest += 1
+    for i in range(n_rest):
+        t = rest[i]
         sx, sy = np.int64(m1[t, 0]), np.int64(m1[t, 1])
         fi = np.uint64(m2[t])
         w0, w1 = wtab[fi, np.uint64(0)], wtab[fi, np.uint64(1)]
         w2, w3 = wtab[fi, np.uint64(2)], wtab[fi, np.uint64(3)]
-        if sx >= 0 and sy >= 0 and sx < W - 1 and sy < H - 1:
-            a = np.uint64((sy * W + sx) * 3)
-            b, c, d = a + np.uint64(3), a + row, a + row + np.uint64(3)
-        else:  # a footprint over an edge (cv2's borderInterpolate, BORDER_WRAP)
-            xa, xb, ya, yb = sx % W, (sx + 1) % W, sy % H, (sy + 1) % H
-            a, b = np.uint64((ya * W + xa) * 3), np.uint64((ya * W + xb) * 3)
-            c, d = np.uint64((yb * W + xa) * 3), np.uint64((yb * W + xb) * 3)
+        xa, xb, ya, yb = sx % W, (sx + 1) % W, sy % H, (sy + 1) % H
+        a, b = np.uint64((ya * W + xa) * 3), np.uint64((ya * W + xb) * 3)
+        c, d = np.uint64((yb * W + xa) * 3), np.uint64((yb * W + xb) * 3)
         u = np.uint64(3 * t)
         for ch in range(3):
             k = np.uint64(ch)
