@@ -142,8 +142,14 @@ def refine_offset(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, se
         gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
     coarse = max(step_px, 1.0) if search_px > 2.0 else step_px
     k = int(round(search_px / coarse))
-    offs = np.arange(-k, k + 1) * coarse
     every = 4 if coarse != step_px and len(outline) >= 32 else 1  # (the coarse pass: every 4th point will do)
+    if compiled:  # the steps below in one call
+        from probelit.probe.kernels import refine_offset_grid
+
+        return refine_offset_grid(gx, gy, np.ascontiguousarray(outline, np.float64),
+                                  np.ascontiguousarray(normals, np.float64), k, float(coarse), float(step_px), every,
+                                  float(floor_frac))
+    offs = np.arange(-k, k + 1) * coarse
     score = _edge_scores(gx, gy, outline[::every], normals[::every], offs, offs, floor_frac, compiled)
     ix, iy = divmod(int(np.argmax(score)), score.shape[1])  # (np.unravel_index costs more)
     if ix in (0, 2 * k) or iy in (0, 2 * k):
@@ -175,12 +181,11 @@ def edge_sharpness(gray: np.ndarray, outline: np.ndarray, normals: np.ndarray, r
     w = min(max(0.5 * radius_px, 3.0), 12.0)
     t = np.arange(-w, w + 1e-9, 0.5)
     band = max(2, len(t) // 4)
-    if compiled:
-        from probelit.probe.kernels import edge_profiles
+    if compiled:  # (the profiles and the steps below in one call)
+        from probelit.probe.kernels import edge_sharpness_kernel
 
-        contrast, slope, peak = edge_profiles(gray, np.ascontiguousarray(outline, np.float64),
-                                              np.ascontiguousarray(normals, np.float64), t, band)
-        scale = peak + 1e-12
+        return float(edge_sharpness_kernel(gray, np.ascontiguousarray(outline, np.float64),
+                                           np.ascontiguousarray(normals, np.float64), t, band))
     else:
         px = (outline[:, None, 0] + t[None, :] * normals[:, None, 0]).astype(np.float32)
         py = (outline[:, None, 1] + t[None, :] * normals[:, None, 1]).astype(np.float32)

@@ -532,6 +532,99 @@ def edge_profiles(gray, outline, normals, t, band):
     return contrast, slope, peak
 
 
+@njit(**_JIT)
+def _argmax_first(a):
+    """np.argmax of ``a`` (any shape, C-contiguous), flat: the first largest (the first NaN
+    where there is one)."""
+    f = a.reshape(-1)
+    best, bv = 0, f[0]
+    if math.isnan(bv):
+        return 0
+    for i in range(1, f.shape[0]):
+        v = f[i]
+        if math.isnan(v):
+            return i
+        if v > bv:
+            best, bv = i, v
+    return best
+
+
+@njit(**_JIT)
+def _py_clip(v, lo, hi):
+    """Python's min(max(v, lo), hi) on floats (NaN passes through, as there)."""
+    v = lo if lo > v else v
+    return hi if hi < v else v
+
+
+@njit(**_JIT)
+def _parabola(sm, s0, sp):
+    """:func:`probelit.probe.extract.refine_offset`'s sub-step vertex of three scores."""
+    den = sm - 2 * s0 + sp
+    return 0.0 if den >= 0 else _py_clip(0.5 * (sm - sp) / den, -0.5, 0.5)
+
+
+@njit(**_JIT)
+def refine_offset_grid(gx, gy, outline, normals, k, coarse, step_px, every, floor_frac):
+    """:func:`probelit.probe.extract.refine_offset` after the gradients, in one call (its
+    scores by :func:`edge_score_grid`, the same steps in the same arithmetic): shifts
+    (-k..k) ``coarse`` apart with every ``every``-th point of ``outline`` (n, 2) and
+    ``normals`` (n, 2), then, where ``coarse`` != ``step_px``, 5 x 5 shifts ``step_px`` apart
+    round the best, and a parabola per axis. Returns the (2,) shift ((0, 0) for a best shift
+    on the search border)."""
+    offs = np.arange(-k, k + 1) * coarse
+    score = edge_score_grid(gx, gy, np.ascontiguousarray(outline[::every]), np.ascontiguousarray(normals[::every]),
+                            offs, offs, floor_frac)
+    ix, iy = divmod(_argmax_first(score), score.shape[1])
+    out = np.zeros(2)
+    if ix == 0 or ix == 2 * k or iy == 0 or iy == 2 * k:
+        return out
+    bx, by = offs[ix], offs[iy]
+    if coarse != step_px:
+        f = np.arange(-2, 3) * step_px
+        score = edge_score_grid(gx, gy, outline, normals, bx + f, by + f, floor_frac)
+        ix, iy = divmod(_argmax_first(score), score.shape[1])
+        ix, iy = min(max(ix, 1), 3), min(max(iy, 1), 3)
+        bx, by = bx + f[ix], by + f[iy]
+    dx = _parabola(score[ix - 1, iy], score[ix, iy], score[ix + 1, iy])
+    dy = _parabola(score[ix, iy - 1], score[ix, iy], score[ix, iy + 1])
+    out[0], out[1] = bx + dx * step_px, by + dy * step_px
+    return out
+
+
+@njit(**_JIT)
+def _median0(a):
+    """:func:`probelit.probe.robust.median0` of a non-empty (n,) float64 array."""
+    srt = np.sort(a)
+    m = srt.shape[0] // 2
+    return srt[m] if srt.shape[0] % 2 else (srt[m - 1] + srt[m]) * 0.5
+
+
+@njit(**_JIT)
+def edge_sharpness_kernel(gray, outline, normals, t, band):
+    """:func:`probelit.probe.extract.edge_sharpness` from the profiles on (its compiled path
+    in one call, the same arithmetic): :func:`edge_profiles`, then the median slope over
+    contrast of the points with the most contrast, in [0, 1] (1.0 where fewer than 4)."""
+    if outline.shape[0] == 0:
+        raise IndexError("no outline points")  # (as the NumPy steps' median of nothing)
+    contrast, slope, peak = edge_profiles(gray, outline, normals, t, band)
+    scale = peak + 1e-12
+    a, b = 0.05 * scale, _median0(contrast)
+    level = b if b > a else a  # (Python's max(a, b))
+    n = 0
+    for i in range(contrast.shape[0]):
+        if contrast[i] > level:
+            n += 1
+    if n < 4:
+        return 1.0
+    ratio = np.empty(n)
+    j = 0
+    for i in range(contrast.shape[0]):
+        if contrast[i] > level:
+            ratio[j] = slope[i] / contrast[i]
+            j += 1
+    return _py_clip(_median0(ratio), 0.0, 1.0)
+
+
 # --- ball sampling: clipped flags of each texel's footprint -----------------------------------
 
 
