@@ -48,8 +48,9 @@ def _circle(n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.cos(t)[:, None], np.sin(t)[:, None]
 
 
-def sphere_outline_c(center_c: np.ndarray, radius_m: float, n: int = 64) -> np.ndarray:
-    """(n, 3) points in C where the tangent cone from the camera centre touches the sphere."""
+def _tangent_circle(center_c: np.ndarray, radius_m: float) -> tuple:
+    """Centre ct (3,), radius rt and in-plane unit vectors e1, e2 (3,) of the circle in C where
+    the tangent cone from the camera centre touches the sphere."""
     c = np.asarray(center_c, np.float64)
     D = float(np.sqrt(c @ c))
     a = c / D
@@ -57,6 +58,12 @@ def sphere_outline_c(center_c: np.ndarray, radius_m: float, n: int = 64) -> np.n
     # The tangent circle: centre a (D - r^2/D), radius r sqrt(1 - r^2/D^2).
     ct = a * (D - radius_m ** 2 / D)
     rt = radius_m * np.sqrt(max(1.0 - (radius_m / D) ** 2, 0.0))
+    return ct, rt, e1, e2
+
+
+def sphere_outline_c(center_c: np.ndarray, radius_m: float, n: int = 64) -> np.ndarray:
+    """(n, 3) points in C where the tangent cone from the camera centre touches the sphere."""
+    ct, rt, e1, e2 = _tangent_circle(center_c, radius_m)
     cos_t, sin_t = _circle(n)
     return ct + (rt * cos_t) * e1 + (rt * sin_t) * e2
 
@@ -79,8 +86,13 @@ def _outline_normals(outline: np.ndarray) -> np.ndarray:
 
 def _roi(camera: Camera, outline: np.ndarray, margin: float) -> tuple[int, int, int, int]:
     """Frame region (x0, x1, y0, y1), end exclusive, around ``outline`` (n, 2) px plus
-    ``margin`` px, inside the frame (Python floats and min/max: NumPy's scalar calls cost more)."""
-    lo, hi = outline.min(axis=0).tolist(), outline.max(axis=0).tolist()
+    ``margin`` px, inside the frame."""
+    return _roi_of_bounds(camera, outline.min(axis=0).tolist(), outline.max(axis=0).tolist(), margin)
+
+
+def _roi_of_bounds(camera: Camera, lo: list, hi: list, margin: float) -> tuple[int, int, int, int]:
+    """:func:`_roi` of an outline whose smallest and largest (x, y) are ``lo`` and ``hi`` (Python
+    floats and min/max: NumPy's scalar calls cost more)."""
     # (clamped to the integer bounds before rounding: the same, and finite where NumPy's was)
     x0 = math.floor(min(max(lo[0] - margin, 0), camera.width - 1))
     x1 = math.ceil(min(max(hi[0] + margin, x0), camera.width - 1)) + 1
@@ -214,9 +226,18 @@ def locate_probe(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: P
     c = pose.to_camera(rig.probe.center_m)
     if c[2] <= r * 1.0001 or math.sqrt(c.dot(c)) <= r * 1.7:  # (np.linalg.norm's value, for less)
         raise ProbeRejected(f"mirror ball: behind or too close to the camera (centre depth {c[2]:.3f} m)")
-    outline = sphere_outline_px(camera, c, r, n_outline)
-    inside = ((outline[:, 0] >= 0) & (outline[:, 0] <= camera.width - 1)
-              & (outline[:, 1] >= 0) & (outline[:, 1] <= camera.height - 1))
+    if compiled and not camera.has_distortion:  # the outline, its points in the frame and its bounds in one call
+        from probelit.probe.kernels import outline_in_frame
+
+        ct, rt, e1, e2 = _tangent_circle(c, r)
+        outline, inside, lo, hi = outline_in_frame(ct, float(rt), e1, e2, *_circle(n_outline), camera.K, camera.width,
+                                                   camera.height)
+        bounds = lo.tolist(), hi.tolist()
+    else:
+        outline = sphere_outline_px(camera, c, r, n_outline)
+        inside = ((outline[:, 0] >= 0) & (outline[:, 0] <= camera.width - 1)
+                  & (outline[:, 1] >= 0) & (outline[:, 1] <= camera.height - 1))
+        bounds = outline.min(axis=0).tolist(), outline.max(axis=0).tolist()
     visible = np.count_nonzero(inside) / len(inside)
     x, y = outline[:, 0], outline[:, 1]
     # Shoelace area; the next vertex by concatenation (what np.roll(., -1) gives, for less).
@@ -229,7 +250,7 @@ def locate_probe(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: P
         raise ProbeRejected(f"mirror ball: cut by the frame edge ({100 * visible:.0f}% of its outline visible)")
     if search_px is None:
         search_px = max(2.0, 0.3 * radius_px)
-    x0, x1, y0, y1 = _roi(camera, outline, max(search_px + 4.0, 10.0))  # (the shifted outline and its taps; as before up to 6 px)
+    x0, x1, y0, y1 = _roi_of_bounds(camera, *bounds, max(search_px + 4.0, 10.0))  # (the shifted outline and its taps; as before up to 6 px)
     grads = None
     frame = np.asarray(frame_linear_rgb)
     if compiled and frame.dtype == np.float32 and frame.ndim == 3 and frame.flags.c_contiguous:

@@ -358,6 +358,39 @@ def outline_normals(outline):
 
 
 @njit(**_JIT)
+def outline_in_frame(ct, rt, e1, e2, cos_t, sin_t, K, width, height):
+    """The ball's outline as :func:`probelit.probe.extract.sphere_outline_px` gives it for an
+    undistorted camera ``K`` (3, 3) (the same arithmetic: points ct + (rt cos t) e1 +
+    (rt sin t) e2 in C of the tangent circle, ``cos_t``, ``sin_t`` (n, 1), projected), with
+    the points inside the ``width`` x ``height`` frame and the smallest and largest (x, y)
+    (NaN where a coordinate is NaN, as NumPy's min and max). Returns outline (n, 2), inside
+    (n,) bool, lo (2,), hi (2,)."""
+    n = cos_t.shape[0]
+    out = np.empty((n, 2))
+    inside = np.empty(n, np.bool_)
+    lo = np.empty(2)
+    hi = np.empty(2)
+    k00, k01, k02, k11, k12 = K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2]
+    for i in range(n):
+        a, b = rt * cos_t[i, 0], rt * sin_t[i, 0]
+        px = ct[0] + a * e1[0] + b * e2[0]
+        py = ct[1] + a * e1[1] + b * e2[1]
+        pz = ct[2] + a * e1[2] + b * e2[2]
+        x = k00 * px / pz + k01 * py / pz + k02
+        y = k11 * py / pz + k12
+        out[i, 0], out[i, 1] = x, y
+        inside[i] = x >= 0 and x <= width - 1 and y >= 0 and y <= height - 1
+        for j in range(2):
+            v = out[i, j]
+            if i == 0 or math.isnan(v):
+                lo[j] = hi[j] = v
+            elif not math.isnan(lo[j]):
+                lo[j] = min(lo[j], v)
+                hi[j] = max(hi[j], v)
+    return out, inside, lo, hi
+
+
+@njit(**_JIT)
 def _reflect101(i, n):
     """Index ``i`` folded into 0..n-1 as OpenCV's BORDER_REFLECT_101 (no edge repeat)."""
     if n == 1:
@@ -373,17 +406,24 @@ def roi_gray_gradients(frame, x0, y0, x1, y1, gauss, white):
     float32 and its gradients, as locate_probe builds them with OpenCV: Rec. 709 luminance
     clipped at ``white``, a separable Gaussian of taps ``gauss`` (k,) (cv2.getGaussianKernel), then 3 x 3 Sobel
     derivatives scaled by 1/8, all with BORDER_REFLECT_101 (through padded copies, so that the
-    loops have no border tests). Returns gray, gx, gy (h, w) float32."""
+    loops have no border tests). ``frame`` C-contiguous. Returns gray, gx, gy (h, w) float32."""
     h, w = y1 - y0, x1 - x0
     k = gauss.shape[0]
     r = k // 2
     # luminance, padded by r columns (reflected) for the horizontal pass
     lum = np.empty((h, w + 2 * r), np.float32)
+    W = frame.shape[1]
+    ff = frame.reshape(-1)  # (flat, unsigned: see _U; the border columns copied after each row)
+    cr, cg, cb, wh = np.float32(0.2126), np.float32(0.7152), np.float32(0.0722), np.float32(white)
     for y in range(h):
-        for x in range(-r, w + r):
-            sx = x0 + _reflect101(x, w)
-            lum[y, x + r] = min(np.float32(0.2126) * frame[y0 + y, sx, 0] + np.float32(0.7152) * frame[y0 + y, sx, 1]
-                                + np.float32(0.0722) * frame[y0 + y, sx, 2], np.float32(white))
+        rowbase = np.uint64(((y0 + y) * W + x0) * 3)
+        for x in range(w):
+            o = rowbase + np.uint64(3 * x)
+            lum[y, np.uint64(x + r)] = min(cr * ff[o] + cg * ff[o + np.uint64(1)] + cb * ff[o + np.uint64(2)], wh)
+        for x in range(-r, 0):
+            lum[y, x + r] = lum[y, r + _reflect101(x, w)]
+        for x in range(w, w + r):
+            lum[y, x + r] = lum[y, r + _reflect101(x, w)]
     tmp = np.zeros((h + 2 * r, w), np.float32)  # padded by r rows for the vertical pass
     for y in range(h):
         row = tmp[y + r]
@@ -413,9 +453,11 @@ def roi_gray_gradients(frame, x0, y0, x1, y1, gauss, white):
     gy = np.empty((h, w), np.float32)
     e = np.float32(0.125)
     for y in range(h):
+        a, b, c = gp[y], gp[y + 1], gp[y + 2]  # (row views: no 2-d index arithmetic per tap)
+        ox, oy = gx[y], gy[y]
         for x in range(w):
-            gx[y, x] = e * ((gp[y, x + 2] - gp[y, x]) + 2 * (gp[y + 1, x + 2] - gp[y + 1, x]) + (gp[y + 2, x + 2] - gp[y + 2, x]))
-            gy[y, x] = e * ((gp[y + 2, x] - gp[y, x]) + 2 * (gp[y + 2, x + 1] - gp[y, x + 1]) + (gp[y + 2, x + 2] - gp[y, x + 2]))
+            ox[x] = e * ((a[x + 2] - a[x]) + 2 * (b[x + 2] - b[x]) + (c[x + 2] - c[x]))
+            oy[x] = e * ((c[x] - a[x]) + 2 * (c[x + 1] - a[x + 1]) + (c[x + 2] - a[x + 2]))
     return gray, gx, gy
 
 
