@@ -1021,10 +1021,31 @@ def fill_holes_kernel(img, valid, k, wrap, cap_quantile, max_levels, in_place):
     half = 0.5 * k * k
     fl = img.reshape(-1)  # (flat indexing: the block sums' loads without 3-d index arithmetic)
     vf = valid.reshape(-1)
+    # 4 x 4 blocks all valid (most): four 4-texel words tell, and the sums need no tests (the
+    # same adds in the same order)
+    words = k == 4 and W % 4 == 0
+    v32 = vf.view(np.uint32) if words else np.zeros(1, np.uint32)
+    full = np.uint32(0x01010101)
+    wq = W // 4
     for yy in range(h):
         for xx in range(w):
             n = 0
             r = g = b = np.float32(0.0)
+            if words:
+                q = np.uint64(4 * yy * wq + xx)
+                uw = np.uint64(wq)
+                if v32[q] == full and v32[q + uw] == full and v32[q + 2 * uw] == full and v32[q + 3 * uw] == full:
+                    for y in range(yy * 4, yy * 4 + 4):
+                        o = np.uint64(3) * np.uint64(y * W + xx * 4)
+                        for x in range(4):
+                            r += fl[o]
+                            g += fl[o + np.uint64(1)]
+                            b += fl[o + np.uint64(2)]
+                            o += np.uint64(3)
+                    inv = np.float32(1.0 / 16)
+                    own[yy, xx, 0], own[yy, xx, 1], own[yy, xx, 2] = r * inv, g * inv, b * inv
+                    seen[yy, xx] = 1.0
+                    continue
             for y in range(yy * k, yy * k + k):
                 t = np.uint64(y * W + xx * k)  # (unsigned: see _U)
                 for x in range(k):
@@ -1044,11 +1065,11 @@ def fill_holes_kernel(img, valid, k, wrap, cap_quantile, max_levels, in_place):
     # Cap at the seen cells bordering the holes: a lamp beside a hole is not smeared into it.
     ring = np.empty((3, h * w), np.float32)
     n_ring = 0
+    near = np.zeros((h, w), np.bool_)  # seen cells with a hole among their 8 neighbours: marked from the holes
     for y in range(h):
         for x in range(w):
-            if seen[y, x] == 0:
+            if seen[y, x] != 0:
                 continue
-            border = False
             for yy in range(max(y - 1, 0), min(y + 2, h)):
                 for dx in range(-1, 2):
                     xx = x + dx
@@ -1056,9 +1077,11 @@ def fill_holes_kernel(img, valid, k, wrap, cap_quantile, max_levels, in_place):
                         if not wrap:
                             continue
                         xx %= w
-                    if seen[yy, xx] == 0:
-                        border = True
-            if border:
+                    if seen[yy, xx] != 0:
+                        near[yy, xx] = True
+    for y in range(h):
+        for x in range(w):
+            if near[y, x]:
                 for ch in range(3):
                     ring[ch, n_ring] = own[y, x, ch]
                 n_ring += 1
@@ -1079,10 +1102,21 @@ def fill_holes_kernel(img, valid, k, wrap, cap_quantile, max_levels, in_place):
     out = img if in_place else img.copy()
     y0s, y1s, fys = _axis_taps(H, h, False)
     x0s, x1s, fxs = _axis_taps(W, w, wrap)
-    for y in range(H):
-        for x in range(W):
-            if not valid[y, x]:
-                _bilinear3(low, y0s[y], y1s[y], fys[y], x0s[x], x1s[x], fxs[x], out, y, x)
+    if W % 8 == 0:  # (8 texels a word: the rows' runs of valid texels skipped 8 at a time)
+        v64 = vf.view(np.uint64)
+        all8 = np.uint64(0x0101010101010101)
+        for y in range(H):
+            for q in range(W // 8):
+                if v64[np.uint64(y * (W // 8) + q)] == all8:
+                    continue
+                for x in range(8 * q, 8 * q + 8):
+                    if not valid[y, x]:
+                        _bilinear3(low, y0s[y], y1s[y], fys[y], x0s[x], x1s[x], fxs[x], out, y, x)
+    else:
+        for y in range(H):
+            for x in range(W):
+                if not valid[y, x]:
+                    _bilinear3(low, y0s[y], y1s[y], fys[y], x0s[x], x1s[x], fxs[x], out, y, x)
     return out
 
 
