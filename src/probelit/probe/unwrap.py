@@ -534,15 +534,41 @@ def _equirect_maps_compiled(view: BallView, grid: _EquirectGrid, width: int, hei
     cos_gamma = equirect_cos_gamma(grid, v0_m)
     # (the kernel works out the density at the camera-facing point too: a central-difference
     # stencil, eps as in the reference below)
+    refine_band = rim_refine_deg < max_gamma_deg
     xy, valid, cf, box, m1, m2, density_ref = kernels.equirect_maps_kernel(
-        grid.low_rows, gamma_index(v0_m @ grid.low_rows), hp, wp, grid.full_rows, gamma_index(cos_gamma).reshape(-1),
+        grid.low_rows, gamma_index(v0_m @ grid.low_rows), hp, wp, grid.full_rows,
+        _band_gamma_index(cos_gamma, v0_m, rim_refine_deg) if refine_band else _NO_INDEX,
         cos_gamma, height, width, k, grid.omega_low, R, c, r, v0_c, ab, K, cam.width, cam.height,
-        np.ascontiguousarray(view.view_dir_m, np.float64), 1e-2, c_max, c_min, c_rim, rim_refine_deg < max_gamma_deg,
+        np.ascontiguousarray(view.view_dir_m, np.float64), 1e-2, c_max, c_min, c_rim, refine_band,
         max_gamma_deg < 180.0, min_gamma_deg > 0.0, bool(float_map))
     density_ref = float(density_ref)
     lo, hi = (None, None) if np.isnan(box[0]) else (box[:2], box[2:])
     return EquirectMaps(xy if float_map else None, valid, cos_gamma, cf, density_ref, _footprint_box(cam, lo, hi), (m1, m2),
                         view.view_dir_m)
+
+
+_NO_INDEX = np.zeros(1, np.float32)  # (the kernel reads no gamma index where it refines no band)
+
+
+def _band_gamma_index(cos_gamma: np.ndarray, v_m: np.ndarray, rim_refine_deg: float) -> np.ndarray:
+    """(H * W,) float32 :func:`gamma_index` of ``cos_gamma`` (H, W), the cosines to the unit
+    vector ``v_m`` (3,), on the rows that can hold a texel farther than ``rim_refine_deg`` from
+    it (the rim band, all the kernel reads of it; the same values there); the other rows are
+    not written. A texel's angle to -v_m is at least the difference of their polar angles; a
+    degree more for the float32 cosines."""
+    h, w = cos_gamma.shape
+    theta = math.acos(min(max(-float(v_m[2]), -1.0), 1.0))
+    reach = math.radians(180.0 - rim_refine_deg + 1.0)
+    r0 = min(max(math.floor((theta - reach) * h / math.pi - 0.5), 0), h)
+    r1 = min(max(math.ceil((theta + reach) * h / math.pi - 0.5) + 1, r0), h)
+    if r0 == 0 and r1 == h:
+        return gamma_index(cos_gamma).reshape(-1)
+    out = np.empty(h * w, np.float32)
+    seg = out[r0 * w:r1 * w]
+    cos_gamma.reshape(-1)[r0 * w:r1 * w].clip(-1.0, 1.0, out=seg)
+    np.arccos(seg, out=seg)
+    seg *= np.float32((_N_GAMMA - 1) / np.pi)
+    return out
 
 
 @lru_cache(maxsize=64)
