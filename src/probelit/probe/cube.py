@@ -94,6 +94,24 @@ def _equirect_to_cube_maps(n: int, width: int, height: int) -> tuple[np.ndarray,
     return cv2.convertMaps(mx, my, cv2.CV_16SC2)
 
 
+@lru_cache(maxsize=16)
+def _cube_taps(n: int, width: int, height: int) -> tuple | None:
+    """:func:`_equirect_to_cube_maps` as :func:`probelit.probe.kernels.remap_wrap_rgb_taps`
+    takes it: (offs, m1, m2, edges), read-only (None where an offset would not fit 32 bits)."""
+    if 3 * width * height >= 2 ** 32:
+        return None
+    m1, m2 = _equirect_to_cube_maps(n, width, height)
+    m1, m2 = np.ascontiguousarray(m1.reshape(-1, 2)), np.ascontiguousarray(m2.reshape(-1))
+    sx, sy = m1[:, 0].astype(np.int64), m1[:, 1].astype(np.int64)
+    inner = (sx >= 0) & (sy >= 0) & (sx < width - 1) & (sy < height - 1)
+    offs = np.where(inner, (sy * width + sx) * 3, 0).astype(np.uint32)
+    edges = np.flatnonzero(~inner).astype(np.int64)
+    taps = (offs, m1, m2, edges)
+    for a in taps:
+        a.setflags(write=False)
+    return taps
+
+
 def equirect_to_cube(env: np.ndarray, n: int = 64, compiled: bool = True) -> np.ndarray:
     """(6, n, n, C) cube faces (order and orientation above) resampled bilinearly from an
     equirect (H, W, C) in M. Down-sizing beyond 2x should be area-resized first by the caller.
@@ -103,8 +121,11 @@ def equirect_to_cube(env: np.ndarray, n: int = 64, compiled: bool = True) -> np.
     m1, m2 = _equirect_to_cube_maps(n, w, h)
     src = np.ascontiguousarray(env, np.float32)
     if compiled and src.ndim == 3 and src.shape[2] == 3:
-        from probelit.probe.kernels import remap_weights, remap_wrap_rgb
+        from probelit.probe.kernels import remap_weights, remap_wrap_rgb, remap_wrap_rgb_taps
 
+        taps = _cube_taps(n, w, h)
+        if taps is not None:  # (the map's footprints as flat offsets, worked out once)
+            return remap_wrap_rgb_taps(src, *taps, remap_weights()).reshape(6, n, n, 3)
         return remap_wrap_rgb(src, m1.reshape(-1, 2), m2.reshape(-1), remap_weights()).reshape(6, n, n, 3)
     # Rows never leave [-0.5, H - 0.5] for cube directions, so wrapping only matters at the seam.
     out = cv2.remap(src, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)

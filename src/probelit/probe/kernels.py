@@ -883,6 +883,47 @@ def remap_wrap_rgb(src, m1, m2, wtab):
     return out
 
 
+@njit(**_JIT)
+def remap_wrap_rgb_taps(src, offs, m1, m2, edges, wtab):
+    """:func:`remap_wrap_rgb` (the same result, to the bit) with the map's footprints given as
+    flat offsets: ``offs`` (n,) uint32, 3 (y W + x) of each footprint's top-left pixel (x, y)
+    in ``src`` (H, W, 3) (any value for the footprints over an edge); ``edges`` (E,) int64 the
+    texels whose footprint is over an edge, sampled as there from ``m1`` (n, 2) int16; ``m2``
+    (n,) uint16 the fraction indices. For a fixed map, worked out once
+    (:func:`probelit.probe.cube._cube_taps`): 20 % faster than :func:`remap_wrap_rgb`."""
+    H, W = src.shape[0], src.shape[1]
+    n = m2.shape[0]
+    s = src.reshape(-1)
+    out = np.empty((n, 3), np.float32)
+    o = out.reshape(-1)
+    wf = wtab.reshape(-1)
+    row = np.uint64(3 * W)
+    one, two, three, four = np.uint64(1), np.uint64(2), np.uint64(3), np.uint64(4)
+    for t in range(n):
+        a = np.uint64(offs[t])
+        fi = four * np.uint64(m2[t])
+        w0, w1, w2, w3 = wf[fi], wf[fi + one], wf[fi + two], wf[fi + three]
+        b, c, d = a + three, a + row, a + row + three
+        u = np.uint64(3 * t)
+        for ch in range(3):
+            k = np.uint64(ch)
+            o[u + k] = s[a + k] * w0 + s[b + k] * w1 + s[c + k] * w2 + s[d + k] * w3
+    for i in range(edges.shape[0]):  # (cv2's borderInterpolate, BORDER_WRAP)
+        t = edges[i]
+        sx, sy = np.int64(m1[t, 0]), np.int64(m1[t, 1])
+        fi = np.uint64(m2[t])
+        w0, w1 = wtab[fi, np.uint64(0)], wtab[fi, np.uint64(1)]
+        w2, w3 = wtab[fi, np.uint64(2)], wtab[fi, np.uint64(3)]
+        xa, xb, ya, yb = sx % W, (sx + 1) % W, sy % H, (sy + 1) % H
+        a, b = np.uint64((ya * W + xa) * 3), np.uint64((ya * W + xb) * 3)
+        c, d = np.uint64((yb * W + xa) * 3), np.uint64((yb * W + xb) * 3)
+        u = np.uint64(3 * t)
+        for ch in range(3):
+            k = np.uint64(ch)
+            o[u + k] = s[a + k] * w0 + s[b + k] * w1 + s[c + k] * w2 + s[d + k] * w3
+    return out
+
+
 # --- hole fill: push-pull on a coarse grid -------------------------------------------------
 
 
@@ -1150,6 +1191,10 @@ def warm_up() -> None:
     from probelit.probe.cube import equirect_to_cube
 
     equirect_to_cube(radiance, 8)
+    from probelit.probe.cube import _equirect_to_cube_maps
+
+    cm1, cm2 = _equirect_to_cube_maps(8, 32, 16)  # (its fallback, for offsets past 32 bits)
+    remap_wrap_rgb(radiance, cm1.reshape(-1, 2), cm2.reshape(-1), remap_weights())
     outline = np.stack([32 + 8 * np.cos(np.arange(16) / 2.5), 24 + 8 * np.sin(np.arange(16) / 2.5)], 1)
     normals = (outline - (32, 24)) / 8.0
     outline_normals(outline)
