@@ -759,13 +759,25 @@ def sample_and_clip_flags(frame, box, m1, m2, wtab, clip_level, scale):
     # code leaves the hot loop's variables in registers (15 % faster).
     rest = np.empty(h * w, np.int64)
     n_rest = 0
+    # per fraction index, the bits of the taps with weight (a look-up: no branches per texel)
+    tapmask = np.empty(1024, np.uint16)
+    for f in range(1024):
+        mask = np.uint16(7)
+        if f & 31:
+            mask |= np.uint16(7 << 3)
+        if f >> 5:
+            mask |= np.uint16(7 << 6)
+            if f & 31:
+                mask |= np.uint16(7 << 9)
+        tapmask[f] = mask
+    ubw, ubh = np.uint64(bw), np.uint64(bh)
     for y in range(h):
         for x in range(w):
             t = np.uint64(y * w + x)  # (unsigned: see _U)
             sx, sy = np.int64(m1f[np.uint64(2) * t]), np.int64(m1f[np.uint64(2) * t + one])
             fi = np.int64(m2f[t])
             px, py = sx - x0, sy - y0
-            if px >= 0 and py >= 0 and px < bw and py < bh:
+            if np.uint64(px) < ubw and np.uint64(py) < ubh:  # (0 <= px < bw, 0 <= py < bh: negatives wrap)
                 uf = four * np.uint64(fi)
                 w0, w1, w2, w3 = wflat[uf], wflat[uf + one], wflat[uf + np.uint64(2)], wflat[uf + three]
                 p = np.uint64(py) * sw + np.uint64(px)  # the footprint's top-left in the box copy
@@ -782,14 +794,7 @@ def sample_and_clip_flags(frame, box, m1, m2, wtab, clip_level, scale):
                 rf[o] = r0
                 rf[o + one] = r1
                 rf[o + np.uint64(2)] = r2
-                m = np.uint16(7)
-                if fi & 31:
-                    m |= np.uint16(7 << 3)
-                if fi >> 5:
-                    m |= np.uint16(7 << 6)
-                    if fi & 31:
-                        m |= np.uint16(7 << 9)
-                v = c12[p] & m
+                v = c12[p] & tapmask[np.uint64(fi)]
                 if v:
                     cc = (v | (v >> 3) | (v >> 6) | (v >> 9)) & 7
                     canyf[t] = True
