@@ -664,3 +664,92 @@ def test_compiled_core_weights_match_numpy():
     none = np.zeros(m, bool)
     assert _core_weighted_part(part, wflat, full, depth, lab, none, 0.6, 2.0) is part
     assert recovery_kernels.core_weighted_part(part, wflat, full, depth, lab, none, 0.6, 2.0) is part
+
+
+def _refine_steps(gx, gy, outline, normals, search_px, step_px=0.5, floor_frac=0.1):
+    """refine_offset's steps after the gradients, in Python around edge_score_grid (as its
+    compiled path ran them before refine_offset_grid took them over)."""
+    coarse = max(step_px, 1.0) if search_px > 2.0 else step_px
+    k = int(round(search_px / coarse))
+    offs = np.arange(-k, k + 1) * coarse
+    every = 4 if coarse != step_px and len(outline) >= 32 else 1
+
+    def scores(o, n, ox, oy):
+        return kernels.edge_score_grid(gx, gy, np.ascontiguousarray(o, np.float64), np.ascontiguousarray(n, np.float64),
+                                       np.asarray(ox, np.float64), np.asarray(oy, np.float64), floor_frac)
+
+    score = scores(outline[::every], normals[::every], offs, offs)
+    ix, iy = divmod(int(np.argmax(score)), score.shape[1])
+    if ix in (0, 2 * k) or iy in (0, 2 * k):
+        return np.zeros(2)
+    bx, by = offs[ix], offs[iy]
+    if coarse != step_px:
+        f = np.arange(-2, 3) * step_px
+        score = scores(outline, normals, bx + f, by + f)
+        ix, iy = divmod(int(np.argmax(score)), score.shape[1])
+        ix, iy = min(max(ix, 1), 3), min(max(iy, 1), 3)
+        bx, by = bx + f[ix], by + f[iy]
+
+    def parabola(sm, s0, sp):
+        den = sm - 2 * s0 + sp
+        return 0.0 if den >= 0 else float(min(max(0.5 * (sm - sp) / den, -0.5), 0.5))
+
+    dx = parabola(score[ix - 1, iy], score[ix, iy], score[ix + 1, iy])
+    dy = parabola(score[ix, iy - 1], score[ix, iy], score[ix, iy + 1])
+    return np.array([bx + dx * step_px, by + dy * step_px])
+
+
+def _sharpness_steps(gray, outline, normals, radius_px):
+    """edge_sharpness' steps in Python around edge_profiles (its compiled path before
+    edge_sharpness_kernel)."""
+    from probelit.probe.robust import median0
+
+    w = min(max(0.5 * radius_px, 3.0), 12.0)
+    t = np.arange(-w, w + 1e-9, 0.5)
+    band = max(2, len(t) // 4)
+    contrast, slope, peak = kernels.edge_profiles(gray, outline, normals, t, band)
+    strong = contrast > max(0.05 * (peak + 1e-12), median0(contrast))
+    if np.count_nonzero(strong) < 4:
+        return 1.0
+    return float(min(max(median0(slope[strong] / contrast[strong]), 0.0), 1.0))
+
+
+def test_fused_ball_location_kernels_equal_their_steps_to_the_bit(frames):
+    """The outline, edge search and sharpness kernels against the NumPy steps they fuse (the
+    outline, inside and bounds; refine_offset's and edge_sharpness' steps around the score and
+    profile kernels): the same numbers to the bit, on frames, shifted outlines and a blur."""
+    from probelit.probe.extract import _circle, _gauss_taps, _tangent_circle, edge_sharpness, refine_offset, sphere_outline_px
+
+    cam, rig, fr = frames
+    for lin, pose in fr:
+        c = pose.to_camera(rig.probe.center_m)
+        r = float(rig.probe.radius_m)
+        ref = sphere_outline_px(cam, c, r, 64)
+        ct, rt, e1, e2 = _tangent_circle(c, r)
+        out, inside, lo, hi = kernels.outline_in_frame(ct, float(rt), e1, e2, *_circle(64), cam.K, cam.width, cam.height)
+        assert np.array_equal(out, ref) and np.array_equal(lo, ref.min(axis=0)) and np.array_equal(hi, ref.max(axis=0))
+        assert np.array_equal(inside, (ref[:, 0] >= 0) & (ref[:, 0] <= cam.width - 1) & (ref[:, 1] >= 0)
+                              & (ref[:, 1] <= cam.height - 1))
+        x0, y0 = int(ref[:, 0].min()) - 12, int(ref[:, 1].min()) - 12
+        x1, y1 = int(ref[:, 0].max()) + 13, int(ref[:, 1].max()) + 13
+        for img in (lin, cv2.GaussianBlur(lin, (0, 0), 2.0)):
+            gray, gx, gy = kernels.roi_gray_gradients(np.ascontiguousarray(img), x0, y0, x1, y1, _gauss_taps(0.7), 1.0)
+            normals = kernels.outline_normals(ref)
+            for shift in ((0.0, 0.0), (1.3, -0.8), (-2.6, 1.7)):
+                local = ref - (x0, y0) + shift
+                for search_px in (2.0, 5.5):
+                    fast = refine_offset(gray, local, normals, search_px, gradients=(gx, gy))
+                    assert np.array_equal(fast, _refine_steps(gx, gy, local, normals, search_px))
+                assert edge_sharpness(gray, local, normals, 20.0) == _sharpness_steps(gray, local, normals, 20.0)
+
+
+def test_cube_taps_kernel_equals_the_fixed_point_kernel_to_the_bit():
+    from probelit.probe.cube import _cube_taps, _equirect_to_cube_maps
+
+    rng = np.random.default_rng(6)
+    for w, h, n in ((256, 128, 64), (32, 16, 16)):
+        env = (rng.random((h, w, 3)) * 4.0).astype(np.float32)
+        m1, m2 = _equirect_to_cube_maps(n, w, h)
+        ref = kernels.remap_wrap_rgb(env, m1.reshape(-1, 2), m2.reshape(-1), kernels.remap_weights())
+        fast = kernels.remap_wrap_rgb_taps(env, *_cube_taps(n, w, h), kernels.remap_weights())
+        assert np.array_equal(fast.view(np.uint32), ref.view(np.uint32))
