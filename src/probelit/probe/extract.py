@@ -269,15 +269,16 @@ def locate_probe(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: P
     else:
         normals = _outline_normals(outline)
     offset = np.zeros(2)
+    pts, nrm = local[inside], normals[inside]  # (the points in the frame, selected once)
     if refine:
-        offset = refine_offset(gray, local[inside], normals[inside], search_px, compiled=compiled, gradients=grads)
+        offset = refine_offset(gray, pts, nrm, search_px, compiled=compiled, gradients=grads)
         if offset[0] != 0 or offset[1] != 0:
             # Move the centre parallel to the image plane so its projection shifts by ``offset``.
             c = c + c[2] * np.array([offset[0] / camera.fx, offset[1] / camera.fy, 0.0])
             # A shift of a pixel or two leaves the outline's shape as it is (to ~1e-3 px).
             outline = outline + offset
-            local = local + offset
-    sharp = edge_sharpness(gray, local[inside], normals[inside], radius_px, compiled=compiled)
+            pts = pts + offset
+    sharp = edge_sharpness(gray, pts, nrm, radius_px, compiled=compiled)
     if check_sharpness and sharp < min_sharpness:
         raise ProbeRejected(f"mirror ball: too blurred (edge sharpness {sharp:.2f} < {min_sharpness:g})")
     center_px = project_c(camera, c)

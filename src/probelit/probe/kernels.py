@@ -515,12 +515,17 @@ def edge_score_grid(gx, gy, outline, normals, offs_x, offs_y, floor_frac):
     # along y reuse them: a row is the top of one y shift and the bottom of the next).
     tx = np.empty(H)
     ty = np.empty(H)
+    rlo = np.empty(n, np.int64)  # each point's rows that its y shifts read (the same for every x shift)
+    rhi = np.empty(n, np.int64)
+    for i in range(n):
+        lo, hi = H, -1
+        for iy in range(my):
+            lo, hi = min(lo, ya[iy, i]), max(hi, yb[iy, i])
+        rlo[i], rhi[i] = lo, hi
     for ix in range(mx):
         for i in range(n):
             x0, x1, fx = np.uint64(xa[ix, i]), np.uint64(xb[ix, i]), xf[ix, i]  # (unsigned: see _U)
-            lo, hi = H, -1
-            for iy in range(my):
-                lo, hi = min(lo, ya[iy, i]), max(hi, yb[iy, i])
+            lo, hi = rlo[i], rhi[i]
             for yr in range(lo, hi + 1):
                 ur = np.uint64(yr)
                 tx[ur] = gx[ur, x0] + fx * (gx[ur, x1] - gx[ur, x0])
