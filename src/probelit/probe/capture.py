@@ -289,17 +289,23 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     clock("maps")
     frame = np.asarray(frame_linear_rgb, np.float32)
     radiance, clipped_rgb, clipped = sample_ball(frame, sampler, 1.0 / view.reflectance, clip_level, compiled)
-    camera_hides = None
+    camera_hides = confidence = None
     if sampler.camera_cone is not None:
         # Round the direction to the camera the ball shows the camera itself, not the room:
         # masked and filled, except where it is at the clip level. The camera is not that
         # bright; a light seen past it is (a lamp just behind the camera would otherwise be
         # lost: its shadow falls behind the ball's image, so the paper's surplus went to the
         # map's other lights).
-        camera_hides = sampler.camera_cone[~clipped.reshape(-1)[sampler.camera_cone]]
-        seen = seen.copy()
-        seen.reshape(-1)[camera_hides] = False
-        radiance.reshape(-1, 3)[camera_hides] = 0.0
+        if compiled:  # (the steps below and the confidence's copy and mask, in one call)
+            from probelit.probe.kernels import mask_camera
+
+            camera_hides, seen, confidence = mask_camera(sampler.camera_cone, clipped, seen, radiance,
+                                                         maps.confidence)
+        else:
+            camera_hides = sampler.camera_cone[~clipped.reshape(-1)[sampler.camera_cone]]
+            seen = seen.copy()
+            seen.reshape(-1)[camera_hides] = False
+            radiance.reshape(-1, 3)[camera_hides] = 0.0
     clock("remap")
     env = fill_holes(radiance, seen, lowres=lowres, invalid_is_zero=True, compiled=compiled, in_place=True)
     clock("fill")
@@ -350,8 +356,9 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
                 meta["shadow_recalled"] = shadow_memory.last_recalled
     clock("recover")
     meta["cube_faces"] = equirect_to_cube(env, cube_size, compiled=compiled)
-    confidence = maps.confidence.copy()  # the maps may be reused by the next frame
-    if camera_hides is not None:
-        confidence.reshape(-1)[camera_hides] = 0.0
+    if confidence is None:
+        confidence = maps.confidence.copy()  # the maps may be reused by the next frame
+        if camera_hides is not None:
+            confidence.reshape(-1)[camera_hides] = 0.0
     clock("cube")
     return Environment(equirect=env, confidence=confidence, clipped=clipped, observation=obs, meta=meta)

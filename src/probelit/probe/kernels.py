@@ -840,6 +840,32 @@ def sample_and_clip_flags(frame, box, m1, m2, wtab, clip_level, scale):
     return radiance, crgb, cany
 
 
+@njit(**_JIT)
+def mask_camera(cone, clipped, seen, radiance, confidence):
+    """The camera's reflection masked (capture_environment's compiled path, in one call): of
+    the texels ``cone`` (K,) int64 (flat indices), those not ``clipped`` (h, w) bool. Returns
+    them (K',) int64 in the cone's order, copies of ``seen`` (h, w) bool and ``confidence``
+    (h, w) float32 with them False and 0, and zeroes them in ``radiance`` (h, w, 3) float32 in
+    place."""
+    cf = clipped.reshape(-1)
+    hides = np.empty(cone.shape[0], np.int64)
+    n = 0
+    for i in range(cone.shape[0]):
+        t = cone[i]
+        if not cf[t]:
+            hides[n] = t
+            n += 1
+    seen2 = seen.copy()
+    conf2 = confidence.copy()
+    sf, kf, rf = seen2.reshape(-1), conf2.reshape(-1), radiance.reshape(-1)
+    for i in range(n):
+        t = hides[i]
+        sf[t] = False
+        kf[t] = np.float32(0.0)
+        rf[3 * t] = rf[3 * t + 1] = rf[3 * t + 2] = np.float32(0.0)
+    return hides[:n].copy(), seen2, conf2
+
+
 # --- cube faces: cv2.remap with BORDER_WRAP, to the bit --------------------------------------
 
 
@@ -1194,7 +1220,8 @@ def warm_up() -> None:
     from probelit.probe.fill import fill_holes
 
     frame = np.full((48, 64, 3), 0.5, np.float32)
-    radiance, _, _ = sample_ball(frame, BallSampler.from_maps(maps), np.ones(3), 0.999)
+    radiance, _, clipped = sample_ball(frame, BallSampler.from_maps(maps), np.ones(3), 0.999)
+    mask_camera(np.arange(2, dtype=np.int64), clipped, maps.valid, radiance.copy(), maps.confidence)
     valid = np.ones((16, 32), bool)
     valid[:4] = False
     fill_holes(radiance, valid)
