@@ -176,8 +176,10 @@ class _MapCache:
         if self.key != key or self.view is None:
             return None
         c0, c1 = self.view.center_c, view.center_c
-        shift_px = float(np.linalg.norm(c1 - c0)) * view.camera.fx / max(float(c1[2]), 1e-9)
-        turn = float(np.linalg.norm(view.R - self.view.R))
+        # (np.linalg.norm's values, sqrt(x . x) of the flattened difference, for less)
+        d, dR = c1 - c0, (view.R - self.view.R).ravel()
+        shift_px = math.sqrt(d.dot(d)) * view.camera.fx / max(float(c1[2]), 1e-9)
+        turn = math.sqrt(dR.dot(dR))
         return self.maps if shift_px < tol_px and turn < tol_rad else None
 
     def put(self, key, view: BallView, maps) -> None:
