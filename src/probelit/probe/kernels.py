@@ -57,9 +57,28 @@ def _solve_one(dx, dy, dz, xg, R, c, r, v0, ab, K):
     ``xg``: the continuous table index of gamma, acos(v0 . d) (N - 1) / pi (computed outside:
     NumPy's vectorised arccos costs a tenth of a scalar acos per texel). ``R`` (3, 3) M -> C, ``c`` (3,) ball centre in C (m), ``r`` radius (m), ``v0`` (3,) unit
     centre -> camera in C, ``ab`` (2, N) table rows a, b over gamma in [0, pi], ``K`` (3, 3)."""
-    Dx = R[0, 0] * dx + R[0, 1] * dy + R[0, 2] * dz
-    Dy = R[1, 0] * dx + R[1, 1] * dy + R[1, 2] * dz
-    Dz = R[2, 0] * dx + R[2, 1] * dy + R[2, 2] * dz
+    return _solve_view(dx, dy, dz, xg, R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2], R[2, 0], R[2, 1],
+                       R[2, 2], c[0], c[1], c[2], r, v0[0], v0[1], v0[2], ab, K[0, 0], K[0, 1], K[0, 2], K[1, 1],
+                       K[1, 2])
+
+
+@njit(**_JIT)
+def _view_scalars(R, c, v0, K):
+    """The view's numbers :func:`_solve_view` takes, as scalars: R row by row, c, v0 and
+    K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2] (20 floats)."""
+    return (R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2], R[2, 0], R[2, 1], R[2, 2], c[0], c[1], c[2],
+            v0[0], v0[1], v0[2], K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2])
+
+
+@njit(**_JIT)
+def _solve_view(dx, dy, dz, xg, R00, R01, R02, R10, R11, R12, R20, R21, R22, c0, c1, c2, r, v00, v01, v02, ab,
+                K00, K01, K02, K11, K12):
+    """:func:`_solve_one` with the view's arrays as scalars (the same arithmetic): a loop that
+    solves many texels keeps them in registers (the stores into its output arrays would
+    otherwise make the compiler load them again for every texel)."""
+    Dx = R00 * dx + R01 * dy + R02 * dz
+    Dy = R10 * dx + R11 * dy + R12 * dz
+    Dz = R20 * dx + R21 * dy + R22 * dz
     n = ab.shape[1]
     i0 = min(int(xg), n - 2)
     f = xg - i0
@@ -69,12 +88,12 @@ def _solve_one(dx, dy, dz, xg, R, c, r, v0, ab, K):
     if not math.isfinite(a):
         return math.nan, math.nan, False
     ra, rb = r * a, r * b
-    px = c[0] + ra * Dx + rb * v0[0]
-    py = c[1] + ra * Dy + rb * v0[1]
-    pz = c[2] + ra * Dz + rb * v0[2]
+    px = c0 + ra * Dx + rb * v00
+    py = c1 + ra * Dy + rb * v01
+    pz = c2 + ra * Dz + rb * v02
     iz = 1.0 / pz
-    u = (K[0, 0] * px + K[0, 1] * py) * iz + K[0, 2]
-    v = K[1, 1] * py * iz + K[1, 2]
+    u = (K00 * px + K01 * py) * iz + K02
+    v = K11 * py * iz + K12
     return u, v, True
 
 
@@ -158,12 +177,16 @@ def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma
     """
     density_ref = reference_density(view_dir_m, eps, R, c, r, v0_c, ab, K)  # (here: one call less)
     n_low = hp * wp
+    # (the view's numbers as scalars, once: see _solve_view; 4 % faster)
+    R00, R01, R02, R10, R11, R12, R20, R21, R22, c0, c1, c2, v00, v01, v02, K00, K01, K02, K11, K12 = \
+        _view_scalars(R, c, v0_c, K)
     u = np.empty(n_low)
     v = np.empty(n_low)
     ok = np.empty(n_low, np.bool_)
     for i in range(n_low):
-        uu, vv, o = _solve_one(float(low_rows[0, i]), float(low_rows[1, i]), float(low_rows[2, i]),
-                               float(xg_low[i]), R, c, r, v0_c, ab, K)
+        uu, vv, o = _solve_view(float(low_rows[0, i]), float(low_rows[1, i]), float(low_rows[2, i]), float(xg_low[i]),
+                                R00, R01, R02, R10, R11, R12, R20, R21, R22, c0, c1, c2, r, v00, v01, v02, ab,
+                                K00, K01, K02, K11, K12)
         u[i], v[i] = uu, vv
         ok[i] = o and uu >= 0.0 and uu <= cam_w - 1 and vv >= 0.0 and vv <= cam_h - 1
     # Low-res map and confidence of the 1-padded grid (hp - 2, wp - 2): NaN where the texel or a
@@ -224,8 +247,9 @@ def equirect_maps_kernel(low_rows, xg_low, hp, wp, full_rows, xg_full, cos_gamma
                 if ok and refine_band and cos_g < c_rim and cos_g > c_max:
                     # Near the rim the map bends too fast to interpolate: solve this texel itself.
                     t = np.uint64(y * W + x)
-                    bu, bv, ok = _solve_one(float(full_rows[0, t]), float(full_rows[1, t]), float(full_rows[2, t]),
-                                            float(xg_full[t]), R, c, r, v0_c, ab, K)
+                    bu, bv, ok = _solve_view(float(full_rows[0, t]), float(full_rows[1, t]), float(full_rows[2, t]),
+                                             float(xg_full[t]), R00, R01, R02, R10, R11, R12, R20, R21, R22, c0,
+                                             c1, c2, r, v00, v01, v02, ab, K00, K01, K02, K11, K12)
                     if ok:
                         mx, my = np.float32(bu), np.float32(bv)
                         lo_x, lo_y = min(lo_x, bu), min(lo_y, bv)
@@ -337,6 +361,39 @@ def outline_normals(outline):
 
 
 @njit(**_JIT)
+def outline_in_frame(ct, rt, e1, e2, cos_t, sin_t, K, width, height):
+    """The ball's outline as :func:`probelit.probe.extract.sphere_outline_px` gives it for an
+    undistorted camera ``K`` (3, 3) (the same arithmetic: points ct + (rt cos t) e1 +
+    (rt sin t) e2 in C of the tangent circle, ``cos_t``, ``sin_t`` (n, 1), projected), with
+    the points inside the ``width`` x ``height`` frame and the smallest and largest (x, y)
+    (NaN where a coordinate is NaN, as NumPy's min and max). Returns outline (n, 2), inside
+    (n,) bool, lo (2,), hi (2,)."""
+    n = cos_t.shape[0]
+    out = np.empty((n, 2))
+    inside = np.empty(n, np.bool_)
+    lo = np.empty(2)
+    hi = np.empty(2)
+    k00, k01, k02, k11, k12 = K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2]
+    for i in range(n):
+        a, b = rt * cos_t[i, 0], rt * sin_t[i, 0]
+        px = ct[0] + a * e1[0] + b * e2[0]
+        py = ct[1] + a * e1[1] + b * e2[1]
+        pz = ct[2] + a * e1[2] + b * e2[2]
+        x = k00 * px / pz + k01 * py / pz + k02
+        y = k11 * py / pz + k12
+        out[i, 0], out[i, 1] = x, y
+        inside[i] = x >= 0 and x <= width - 1 and y >= 0 and y <= height - 1
+        for j in range(2):
+            v = out[i, j]
+            if i == 0 or math.isnan(v):
+                lo[j] = hi[j] = v
+            elif not math.isnan(lo[j]):
+                lo[j] = min(lo[j], v)
+                hi[j] = max(hi[j], v)
+    return out, inside, lo, hi
+
+
+@njit(**_JIT)
 def _reflect101(i, n):
     """Index ``i`` folded into 0..n-1 as OpenCV's BORDER_REFLECT_101 (no edge repeat)."""
     if n == 1:
@@ -352,17 +409,24 @@ def roi_gray_gradients(frame, x0, y0, x1, y1, gauss, white):
     float32 and its gradients, as locate_probe builds them with OpenCV: Rec. 709 luminance
     clipped at ``white``, a separable Gaussian of taps ``gauss`` (k,) (cv2.getGaussianKernel), then 3 x 3 Sobel
     derivatives scaled by 1/8, all with BORDER_REFLECT_101 (through padded copies, so that the
-    loops have no border tests). Returns gray, gx, gy (h, w) float32."""
+    loops have no border tests). ``frame`` C-contiguous. Returns gray, gx, gy (h, w) float32."""
     h, w = y1 - y0, x1 - x0
     k = gauss.shape[0]
     r = k // 2
     # luminance, padded by r columns (reflected) for the horizontal pass
     lum = np.empty((h, w + 2 * r), np.float32)
+    W = frame.shape[1]
+    ff = frame.reshape(-1)  # (flat, unsigned: see _U; the border columns copied after each row)
+    cr, cg, cb, wh = np.float32(0.2126), np.float32(0.7152), np.float32(0.0722), np.float32(white)
     for y in range(h):
-        for x in range(-r, w + r):
-            sx = x0 + _reflect101(x, w)
-            lum[y, x + r] = min(np.float32(0.2126) * frame[y0 + y, sx, 0] + np.float32(0.7152) * frame[y0 + y, sx, 1]
-                                + np.float32(0.0722) * frame[y0 + y, sx, 2], np.float32(white))
+        rowbase = np.uint64(((y0 + y) * W + x0) * 3)
+        for x in range(w):
+            o = rowbase + np.uint64(3 * x)
+            lum[y, np.uint64(x + r)] = min(cr * ff[o] + cg * ff[o + np.uint64(1)] + cb * ff[o + np.uint64(2)], wh)
+        for x in range(-r, 0):
+            lum[y, x + r] = lum[y, r + _reflect101(x, w)]
+        for x in range(w, w + r):
+            lum[y, x + r] = lum[y, r + _reflect101(x, w)]
     tmp = np.zeros((h + 2 * r, w), np.float32)  # padded by r rows for the vertical pass
     for y in range(h):
         row = tmp[y + r]
@@ -392,9 +456,11 @@ def roi_gray_gradients(frame, x0, y0, x1, y1, gauss, white):
     gy = np.empty((h, w), np.float32)
     e = np.float32(0.125)
     for y in range(h):
+        a, b, c = gp[y], gp[y + 1], gp[y + 2]  # (row views: no 2-d index arithmetic per tap)
+        ox, oy = gx[y], gy[y]
         for x in range(w):
-            gx[y, x] = e * ((gp[y, x + 2] - gp[y, x]) + 2 * (gp[y + 1, x + 2] - gp[y + 1, x]) + (gp[y + 2, x + 2] - gp[y + 2, x]))
-            gy[y, x] = e * ((gp[y + 2, x] - gp[y, x]) + 2 * (gp[y + 2, x + 1] - gp[y, x + 1]) + (gp[y + 2, x + 2] - gp[y, x + 2]))
+            ox[x] = e * ((a[x + 2] - a[x]) + 2 * (b[x + 2] - b[x]) + (c[x + 2] - c[x]))
+            oy[x] = e * ((c[x] - a[x]) + 2 * (c[x + 1] - a[x + 1]) + (c[x + 2] - a[x + 2]))
     return gray, gx, gy
 
 
@@ -452,12 +518,17 @@ def edge_score_grid(gx, gy, outline, normals, offs_x, offs_y, floor_frac):
     # along y reuse them: a row is the top of one y shift and the bottom of the next).
     tx = np.empty(H)
     ty = np.empty(H)
+    rlo = np.empty(n, np.int64)  # each point's rows that its y shifts read (the same for every x shift)
+    rhi = np.empty(n, np.int64)
+    for i in range(n):
+        lo, hi = H, -1
+        for iy in range(my):
+            lo, hi = min(lo, ya[iy, i]), max(hi, yb[iy, i])
+        rlo[i], rhi[i] = lo, hi
     for ix in range(mx):
         for i in range(n):
             x0, x1, fx = np.uint64(xa[ix, i]), np.uint64(xb[ix, i]), xf[ix, i]  # (unsigned: see _U)
-            lo, hi = H, -1
-            for iy in range(my):
-                lo, hi = min(lo, ya[iy, i]), max(hi, yb[iy, i])
+            lo, hi = rlo[i], rhi[i]
             for yr in range(lo, hi + 1):
                 ur = np.uint64(yr)
                 tx[ur] = gx[ur, x0] + fx * (gx[ur, x1] - gx[ur, x0])
@@ -511,6 +582,99 @@ def edge_profiles(gray, outline, normals, t, band):
     return contrast, slope, peak
 
 
+@njit(**_JIT)
+def _argmax_first(a):
+    """np.argmax of ``a`` (any shape, C-contiguous), flat: the first largest (the first NaN
+    where there is one)."""
+    f = a.reshape(-1)
+    best, bv = 0, f[0]
+    if math.isnan(bv):
+        return 0
+    for i in range(1, f.shape[0]):
+        v = f[i]
+        if math.isnan(v):
+            return i
+        if v > bv:
+            best, bv = i, v
+    return best
+
+
+@njit(**_JIT)
+def _py_clip(v, lo, hi):
+    """Python's min(max(v, lo), hi) on floats (NaN passes through, as there)."""
+    v = lo if lo > v else v
+    return hi if hi < v else v
+
+
+@njit(**_JIT)
+def _parabola(sm, s0, sp):
+    """:func:`probelit.probe.extract.refine_offset`'s sub-step vertex of three scores."""
+    den = sm - 2 * s0 + sp
+    return 0.0 if den >= 0 else _py_clip(0.5 * (sm - sp) / den, -0.5, 0.5)
+
+
+@njit(**_JIT)
+def refine_offset_grid(gx, gy, outline, normals, k, coarse, step_px, every, floor_frac):
+    """:func:`probelit.probe.extract.refine_offset` after the gradients, in one call (its
+    scores by :func:`edge_score_grid`, the same steps in the same arithmetic): shifts
+    (-k..k) ``coarse`` apart with every ``every``-th point of ``outline`` (n, 2) and
+    ``normals`` (n, 2), then, where ``coarse`` != ``step_px``, 5 x 5 shifts ``step_px`` apart
+    round the best, and a parabola per axis. Returns the (2,) shift ((0, 0) for a best shift
+    on the search border)."""
+    offs = np.arange(-k, k + 1) * coarse
+    score = edge_score_grid(gx, gy, np.ascontiguousarray(outline[::every]), np.ascontiguousarray(normals[::every]),
+                            offs, offs, floor_frac)
+    ix, iy = divmod(_argmax_first(score), score.shape[1])
+    out = np.zeros(2)
+    if ix == 0 or ix == 2 * k or iy == 0 or iy == 2 * k:
+        return out
+    bx, by = offs[ix], offs[iy]
+    if coarse != step_px:
+        f = np.arange(-2, 3) * step_px
+        score = edge_score_grid(gx, gy, outline, normals, bx + f, by + f, floor_frac)
+        ix, iy = divmod(_argmax_first(score), score.shape[1])
+        ix, iy = min(max(ix, 1), 3), min(max(iy, 1), 3)
+        bx, by = bx + f[ix], by + f[iy]
+    dx = _parabola(score[ix - 1, iy], score[ix, iy], score[ix + 1, iy])
+    dy = _parabola(score[ix, iy - 1], score[ix, iy], score[ix, iy + 1])
+    out[0], out[1] = bx + dx * step_px, by + dy * step_px
+    return out
+
+
+@njit(**_JIT)
+def _median0(a):
+    """:func:`probelit.probe.robust.median0` of a non-empty (n,) float64 array."""
+    srt = np.sort(a)
+    m = srt.shape[0] // 2
+    return srt[m] if srt.shape[0] % 2 else (srt[m - 1] + srt[m]) * 0.5
+
+
+@njit(**_JIT)
+def edge_sharpness_kernel(gray, outline, normals, t, band):
+    """:func:`probelit.probe.extract.edge_sharpness` from the profiles on (its compiled path
+    in one call, the same arithmetic): :func:`edge_profiles`, then the median slope over
+    contrast of the points with the most contrast, in [0, 1] (1.0 where fewer than 4)."""
+    if outline.shape[0] == 0:
+        raise IndexError("no outline points")  # (as the NumPy steps' median of nothing)
+    contrast, slope, peak = edge_profiles(gray, outline, normals, t, band)
+    scale = peak + 1e-12
+    a, b = 0.05 * scale, _median0(contrast)
+    level = b if b > a else a  # (Python's max(a, b))
+    n = 0
+    for i in range(contrast.shape[0]):
+        if contrast[i] > level:
+            n += 1
+    if n < 4:
+        return 1.0
+    ratio = np.empty(n)
+    j = 0
+    for i in range(contrast.shape[0]):
+        if contrast[i] > level:
+            ratio[j] = slope[i] / contrast[i]
+            j += 1
+    return _py_clip(_median0(ratio), 0.0, 1.0)
+
+
 # --- ball sampling: clipped flags of each texel's footprint -----------------------------------
 
 
@@ -561,8 +725,8 @@ def sample_and_clip_flags(frame, box, m1, m2, wtab, clip_level, scale):
     x0, y0, x1, y1 = box[0], box[1], box[2], box[3]
     bw, bh = x1 - x0, y1 - y0
     clip = np.float32(clip_level)
-    sub = np.zeros((bh + 1, bw + 1, 3), np.float32)
-    code = np.zeros((bh + 1, bw + 1), np.uint8)  # clipped bits 1, 2, 4 (R, G, B) of the box's pixels
+    sub = np.zeros((bh + 1, bw + 1, 4), np.float32)  # (4 floats a pixel: a tap's offset is a shift)
+    code = np.zeros((bh + 2, bw + 2), np.uint8)  # clipped bits 1, 2, 4 (R, G, B) of the box's pixels
     for y in range(y0, min(y1 + 1, H)):
         for x in range(x0, min(x1 + 1, W)):
             r, g, b = frame[y, x, 0], frame[y, x, 1], frame[y, x, 2]
@@ -571,9 +735,15 @@ def sample_and_clip_flags(frame, box, m1, m2, wtab, clip_level, scale):
             sub[y - y0, x - x0, 2] = b
             if y < y1 and x < x1:
                 code[y - y0, x - x0] = (r >= clip) | ((g >= clip) << 1) | ((b >= clip) << 2)
+    # Per box pixel, the clipped bits of its 2 x 2 block to the lower right, 3 bits each (itself
+    # at bits 0-2, right 3-5, below 6-8, below right 9-11): a texel reads one word and masks the
+    # taps its fraction gives no weight.
+    c12 = np.zeros((bh + 1) * (bw + 1), np.uint16)
+    for y in range(bh + 1):
+        for x in range(bw + 1):
+            c12[y * (bw + 1) + x] = (np.uint16(code[y, x]) | (np.uint16(code[y, x + 1]) << 3)
+                                     | (np.uint16(code[y + 1, x]) << 6) | (np.uint16(code[y + 1, x + 1]) << 9))
     s0, s1, s2 = np.float32(scale[0]), np.float32(scale[1]), np.float32(scale[2])
-    sc = np.empty(3, np.float32)
-    sc[0], sc[1], sc[2] = s0, s1, s2
     wflat = wtab.reshape(-1)
     # An invalid texel's footprint (-1, -1), fraction 0: weight 1 on an off-frame 0 and 0 on
     # frame[0, 0] (so 0, or NaN where that pixel is not finite, as cv2 gives)
@@ -588,64 +758,115 @@ def sample_and_clip_flags(frame, box, m1, m2, wtab, clip_level, scale):
     m1f = m1.reshape(-1)
     m2f = m2.reshape(-1)
     subf = sub.reshape(-1)
-    codef = code.reshape(-1)
     crgbf = crgb.reshape(-1)
     canyf = cany.reshape(-1)
     sw = np.uint64(bw + 1)
-    one, three = np.uint64(1), np.uint64(3)
+    one, three, four = np.uint64(1), np.uint64(3), np.uint64(4)
+    # Texels whose footprint lies outside the box (none but the invalid texels' (-1, -1) in maps
+    # that come with their box) are listed and sampled after the loop: kept out of it, their
+    # code leaves the hot loop's variables in registers (15 % faster).
+    rest = np.empty(h * w, np.int64)
+    n_rest = 0
+    # per fraction index, the bits of the taps with weight (a look-up: no branches per texel)
+    tapmask = np.empty(1024, np.uint16)
+    for f in range(1024):
+        mask = np.uint16(7)
+        if f & 31:
+            mask |= np.uint16(7 << 3)
+        if f >> 5:
+            mask |= np.uint16(7 << 6)
+            if f & 31:
+                mask |= np.uint16(7 << 9)
+        tapmask[f] = mask
+    ubw, ubh = np.uint64(bw), np.uint64(bh)
     for y in range(h):
         for x in range(w):
             t = np.uint64(y * w + x)  # (unsigned: see _U)
             sx, sy = np.int64(m1f[np.uint64(2) * t]), np.int64(m1f[np.uint64(2) * t + one])
             fi = np.int64(m2f[t])
             px, py = sx - x0, sy - y0
-            if px >= 0 and py >= 0 and px < bw and py < bh:
-                uf = np.uint64(4) * np.uint64(fi)
+            if np.uint64(px) < ubw and np.uint64(py) < ubh:  # (0 <= px < bw, 0 <= py < bh: negatives wrap)
+                uf = four * np.uint64(fi)
                 w0, w1, w2, w3 = wflat[uf], wflat[uf + one], wflat[uf + np.uint64(2)], wflat[uf + three]
                 p = np.uint64(py) * sw + np.uint64(px)  # the footprint's top-left in the box copy
-                q = p + sw
+                a = four * p
+                b = a + four
+                c = four * (p + sw)
+                d = c + four
                 # (interpolated, then scaled: the rounding of remap followed by a multiply)
-                for ch in range(3):
-                    k = np.uint64(ch)
-                    rf[three * t + k] = (subf[three * p + k] * w0 + subf[three * (p + one) + k] * w1
-                                         + subf[three * q + k] * w2 + subf[three * (q + one) + k] * w3) * sc[ch]
-                fx, fy = (fi & 31) != 0, (fi >> 5) != 0
-                c = codef[p]
-                if fx:
-                    c |= codef[p + one]
-                if fy:
-                    c |= codef[q]
-                    if fx:
-                        c |= codef[q + one]
-                if c:
+                r0 = (subf[a] * w0 + subf[b] * w1 + subf[c] * w2 + subf[d] * w3) * s0
+                r1 = (subf[a + one] * w0 + subf[b + one] * w1 + subf[c + one] * w2 + subf[d + one] * w3) * s1
+                two = np.uint64(2)
+                r2 = (subf[a + two] * w0 + subf[b + two] * w1 + subf[c + two] * w2 + subf[d + two] * w3) * s2
+                o = three * t
+                rf[o] = r0
+                rf[o + one] = r1
+                rf[o + np.uint64(2)] = r2
+                v = c12[p] & tapmask[np.uint64(fi)]
+                if v:
+                    cc = (v | (v >> 3) | (v >> 6) | (v >> 9)) & 7
                     canyf[t] = True
-                    crgbf[three * t] = (c & 1) != 0
-                    crgbf[three * t + one] = (c & 2) != 0
-                    crgbf[three * t + np.uint64(2)] = (c & 4) != 0
+                    crgbf[o] = (cc & 1) != 0
+                    crgbf[o + one] = (cc & 2) != 0
+                    crgbf[o + np.uint64(2)] = (cc & 4) != 0
             elif sx == -1 and sy == -1 and fi == 0:
                 radiance[y, x, 0], radiance[y, x, 1], radiance[y, x, 2] = inv[0], inv[1], inv[2]
-            else:  # (not met with maps that come with their box)
-                w0, w1, w2, w3 = wtab[fi, 0], wtab[fi, 1], wtab[fi, 2], wtab[fi, 3]
-                for ch in range(3):
-                    radiance[y, x, ch] = (_remap_tap(frame, sy, sx, ch) * w0 + _remap_tap(frame, sy, sx + 1, ch) * w1
-                                          + _remap_tap(frame, sy + 1, sx, ch) * w2
-                                          + _remap_tap(frame, sy + 1, sx + 1, ch) * w3)
-                if px < 0 or py < 0:
-                    continue  # outside the box: no scale, no flags
-                radiance[y, x, 0] *= s0
-                radiance[y, x, 1] *= s1
-                radiance[y, x, 2] *= s2
-                fx, fy = (fi & 31) != 0, (fi >> 5) != 0
-                cc = np.uint8(0)
-                for yy in range(py, min(py + 1 + fy, bh + 1)):
-                    for xx in range(px, min(px + 1 + fx, bw + 1)):
-                        cc |= code[yy, xx]
-                if cc:
-                    cany[y, x] = True
-                    crgb[y, x, 0] = (cc & 1) != 0
-                    crgb[y, x, 1] = (cc & 2) != 0
-                    crgb[y, x, 2] = (cc & 4) != 0
+            else:
+                rest[n_rest] = t
+                n_rest += 1
+    for k in range(n_rest):
+        t = rest[k]
+        y, x = t // w, t % w
+        sx, sy = np.int64(m1[y, x, 0]), np.int64(m1[y, x, 1])
+        fi = np.int64(m2[y, x])
+        px, py = sx - x0, sy - y0
+        w0, w1, w2, w3 = wtab[fi, 0], wtab[fi, 1], wtab[fi, 2], wtab[fi, 3]
+        for ch in range(3):
+            radiance[y, x, ch] = (_remap_tap(frame, sy, sx, ch) * w0 + _remap_tap(frame, sy, sx + 1, ch) * w1
+                                  + _remap_tap(frame, sy + 1, sx, ch) * w2
+                                  + _remap_tap(frame, sy + 1, sx + 1, ch) * w3)
+        if px < 0 or py < 0:
+            continue  # outside the box: no scale, no flags
+        radiance[y, x, 0] *= s0
+        radiance[y, x, 1] *= s1
+        radiance[y, x, 2] *= s2
+        fx, fy = (fi & 31) != 0, (fi >> 5) != 0
+        cc = np.uint8(0)
+        for yy in range(py, min(py + 1 + fy, bh + 1)):
+            for xx in range(px, min(px + 1 + fx, bw + 1)):
+                cc |= code[yy, xx]
+        if cc:
+            cany[y, x] = True
+            crgb[y, x, 0] = (cc & 1) != 0
+            crgb[y, x, 1] = (cc & 2) != 0
+            crgb[y, x, 2] = (cc & 4) != 0
     return radiance, crgb, cany
+
+
+@njit(**_JIT)
+def mask_camera(cone, clipped, seen, radiance, confidence):
+    """The camera's reflection masked (capture_environment's compiled path, in one call): of
+    the texels ``cone`` (K,) int64 (flat indices), those not ``clipped`` (h, w) bool. Returns
+    them (K',) int64 in the cone's order, copies of ``seen`` (h, w) bool and ``confidence``
+    (h, w) float32 with them False and 0, and zeroes them in ``radiance`` (h, w, 3) float32 in
+    place."""
+    cf = clipped.reshape(-1)
+    hides = np.empty(cone.shape[0], np.int64)
+    n = 0
+    for i in range(cone.shape[0]):
+        t = cone[i]
+        if not cf[t]:
+            hides[n] = t
+            n += 1
+    seen2 = seen.copy()
+    conf2 = confidence.copy()
+    sf, kf, rf = seen2.reshape(-1), conf2.reshape(-1), radiance.reshape(-1)
+    for i in range(n):
+        t = hides[i]
+        sf[t] = False
+        kf[t] = np.float32(0.0)
+        rf[3 * t] = rf[3 * t + 1] = rf[3 * t + 2] = np.float32(0.0)
+    return hides[:n].copy(), seen2, conf2
 
 
 # --- cube faces: cv2.remap with BORDER_WRAP, to the bit --------------------------------------
@@ -668,18 +889,73 @@ def remap_wrap_rgb(src, m1, m2, wtab):
     out = np.empty((n, 3), np.float32)
     o = out.reshape(-1)
     row = np.uint64(3 * W)
+    rest = np.empty(n, np.int64)  # the footprints over an edge, sampled after the loop (6 % faster)
+    n_rest = 0
     for t in range(n):
+        sx, sy = np.int64(m1[t, 0]), np.int64(m1[t, 1])
+        if sx >= 0 and sy >= 0 and sx < W - 1 and sy < H - 1:
+            fi = np.uint64(m2[t])
+            w0, w1 = wtab[fi, np.uint64(0)], wtab[fi, np.uint64(1)]
+            w2, w3 = wtab[fi, np.uint64(2)], wtab[fi, np.uint64(3)]
+            a = np.uint64((sy * W + sx) * 3)
+            b, c, d = a + np.uint64(3), a + row, a + row + np.uint64(3)
+            u = np.uint64(3 * t)
+            for ch in range(3):
+                k = np.uint64(ch)
+                o[u + k] = s[a + k] * w0 + s[b + k] * w1 + s[c + k] * w2 + s[d + k] * w3
+        else:  # a footprint over an edge (cv2's borderInterpolate, BORDER_WRAP): below
+            rest[n_rest] = t
+            n_rest += 1
+    for i in range(n_rest):
+        t = rest[i]
         sx, sy = np.int64(m1[t, 0]), np.int64(m1[t, 1])
         fi = np.uint64(m2[t])
         w0, w1 = wtab[fi, np.uint64(0)], wtab[fi, np.uint64(1)]
         w2, w3 = wtab[fi, np.uint64(2)], wtab[fi, np.uint64(3)]
-        if sx >= 0 and sy >= 0 and sx < W - 1 and sy < H - 1:
-            a = np.uint64((sy * W + sx) * 3)
-            b, c, d = a + np.uint64(3), a + row, a + row + np.uint64(3)
-        else:  # a footprint over an edge (cv2's borderInterpolate, BORDER_WRAP)
-            xa, xb, ya, yb = sx % W, (sx + 1) % W, sy % H, (sy + 1) % H
-            a, b = np.uint64((ya * W + xa) * 3), np.uint64((ya * W + xb) * 3)
-            c, d = np.uint64((yb * W + xa) * 3), np.uint64((yb * W + xb) * 3)
+        xa, xb, ya, yb = sx % W, (sx + 1) % W, sy % H, (sy + 1) % H
+        a, b = np.uint64((ya * W + xa) * 3), np.uint64((ya * W + xb) * 3)
+        c, d = np.uint64((yb * W + xa) * 3), np.uint64((yb * W + xb) * 3)
+        u = np.uint64(3 * t)
+        for ch in range(3):
+            k = np.uint64(ch)
+            o[u + k] = s[a + k] * w0 + s[b + k] * w1 + s[c + k] * w2 + s[d + k] * w3
+    return out
+
+
+@njit(**_JIT)
+def remap_wrap_rgb_taps(src, offs, m1, m2, edges, wtab):
+    """:func:`remap_wrap_rgb` (the same result, to the bit) with the map's footprints given as
+    flat offsets: ``offs`` (n,) uint32, 3 (y W + x) of each footprint's top-left pixel (x, y)
+    in ``src`` (H, W, 3) (any value for the footprints over an edge); ``edges`` (E,) int64 the
+    texels whose footprint is over an edge, sampled as there from ``m1`` (n, 2) int16; ``m2``
+    (n,) uint16 the fraction indices. For a fixed map, worked out once
+    (:func:`probelit.probe.cube._cube_taps`): 20 % faster than :func:`remap_wrap_rgb`."""
+    H, W = src.shape[0], src.shape[1]
+    n = m2.shape[0]
+    s = src.reshape(-1)
+    out = np.empty((n, 3), np.float32)
+    o = out.reshape(-1)
+    wf = wtab.reshape(-1)
+    row = np.uint64(3 * W)
+    one, two, three, four = np.uint64(1), np.uint64(2), np.uint64(3), np.uint64(4)
+    for t in range(n):
+        a = np.uint64(offs[t])
+        fi = four * np.uint64(m2[t])
+        w0, w1, w2, w3 = wf[fi], wf[fi + one], wf[fi + two], wf[fi + three]
+        b, c, d = a + three, a + row, a + row + three
+        u = np.uint64(3 * t)
+        for ch in range(3):
+            k = np.uint64(ch)
+            o[u + k] = s[a + k] * w0 + s[b + k] * w1 + s[c + k] * w2 + s[d + k] * w3
+    for i in range(edges.shape[0]):  # (cv2's borderInterpolate, BORDER_WRAP)
+        t = edges[i]
+        sx, sy = np.int64(m1[t, 0]), np.int64(m1[t, 1])
+        fi = np.uint64(m2[t])
+        w0, w1 = wtab[fi, np.uint64(0)], wtab[fi, np.uint64(1)]
+        w2, w3 = wtab[fi, np.uint64(2)], wtab[fi, np.uint64(3)]
+        xa, xb, ya, yb = sx % W, (sx + 1) % W, sy % H, (sy + 1) % H
+        a, b = np.uint64((ya * W + xa) * 3), np.uint64((ya * W + xb) * 3)
+        c, d = np.uint64((yb * W + xa) * 3), np.uint64((yb * W + xb) * 3)
         u = np.uint64(3 * t)
         for ch in range(3):
             k = np.uint64(ch)
@@ -729,29 +1005,57 @@ def _push_pull3(own, m, wrap, max_levels):
     texels high or wide (or ``max_levels`` levels), then back up, each level keeping its own
     value where its weight is a quarter of full or more and blending in the bilinear coarser
     fill below that. Columns wrap when ``wrap``."""
-    cols = [own * np.expand_dims(m, 2)]
+    h0, w0 = m.shape
+    c_first = np.empty((h0, w0, 3), np.float32)  # own * m (a loop: numba's broadcast costs more)
+    for y in range(h0):
+        for x in range(w0):
+            wt = m[y, x]
+            c_first[y, x, 0] = own[y, x, 0] * wt
+            c_first[y, x, 1] = own[y, x, 1] * wt
+            c_first[y, x, 2] = own[y, x, 2] * wt
+    cols = [c_first]
     ms = [m.copy()]
+    quarter = np.float32(1.0 / 4)
     while min(ms[-1].shape[0], ms[-1].shape[1]) > 2 and len(ms) < max_levels:
         c0, m0 = cols[-1], ms[-1]
         h, w = m0.shape
         hn, wn = (h + 1) // 2, (w + 1) // 2
-        c1 = np.zeros((hn, wn, 3), np.float32)
-        m1 = np.zeros((hn, wn), np.float32)
+        c1 = np.empty((hn, wn, 3), np.float32)
+        m1 = np.empty((hn, wn), np.float32)
         for y in range(hn):
             for x in range(wn):
-                n = 0
-                for yy in range(2 * y, min(2 * y + 2, h)):
-                    for xx in range(2 * x, min(2 * x + 2, w)):
-                        n += 1
-                        m1[y, x] += m0[yy, xx]
-                        c1[y, x, 0] += c0[yy, xx, 0]
-                        c1[y, x, 1] += c0[yy, xx, 1]
-                        c1[y, x, 2] += c0[yy, xx, 2]
-                inv = np.float32(1.0 / n)
-                m1[y, x] *= inv
-                c1[y, x, 0] *= inv
-                c1[y, x, 1] *= inv
-                c1[y, x, 2] *= inv
+                # Blocks of four (all but an odd last row or column): unrolled, summed in the
+                # order of the general loop below (from 0, row by row)
+                if 2 * y + 1 < h and 2 * x + 1 < w:
+                    ya, yb, xa, xb = np.uint64(2 * y), np.uint64(2 * y + 1), np.uint64(2 * x), np.uint64(2 * x + 1)
+                    s = np.float32(0.0)
+                    s += m0[ya, xa]
+                    s += m0[ya, xb]
+                    s += m0[yb, xa]
+                    s += m0[yb, xb]
+                    m1[y, x] = s * quarter
+                    for ch in range(3):
+                        s = np.float32(0.0)
+                        s += c0[ya, xa, ch]
+                        s += c0[ya, xb, ch]
+                        s += c0[yb, xa, ch]
+                        s += c0[yb, xb, ch]
+                        c1[y, x, ch] = s * quarter
+                else:
+                    n = 0
+                    sm = s0 = s1 = s2 = np.float32(0.0)
+                    for yy in range(2 * y, min(2 * y + 2, h)):
+                        for xx in range(2 * x, min(2 * x + 2, w)):
+                            n += 1
+                            sm += m0[yy, xx]
+                            s0 += c0[yy, xx, 0]
+                            s1 += c0[yy, xx, 1]
+                            s2 += c0[yy, xx, 2]
+                    inv = np.float32(1.0 / n)
+                    m1[y, x] = sm * inv
+                    c1[y, x, 0] = s0 * inv
+                    c1[y, x, 1] = s1 * inv
+                    c1[y, x, 2] = s2 * inv
         cols.append(c1)
         ms.append(m1)
     top = len(ms) - 1
@@ -797,10 +1101,31 @@ def fill_holes_kernel(img, valid, k, wrap, cap_quantile, max_levels, in_place):
     half = 0.5 * k * k
     fl = img.reshape(-1)  # (flat indexing: the block sums' loads without 3-d index arithmetic)
     vf = valid.reshape(-1)
+    # 4 x 4 blocks all valid (most): four 4-texel words tell, and the sums need no tests (the
+    # same adds in the same order)
+    words = k == 4 and W % 4 == 0
+    v32 = vf.view(np.uint32) if words else np.zeros(1, np.uint32)
+    full = np.uint32(0x01010101)
+    wq = W // 4
     for yy in range(h):
         for xx in range(w):
             n = 0
             r = g = b = np.float32(0.0)
+            if words:
+                q = np.uint64(4 * yy * wq + xx)
+                uw = np.uint64(wq)
+                if v32[q] == full and v32[q + uw] == full and v32[q + 2 * uw] == full and v32[q + 3 * uw] == full:
+                    for y in range(yy * 4, yy * 4 + 4):
+                        o = np.uint64(3) * np.uint64(y * W + xx * 4)
+                        for x in range(4):
+                            r += fl[o]
+                            g += fl[o + np.uint64(1)]
+                            b += fl[o + np.uint64(2)]
+                            o += np.uint64(3)
+                    inv = np.float32(1.0 / 16)
+                    own[yy, xx, 0], own[yy, xx, 1], own[yy, xx, 2] = r * inv, g * inv, b * inv
+                    seen[yy, xx] = 1.0
+                    continue
             for y in range(yy * k, yy * k + k):
                 t = np.uint64(y * W + xx * k)  # (unsigned: see _U)
                 for x in range(k):
@@ -820,11 +1145,11 @@ def fill_holes_kernel(img, valid, k, wrap, cap_quantile, max_levels, in_place):
     # Cap at the seen cells bordering the holes: a lamp beside a hole is not smeared into it.
     ring = np.empty((3, h * w), np.float32)
     n_ring = 0
+    near = np.zeros((h, w), np.bool_)  # seen cells with a hole among their 8 neighbours: marked from the holes
     for y in range(h):
         for x in range(w):
-            if seen[y, x] == 0:
+            if seen[y, x] != 0:
                 continue
-            border = False
             for yy in range(max(y - 1, 0), min(y + 2, h)):
                 for dx in range(-1, 2):
                     xx = x + dx
@@ -832,9 +1157,11 @@ def fill_holes_kernel(img, valid, k, wrap, cap_quantile, max_levels, in_place):
                         if not wrap:
                             continue
                         xx %= w
-                    if seen[yy, xx] == 0:
-                        border = True
-            if border:
+                    if seen[yy, xx] != 0:
+                        near[yy, xx] = True
+    for y in range(h):
+        for x in range(w):
+            if near[y, x]:
                 for ch in range(3):
                     ring[ch, n_ring] = own[y, x, ch]
                 n_ring += 1
@@ -855,10 +1182,21 @@ def fill_holes_kernel(img, valid, k, wrap, cap_quantile, max_levels, in_place):
     out = img if in_place else img.copy()
     y0s, y1s, fys = _axis_taps(H, h, False)
     x0s, x1s, fxs = _axis_taps(W, w, wrap)
-    for y in range(H):
-        for x in range(W):
-            if not valid[y, x]:
-                _bilinear3(low, y0s[y], y1s[y], fys[y], x0s[x], x1s[x], fxs[x], out, y, x)
+    if W % 8 == 0:  # (8 texels a word: the rows' runs of valid texels skipped 8 at a time)
+        v64 = vf.view(np.uint64)
+        all8 = np.uint64(0x0101010101010101)
+        for y in range(H):
+            for q in range(W // 8):
+                if v64[np.uint64(y * (W // 8) + q)] == all8:
+                    continue
+                for x in range(8 * q, 8 * q + 8):
+                    if not valid[y, x]:
+                        _bilinear3(low, y0s[y], y1s[y], fys[y], x0s[x], x1s[x], fxs[x], out, y, x)
+    else:
+        for y in range(H):
+            for x in range(W):
+                if not valid[y, x]:
+                    _bilinear3(low, y0s[y], y1s[y], fys[y], x0s[x], x1s[x], fxs[x], out, y, x)
     return out
 
 
@@ -885,13 +1223,18 @@ def warm_up() -> None:
     from probelit.probe.fill import fill_holes
 
     frame = np.full((48, 64, 3), 0.5, np.float32)
-    radiance, _, _ = sample_ball(frame, BallSampler.from_maps(maps), np.ones(3), 0.999)
+    radiance, _, clipped = sample_ball(frame, BallSampler.from_maps(maps), np.ones(3), 0.999)
+    mask_camera(np.arange(2, dtype=np.int64), clipped, maps.valid, radiance.copy(), maps.confidence)
     valid = np.ones((16, 32), bool)
     valid[:4] = False
     fill_holes(radiance, valid)
     from probelit.probe.cube import equirect_to_cube
 
     equirect_to_cube(radiance, 8)
+    from probelit.probe.cube import _equirect_to_cube_maps
+
+    cm1, cm2 = _equirect_to_cube_maps(8, 32, 16)  # (its fallback, for offsets past 32 bits)
+    remap_wrap_rgb(radiance, cm1.reshape(-1, 2), cm2.reshape(-1), remap_weights())
     outline = np.stack([32 + 8 * np.cos(np.arange(16) / 2.5), 24 + 8 * np.sin(np.arange(16) / 2.5)], 1)
     normals = (outline - (32, 24)) / 8.0
     outline_normals(outline)
