@@ -141,25 +141,34 @@ def upper_moments(env, sa, dx, dy, dz, block):
     h, w = H2 // block, W // block
     out = np.zeros((h, w, 7), np.float32)
     inv = np.float32(1.0 / (block * block))
-    for i in range(h):
-        for j in range(w):
+    # (flat, C-contiguous arrays and unsigned indices: numba checks a signed index for
+    # wrapping on every access; 18 -> 11 us on a 128 x 64 map)
+    ef, saf, dxf, dyf, dzf, of = env.reshape(-1), sa.reshape(-1), dx.reshape(-1), dy.reshape(-1), dz.reshape(-1), \
+        out.reshape(-1)
+    one, ub, uW, uw = np.uint64(1), np.uint64(block), np.uint64(W), np.uint64(w)
+    for i in range(np.uint64(h)):
+        for j in range(uw):
             # (seven scalar sums: a small array per cell is a heap allocation in numba)
             a0 = a1 = a2 = a3 = a4 = a5 = a6 = np.float32(0.0)
-            for y in range(i * block, (i + 1) * block):
-                for x in range(j * block, (j + 1) * block):
-                    wt = sa[y, x]
-                    r, g, b = env[y, x, 0] * wt, env[y, x, 1] * wt, env[y, x, 2] * wt
+            for y in range(i * ub, (i + one) * ub):
+                for x in range(j * ub, (j + one) * ub):
+                    p = y * uW + x
+                    wt = saf[p]
+                    q = np.uint64(3) * p
+                    r, g, b = ef[q] * wt, ef[q + one] * wt, ef[q + np.uint64(2)] * wt
                     lum = np.float32(0.2126) * r + np.float32(0.7152) * g + np.float32(0.0722) * b
                     # (each sum rounded to float32 at every step, as the float32 array was)
                     a0 = np.float32(a0 + r)
                     a1 = np.float32(a1 + g)
                     a2 = np.float32(a2 + b)
-                    a3 = np.float32(a3 + lum * dx[y, x])
-                    a4 = np.float32(a4 + lum * dy[y, x])
-                    a5 = np.float32(a5 + lum * dz[y, x])
+                    a3 = np.float32(a3 + lum * dxf[p])
+                    a4 = np.float32(a4 + lum * dyf[p])
+                    a5 = np.float32(a5 + lum * dzf[p])
                     a6 = np.float32(a6 + lum)
-            out[i, j, 0], out[i, j, 1], out[i, j, 2] = a0 * inv, a1 * inv, a2 * inv
-            out[i, j, 3], out[i, j, 4], out[i, j, 5], out[i, j, 6] = a3 * inv, a4 * inv, a5 * inv, a6 * inv
+            o = (i * uw + j) * np.uint64(7)
+            of[o], of[o + one], of[o + np.uint64(2)] = a0 * inv, a1 * inv, a2 * inv
+            of[o + np.uint64(3)], of[o + np.uint64(4)] = a3 * inv, a4 * inv
+            of[o + np.uint64(5)], of[o + np.uint64(6)] = a5 * inv, a6 * inv
     return out
 
 
@@ -172,23 +181,32 @@ def core_solid_angles(env, d_rows, sa, directions, cos_window):
     upper pixels' directions and solid angles."""
     K = directions.shape[0]
     N = sa.shape[0]
-    flat = env.reshape(-1, 3)
+    flat = env.reshape(-1)  # (C-contiguous; unsigned indices below: see upper_moments)
+    dx, dy, dz = d_rows[0], d_rows[1], d_rows[2]
+    one, uN = np.uint64(1), np.uint64(N)
     lum = np.empty(N, np.float32)
-    for t in range(N):
-        lum[t] = np.float32(0.2126) * flat[t, 0] + np.float32(0.7152) * flat[t, 1] + np.float32(0.0722) * flat[t, 2]
+    for t in range(uN):
+        u = np.uint64(3) * t
+        lum[t] = np.float32(0.2126) * flat[u] + np.float32(0.7152) * flat[u + one] + np.float32(0.0722) * flat[
+            u + np.uint64(2)]
     out = np.zeros(K)
+    inside = np.empty(N, np.uint64)  # the pixels in the cone, ascending (the second pass reads them only)
     for k in range(K):
         ax, ay, az = np.float32(directions[k, 0]), np.float32(directions[k, 1]), np.float32(directions[k, 2])
         peak = np.float32(0.0)
-        for t in range(N):
-            if ax * d_rows[0, t] + ay * d_rows[1, t] + az * d_rows[2, t] >= cos_window:
+        m = np.uint64(0)
+        for t in range(uN):
+            if ax * dx[t] + ay * dy[t] + az * dz[t] >= cos_window:
                 peak = max(peak, lum[t])
+                inside[m] = t
+                m += one
         if peak <= 0:
             continue
         half = np.float32(0.5) * peak
         acc = 0.0
-        for t in range(N):
-            if lum[t] >= half and ax * d_rows[0, t] + ay * d_rows[1, t] + az * d_rows[2, t] >= cos_window:
+        for q in range(m):
+            t = inside[q]
+            if lum[t] >= half:
                 acc += sa[t]
         out[k] = acc
     return out
@@ -289,6 +307,41 @@ def kept_light_sums(energy, solid, moment, energy_rgb, cos_merge, min_share, max
                 out[q, a] += energy_rgb[k, a]
                 out[q, 3 + a] += moment[k, a]
     return out, d_c[order[0]] < min_contrast * mean_radiance
+
+
+@njit(**_JIT)
+def median_cut_light_sums(env, sa, dx, dy, dz, block, levels, sin_c, dth, dph, rows_sa, cos_merge, min_share,
+                          max_lights, min_contrast, d_rows, w_flat, cos_window):
+    """:func:`probelit.lighting.lights.median_cut_lights` up to its Light objects, in one call
+    (each step a call of its own cost more in NumPy glue than in arithmetic): the cell moments
+    (:func:`upper_moments`), the median cut (:func:`median_cut_regions`), the kept lights
+    (:func:`kept_light_sums`), their unit directions (the moment over its norm, as
+    ``lights._lights_from_sums``) and their core solid angles (:func:`core_solid_angles`, the
+    upper ``sa.shape[0]`` rows of ``env`` (H, W, 3) float32). Returns the kept sums (n, 6),
+    whether the strongest is only sky, the directions (n, 3) and the solid angles (n,)."""
+    cells = upper_moments(env, sa, dx, dy, dz, block)
+    B, sums, solid = median_cut_regions(cells, block, levels, sin_c, dth, dph, rows_sa)
+    K = sums.shape[0]
+    energy = np.empty(K)
+    moment = np.empty((K, 3))
+    energy_rgb = np.empty((K, 3))
+    for k in range(K):
+        energy[k] = sums[k, 6]
+        for a in range(3):
+            energy_rgb[k, a] = sums[k, a]
+            moment[k, a] = sums[k, 3 + a]
+    kept, only_sky = kept_light_sums(energy, solid, moment, energy_rgb, cos_merge, min_share, max_lights,
+                                     min_contrast)
+    n = kept.shape[0]
+    dirs = np.empty((n, 3))
+    for k in range(n):
+        m0, m1, m2 = kept[k, 3], kept[k, 4], kept[k, 5]
+        nrm = max(np.sqrt(m0 * m0 + m1 * m1 + m2 * m2), 1e-30)  # (((m0^2 + m1^2) + m2^2): np.linalg.norm's order)
+        dirs[k, 0], dirs[k, 1], dirs[k, 2] = m0 / nrm, m1 / nrm, m2 / nrm
+    if n == 0:
+        return kept, only_sky, dirs, np.zeros(0)
+    omega = core_solid_angles(env, d_rows, w_flat, dirs, cos_window)
+    return kept, only_sky, dirs, omega
 
 
 @njit(**_JIT)

@@ -300,6 +300,10 @@ def median_cut_lights(env_equirect: np.ndarray, *, levels: int = 6, coarse_width
     """
     env = _working_map(env_equirect, coarse_width)
     H, W = env.shape[:2]
+    block = W // coarse_width
+    if compiled and regions is None and (H // 2) % block == 0 and W % block == 0:
+        return _median_cut_lights_fused(np.ascontiguousarray(env), block, levels, merge_deg, min_share, max_lights,
+                                        min_contrast)
     reg = regions if regions is not None else median_cut(env, levels, coarse_width=coarse_width, compiled=compiled)
     total = float(reg.energy.sum())
     if total <= 0:
@@ -351,6 +355,38 @@ def median_cut_lights(env_equirect: np.ndarray, *, levels: int = 6, coarse_width
     if len(lights) > 1 and (clusters[0][1] < min_contrast * mean_radiance):
         # The strongest is only sky; when lamps were found besides it, drop it.
         lights = lights[1:]
+    return _sorted(lights)
+
+
+def _median_cut_lights_fused(env: np.ndarray, block: int, levels: int, merge_deg: float, min_share: float,
+                             max_lights: int, min_contrast: float) -> list[Light]:
+    """The compiled :func:`median_cut_lights` of a map its coarse grid divides (``env`` (H, W, 3)
+    float32, C-contiguous; ``block`` pixels per cell), without given regions: the cell moments,
+    median cut, merging, directions and core solid angles by one kernel,
+    :func:`probelit.lighting.kernels.median_cut_light_sums` (the same lights as the kernels one
+    by one: the glue between them cost more than their arithmetic)."""
+    from probelit.lighting.kernels import median_cut_light_sums
+
+    H, W = env.shape[:2]
+    h, w = (H // 2) // block, W // block
+    _, sa = _pixel_geometry(W, H)
+    _, dx, dy, dz = _moment_planes(W, H)
+    d_rows, w_flat = _upper_rows(W, H)
+    window = np.radians(min(2 * merge_deg, 30.0))  # an area light may be wider than the merge
+    kept_sums, only_sky, directions, omega = median_cut_light_sums(
+        env, sa, dx, dy, dz, block, levels, _cell_row_sines(h), (np.pi / 2) / h, 2 * np.pi / w,
+        _cell_rows_solid_angle(W, H, block), np.cos(np.radians(merge_deg)), min_share, max_lights, min_contrast,
+        d_rows, w_flat, np.float32(np.cos(window)))
+    if len(kept_sums) == 0:
+        return []
+    # as _lights_from_sums and _core_extents
+    extents = np.maximum(np.arccos((1.0 - omega / (2 * np.pi)).clip(-1.0, 1.0)), 0.5 * np.pi / H)
+    solid = (2 * np.pi * (1 - np.cos(extents))).tolist()
+    colors = np.maximum(kept_sums[:, :3], 0.0)
+    ext = extents.tolist()
+    lights = [Light(directions[i], colors[i], solid[i], ext[i]) for i in range(len(kept_sums))]
+    if len(lights) > 1 and only_sky:
+        lights = lights[1:]  # the strongest is only sky; lamps were found besides it
     return _sorted(lights)
 
 
