@@ -705,9 +705,12 @@ def _band_regions(m, W, idx, base, lab):
     the count. (Unsigned flat indices: see _U in probelit.probe.kernels.)"""
     N = idx.shape[0]
     L = m.shape[0]
-    stack = np.empty(N, np.uint64)
+    # (the stack holds each texel's row and column as well: no division per texel popped)
+    stack_y = np.empty(N, np.uint64)
+    stack_x = np.empty(N, np.uint64)
     uW = np.uint64(W)
     one = np.uint64(1)
+    y_last = np.uint64(L) // uW - one
     n = 0
     for t in range(N):
         p0 = np.uint64(idx[t] - base)
@@ -715,17 +718,17 @@ def _band_regions(m, W, idx, base, lab):
             continue
         n += 1
         lab[p0] = n
-        stack[0] = p0
+        stack_y[0] = p0 // uW
+        stack_x[0] = p0 - stack_y[0] * uW
         top = 1
         while top > 0:
             top -= 1
-            p = stack[top]
-            y = p // uW
-            x = p - y * uW
+            y = stack_y[top]
+            x = stack_x[top]
             xl = x - one if x > 0 else x
             xr = x + one if x + one < uW else x
             ylo = y - one if y > 0 else y
-            yhi = y + one if (y + one) * uW < np.uint64(L) else y
+            yhi = y + one if y < y_last else y
             yy = ylo
             while yy <= yhi:
                 row = yy * uW
@@ -734,15 +737,18 @@ def _band_regions(m, W, idx, base, lab):
                     q = row + xx
                     if m[q] and not lab[q]:
                         lab[q] = n
-                        stack[top] = q
+                        stack_y[top] = yy
+                        stack_x[top] = xx
                         top += 1
                     xx += one
                 yy += one
             if x == 0 or x == uW - one:
-                q = y * uW + (uW - one if x == 0 else np.uint64(0))
+                xx = uW - one if x == 0 else np.uint64(0)
+                q = y * uW + xx
                 if m[q] and not lab[q]:
                     lab[q] = n
-                    stack[top] = q
+                    stack_y[top] = y
+                    stack_x[top] = xx
                     top += 1
     return n
 
@@ -826,13 +832,10 @@ def clipped_regions(upper, core_fraction, min_core, dynamic, neck):
     r0, r1 = max(first_row - 1, 0), min(last_row + 2, h)
     Hb = r1 - r0
     base = r0 * W
-    m = np.empty(Hb * W, np.bool_)
+    m = upper.reshape(-1)[base: base + Hb * W]  # (the band: a view, read only)
     t = 0
-    for y in range(Hb):
-        for x in range(W):
-            m[y * W + x] = upper[r0 + y, x]
     for i in range(Hb * W):
-        if m[i]:
+        if m[np.uint64(i)]:
             idx[t] = base + i
             t += 1
     lab = labels.reshape(-1)[base: base + Hb * W]
@@ -860,18 +863,26 @@ def clipped_regions(upper, core_fraction, min_core, dynamic, neck):
     none = np.zeros((0, W), np.int32)
     if n_core < 2:
         return n, labels, idx, depth, False, none
-    nc, core_labels = _flood_regions(core2, True)
+    # the cores' own regions (as _flood_regions(core2, True) numbers them: seeded in raster
+    # order), from the list of the core texels (all clipped, so among idx) in raster order
+    core_at = np.empty(N, np.int64)
+    q = 0
+    for t in range(N):
+        if core[np.uint64(idx[t] - base)]:
+            core_at[q] = idx[t] - base
+            q += 1
+    core_lab = np.zeros(Hb * W, np.int32)
+    _band_regions(core, W, core_at[:q], 0, core_lab)
     first_core = np.zeros(n + 1, np.int64)  # per region: the label of its first core
-    for y in range(Hb):
-        for x in range(W):
-            if core2[y, x]:
-                reg, cl = band_labels[y, x], core_labels[y, x]
-                if first_core[reg] == 0:
-                    first_core[reg] = cl
-                elif first_core[reg] != cl:
-                    cores = np.zeros((h, W), np.int32)  # (the cores in raster order, as region_cores numbers them)
-                    cores[r0:r1] = core_labels
-                    return n, labels, idx, depth, True, cores
+    for a in range(q):
+        p = np.uint64(core_at[a])
+        reg, cl = lab[p], core_lab[p]
+        if first_core[reg] == 0:
+            first_core[reg] = cl
+        elif first_core[reg] != cl:
+            cores = np.zeros((h, W), np.int32)  # (the cores in raster order, as region_cores numbers them)
+            cores[r0:r1] = core_lab.reshape(Hb, W)
+            return n, labels, idx, depth, True, cores
     return n, labels, idx, depth, False, none
 
 
@@ -913,9 +924,11 @@ def _blob_cores_at(dist, labels, reach, core_fraction, min_core, dynamic, neck, 
         return 0
     n_cand = 0
     cand = np.empty(texels.shape[0], np.int64)
+    uW = np.uint64(W)
     for t in range(texels.shape[0]):
-        p = texels[t] - base
-        y, x = p // W, p % W
+        up = np.uint64(texels[t] - base)  # (unsigned: no floor-division fix-ups)
+        uy = up // uW
+        y, x = np.int64(uy), np.int64(up - uy * uW)
         reg = labels[y, x]
         if reg == 0:
             continue
