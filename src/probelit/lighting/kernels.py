@@ -366,13 +366,19 @@ def half_area_checked(a):
     out = np.empty((h, w, 3), np.float32)
     q = np.float32(0.25)
     ok = True
-    for y in range(h):
-        r0, r1 = a[2 * y], a[2 * y + 1]
-        for x in range(w):
-            for ch in range(3):
-                p00, p01 = r0[2 * x, ch], r0[2 * x + 1, ch]
-                p10, p11 = r1[2 * x, ch], r1[2 * x + 1, ch]
-                out[y, x, ch] = (((p00 + p01) + p10) + p11) * q
+    # (flat arrays, unsigned indices: no wrap check per access; 22-38 -> 16 us on a 256 x 128 map)
+    af, of = a.reshape(-1), out.reshape(-1)
+    row, uw3, three = np.uint64(a.shape[1] * 3), np.uint64(w * 3), np.uint64(3)
+    for y in range(np.uint64(h)):
+        b0 = np.uint64(2) * y * row  # rows 2y and 2y + 1
+        b1 = b0 + row
+        o = y * uw3
+        for x in range(np.uint64(w)):
+            s = np.uint64(6) * x
+            for ch in range(three):
+                p00, p01 = af[b0 + s + ch], af[b0 + s + three + ch]
+                p10, p11 = af[b1 + s + ch], af[b1 + s + three + ch]
+                of[o + three * x + ch] = (((p00 + p01) + p10) + p11) * q
                 ok &= ((p00 >= 0) & (p00 < np.inf) & (p01 >= 0) & (p01 < np.inf)
                        & (p10 >= 0) & (p10 < np.inf) & (p11 >= 0) & (p11 < np.inf))
     return out, ok

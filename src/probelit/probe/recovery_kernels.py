@@ -375,20 +375,26 @@ def region_cell_parts(idx, width, dirs, weight, lab, slot, n_looks, cell):
     N = idx.shape[0]
     cw = width // cell
     bins = 0
+    # each texel's key once (-1: not looked up), by unsigned divisions (the indices are
+    # non-negative: the same quotients, without floor division's fix-ups)
+    keys = np.empty(N, np.int64)
+    uw, uc, ucw, ul = np.uint64(width), np.uint64(cell), np.uint64(cw), np.uint64(n_looks)
     for t in range(N):
         j = slot[lab[t]]
         if j >= 0:
-            i = idx[t]
-            key = ((i // width) // cell * cw + (i % width) // cell) * n_looks + j
+            i = np.uint64(idx[t])
+            y = i // uw
+            key = np.int64(((y // uc) * ucw + (i - y * uw) // uc) * ul + np.uint64(j))
+            keys[t] = key
             bins = max(bins, key + 1)
+        else:
+            keys[t] = -1
     wsum = np.zeros(bins)
     dsum = np.zeros((bins, 3))
     for t in range(N):
-        j = slot[lab[t]]
-        if j < 0:
+        key = keys[t]
+        if key < 0:
             continue
-        i = idx[t]
-        key = ((i // width) // cell * cw + (i % width) // cell) * n_looks + j
         wt = max(float(weight[t]), 1e-12)
         wsum[key] += wt
         for a in range(3):
