@@ -1083,9 +1083,12 @@ def _cores_split(n, idx, lab, nc, core, core_labels):
     for reg in range(1, n + 1):
         split[reg] = count[reg] >= 2
     y0, y1, x0, x1 = h, -1, W, -1
+    uW = np.uint64(W)
     for t in range(N):
         if split[lab[t]]:
-            y, x = idx[t] // W, idx[t] % W
+            i = np.uint64(idx[t])  # (unsigned: no floor-division fix-ups)
+            uy = i // uW
+            y, x = np.int64(uy), np.int64(i - uy * uW)
             y0, y1, x0, x1 = min(y0, y), max(y1, y), min(x0, x), max(x1, x)
     if y1 < 0:
         return nc, core, core_labels, region_of_core, split, 0, 0, 0, 0
@@ -1104,23 +1107,30 @@ def assign_to_cores(labels, n, idx, core_labels, nc, region_of_core, split, near
     h, W = labels.shape
     N = idx.shape[0]
     bh, bw = near.shape
+    # (flat, unsigned indices: no wrap check per access, no floor-division fix-ups)
+    near_flat = np.ascontiguousarray(near).reshape(-1)
+    ubw, uW = np.uint64(bw), np.uint64(W)
     n_near = 0
-    for y in range(bh):
-        for x in range(bw):
-            n_near = max(n_near, near[y, x])
+    for p in range(np.uint64(bh * bw)):
+        n_near = max(n_near, near_flat[p])
     ours = np.zeros(n_near + 1, np.int64)  # a core texel's label -> its core
     for y in range(bh):
-        for x in range(bw):
-            c = core_labels[r0 + y, c0 + x]
+        row = core_labels[r0 + y]
+        base = np.uint64(y) * ubw
+        for x in range(np.uint64(bw)):
+            c = row[np.uint64(c0) + x]
             if c > 0:
-                ours[near[y, x]] = c
+                ours[near_flat[base + x]] = c
     new = np.empty(N, np.int64)
     labels_flat = labels.reshape(-1)
+    ur0, uc0 = np.uint64(r0), np.uint64(c0)
     for t in range(N):
-        reg = labels_flat[idx[t]]
+        i = np.uint64(idx[t])
+        reg = labels_flat[i]
         new[t] = reg
-        if split[reg]:
-            c = ours[near[idx[t] // W - r0, idx[t] % W - c0]]
+        if split[reg]:  # (its texels lie in the box: the unsigned offsets below are in range)
+            y = i // uW
+            c = ours[near_flat[(y - ur0) * ubw + (i - y * uW - uc0)]]
             if region_of_core[c] == reg:
                 new[t] = n + c
     lut = np.zeros(n + nc + 1, np.int32)
