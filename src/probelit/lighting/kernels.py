@@ -146,6 +146,33 @@ def upper_moments(env, sa, dx, dy, dz, block):
     ef, saf, dxf, dyf, dzf, of = env.reshape(-1), sa.reshape(-1), dx.reshape(-1), dy.reshape(-1), dz.reshape(-1), \
         out.reshape(-1)
     one, ub, uW, uw = np.uint64(1), np.uint64(block), np.uint64(W), np.uint64(w)
+    if block == 2:
+        # (a probe map at work_width 128: 2 x 2 cells, the loops' trip counts known to the
+        # compiler and unrolled; the same sums in the same order, 11 -> 4.4 us)
+        c1, c2, c3 = np.float32(0.2126), np.float32(0.7152), np.float32(0.0722)
+        for i in range(np.uint64(h)):
+            for j in range(uw):
+                a0 = a1 = a2 = a3 = a4 = a5 = a6 = np.float32(0.0)
+                for yy in range(2):
+                    y = np.uint64(2) * i + np.uint64(yy)
+                    for xx in range(2):
+                        p = y * uW + np.uint64(2) * j + np.uint64(xx)
+                        wt = saf[p]
+                        q = np.uint64(3) * p
+                        r, g, b = ef[q] * wt, ef[q + one] * wt, ef[q + np.uint64(2)] * wt
+                        lum = c1 * r + c2 * g + c3 * b
+                        a0 = np.float32(a0 + r)
+                        a1 = np.float32(a1 + g)
+                        a2 = np.float32(a2 + b)
+                        a3 = np.float32(a3 + lum * dxf[p])
+                        a4 = np.float32(a4 + lum * dyf[p])
+                        a5 = np.float32(a5 + lum * dzf[p])
+                        a6 = np.float32(a6 + lum)
+                o = (i * uw + j) * np.uint64(7)
+                of[o], of[o + one], of[o + np.uint64(2)] = a0 * inv, a1 * inv, a2 * inv
+                of[o + np.uint64(3)], of[o + np.uint64(4)] = a3 * inv, a4 * inv
+                of[o + np.uint64(5)], of[o + np.uint64(6)] = a5 * inv, a6 * inv
+        return out
     for i in range(np.uint64(h)):
         for j in range(uw):
             # (seven scalar sums: a small array per cell is a heap allocation in numba)
