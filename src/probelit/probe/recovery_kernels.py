@@ -485,6 +485,8 @@ def clipped_blob_directions(clipped, k, dirs_low, max_lights):
     h, w = H // k, W // k
     low = np.zeros((h, w), np.bool_)
     half = (k * k) // 2
+    cf = np.ascontiguousarray(clipped).reshape(-1)  # (flat, unsigned indices: no wrap checks)
+    uW = np.uint64(W)
     for i in range(h):
         up = False
         for j in range(w):
@@ -492,18 +494,24 @@ def clipped_blob_directions(clipped, k, dirs_low, max_lights):
         if not up:
             continue
         hits = 0  # (a row of cells with nothing clipped, most of them, in one vectorised count)
-        for y in range(i * k, i * k + k):
-            for x in range(W):
-                hits += clipped[y, x]
+        for p in range(np.uint64(i * k * W), np.uint64((i * k + k) * W)):
+            hits += cf[p]
         if hits == 0:
             continue
         for j in range(w):
             if dirs_low[i, j, 2] <= 0:
                 continue
             cnt = 0
-            for y in range(i * k, i * k + k):
-                for x in range(j * k, j * k + k):
-                    cnt += clipped[y, x]
+            if k == 4:  # (the default grid: loops of known trip counts, unrolled; 12-19 -> 8-11 us)
+                for yy in range(4):
+                    row = np.uint64(4 * i + yy) * uW + np.uint64(4 * j)
+                    for xx in range(4):
+                        cnt += cf[row + np.uint64(xx)]
+            else:
+                for y in range(np.uint64(i * k), np.uint64(i * k + k)):
+                    row = y * uW
+                    for x in range(np.uint64(j * k), np.uint64(j * k + k)):
+                        cnt += cf[row + x]
             low[i, j] = cnt > half
     n, label = _flood_regions(low, False)  # (no seam join: as cv2.connectedComponents)
     area = np.zeros(n, np.int64)
