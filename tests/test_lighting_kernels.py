@@ -63,6 +63,22 @@ def test_compiled_light_merging_gives_the_reference_lights(shared_data):
             assert abs(a.extent_rad - b.extent_rad) < 1e-6
 
 
+def test_fused_median_cut_lights_match_the_kernels_one_by_one(shared_data):
+    """The one-kernel path of median_cut_lights (no regions given) against the kernels called one
+    by one (the regions given): the same lights to the bit, on 2 x 2 and 4 x 4 coarse cells."""
+    from probelit.core.envmap import resize_equirect
+
+    for env in _lamp_maps(shared_data):
+        for width in (128, 256):
+            m = resize_equirect(env, width, width // 2)
+            fused = median_cut_lights(m)
+            apart = median_cut_lights(m, regions=median_cut(m))
+            assert len(fused) == len(apart) >= 1
+            for a, b in zip(fused, apart):
+                assert np.array_equal(a.direction, b.direction) and np.array_equal(a.color, b.color)
+                assert a.solid_angle == b.solid_angle and a.extent_rad == b.extent_rad
+
+
 def test_compiled_map_check_agrees_with_the_reference():
     """The one-pass check that a map needs cleaning (NaN, inf, negative) against the reference's
     sum and min, and a map that needs it cleaned the same way either way."""
