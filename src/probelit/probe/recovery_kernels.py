@@ -130,16 +130,24 @@ def apply_clipped_gains(out, idx, lab, part, wflat, full, g, missing, max_scale,
                     flat[c, ch] = sh / plain_full[c, ch]
                 if not plain_full[c, ch] > 1e-12:
                     orphan[ch] += sh
-        cap_all = np.zeros(3)
-        plain_all = np.zeros(3)
+        ca0 = ca1 = ca2 = pa0 = pa1 = pa2 = 0.0  # (the sums in scalars: see above)
         for t in range(N):
             if full[t]:
                 c = lab[t]
-                for ch in range(3):
-                    gain[t, ch] = gain[t, ch] * (1.0 + more[c, ch]) + flat[c, ch]
-                    wt = wflat[t] * part[t, ch]
-                    cap_all[ch] += wt * gain[t, ch]
-                    plain_all[ch] += wt
+                w_ = wflat[t]
+                g0 = gain[t, 0] * (1.0 + more[c, 0]) + flat[c, 0]
+                g1 = gain[t, 1] * (1.0 + more[c, 1]) + flat[c, 1]
+                g2 = gain[t, 2] * (1.0 + more[c, 2]) + flat[c, 2]
+                gain[t, 0], gain[t, 1], gain[t, 2] = g0, g1, g2
+                wt0, wt1, wt2 = w_ * part[t, 0], w_ * part[t, 1], w_ * part[t, 2]
+                ca0 += wt0 * g0
+                ca1 += wt1 * g1
+                ca2 += wt2 * g2
+                pa0 += wt0
+                pa1 += wt1
+                pa2 += wt2
+        cap_all = np.array([ca0, ca1, ca2])
+        plain_all = np.array([pa0, pa1, pa2])
         o_more = np.zeros(3)
         o_flat = np.zeros(3)
         for ch in range(3):
@@ -584,6 +592,26 @@ def unclipped_block_means(env, clipped, rows, k):
     h, w = rows // k, W // k
     out = np.zeros((h, w, 3), np.float32)
     inv = np.float32(1.0 / (k * k))
+    if k == 4:
+        # (the 64 x 16 coarse map of a 256-wide probe map: each block by loops of known trip
+        # counts over flat unsigned indices, the sums in the same order; 13 -> 11 us)
+        ef, cf, of = np.ascontiguousarray(env).reshape(-1), np.ascontiguousarray(clipped).reshape(-1), out.reshape(-1)
+        uW, uw, one, two = np.uint64(W), np.uint64(w), np.uint64(1), np.uint64(2)
+        for i in range(np.uint64(h)):
+            for j in range(uw):
+                r = g = b = np.float32(0.0)
+                for yy in range(4):
+                    row = (np.uint64(4) * i + np.uint64(yy)) * uW + np.uint64(4) * j
+                    for xx in range(4):
+                        p = row + np.uint64(xx)
+                        if not cf[p]:
+                            q = np.uint64(3) * p
+                            r += ef[q]
+                            g += ef[q + one]
+                            b += ef[q + two]
+                o = (i * uw + j) * np.uint64(3)
+                of[o], of[o + one], of[o + two] = r * inv, g * inv, b * inv
+        return out
     w4 = w - w % 4
     for i in range(h):
         # four blocks at a time: each block's sums are chains of dependent adds (kept in their
