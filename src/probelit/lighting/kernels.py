@@ -384,7 +384,9 @@ def median_cut_light_sums(env, sa, dx, dy, dz, block, levels, sin_c, dth, dph, r
     (:func:`kept_light_sums`), their unit directions (the moment over its norm, as
     ``lights._lights_from_sums``) and their core solid angles (:func:`core_solid_angles`, the
     upper ``sa.shape[0]`` rows of ``env`` (H, W, 3) float32). Returns the kept sums (n, 6),
-    whether the strongest is only sky, the directions (n, 3) and the solid angles (n,)."""
+    whether the strongest is only sky, the directions (n, 3) and, of the solid angles omega (n,),
+    clip(1 - omega / (2 pi), -1, 1) (as ``lights._core_extents`` computes it: NaN and -0.0
+    stay), whose arccos is the core's angular radius."""
     cells = upper_moments(env, sa, dx, dy, dz, block)
     B, sums, solid = median_cut_regions(cells, block, levels, sin_c, dth, dph, rows_sa)
     K = sums.shape[0]
@@ -407,7 +409,15 @@ def median_cut_light_sums(env, sa, dx, dy, dz, block, levels, sin_c, dth, dph, r
     if n == 0:
         return kept, only_sky, dirs, np.zeros(0)
     omega = core_solid_angles(env, d_rows, w_flat, dirs, cos_window)
-    return kept, only_sky, dirs, omega
+    c = np.empty(n)
+    for k in range(n):
+        v = 1.0 - omega[k] / (2 * np.pi)
+        if v < -1.0:
+            v = -1.0
+        elif v > 1.0:
+            v = 1.0
+        c[k] = v
+    return kept, only_sky, dirs, c
 
 
 @njit(**_JIT)

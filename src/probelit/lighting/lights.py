@@ -358,6 +358,14 @@ def median_cut_lights(env_equirect: np.ndarray, *, levels: int = 6, coarse_width
     return _sorted(lights)
 
 
+@lru_cache(maxsize=8)
+def _merge_cosines(merge_deg: float) -> tuple:
+    """cos(merge_deg) and, float32, the cosine of median_cut_lights' core window (twice the merge
+    angle, at most 30 degrees), as it computes them."""
+    window = np.radians(min(2 * merge_deg, 30.0))  # an area light may be wider than the merge
+    return np.cos(np.radians(merge_deg)), np.float32(np.cos(window))
+
+
 def _median_cut_lights_fused(env: np.ndarray, block: int, levels: int, merge_deg: float, min_share: float,
                              max_lights: int, min_contrast: float) -> list[Light]:
     """The compiled :func:`median_cut_lights` of a map its coarse grid divides (``env`` (H, W, 3)
@@ -372,15 +380,15 @@ def _median_cut_lights_fused(env: np.ndarray, block: int, levels: int, merge_deg
     _, sa = _pixel_geometry(W, H)
     _, dx, dy, dz = _moment_planes(W, H)
     d_rows, w_flat = _upper_rows(W, H)
-    window = np.radians(min(2 * merge_deg, 30.0))  # an area light may be wider than the merge
-    kept_sums, only_sky, directions, omega = median_cut_light_sums(
+    cos_merge, cos_window = _merge_cosines(float(merge_deg))
+    kept_sums, only_sky, directions, cos_core = median_cut_light_sums(
         env, sa, dx, dy, dz, block, levels, _cell_row_sines(h), (np.pi / 2) / h, 2 * np.pi / w,
-        _cell_rows_solid_angle(W, H, block), np.cos(np.radians(merge_deg)), min_share, max_lights, min_contrast,
-        d_rows, w_flat, np.float32(np.cos(window)))
+        _cell_rows_solid_angle(W, H, block), cos_merge, min_share, max_lights, min_contrast,
+        d_rows, w_flat, cos_window)
     if len(kept_sums) == 0:
         return []
-    # as _lights_from_sums and _core_extents
-    extents = np.maximum(np.arccos((1.0 - omega / (2 * np.pi)).clip(-1.0, 1.0)), 0.5 * np.pi / H)
+    # as _lights_from_sums and _core_extents (the kernel gives clip(1 - omega / 2 pi, -1, 1))
+    extents = np.maximum(np.arccos(cos_core), 0.5 * np.pi / H)
     solid = (2 * np.pi * (1 - np.cos(extents))).tolist()
     colors = np.maximum(kept_sums[:, :3], 0.0)
     ext = extents.tolist()
