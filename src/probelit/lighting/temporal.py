@@ -42,7 +42,11 @@ def _irradiance_lum(sh: np.ndarray) -> np.ndarray:
 
 def irradiance_change(sh_new: np.ndarray, sh_ref: np.ndarray) -> float:
     """Relative change of SH irradiance: RMS over 14 normals of luminance differences / RMS of ref."""
-    a, b = _irradiance_lum(sh_new), _irradiance_lum(sh_ref)
+    return _relative_change(_irradiance_lum(sh_new), _irradiance_lum(sh_ref))
+
+
+def _relative_change(a: np.ndarray, b: np.ndarray) -> float:
+    """:func:`irradiance_change` of the luminance irradiances (14,) ``a`` (new) and ``b`` (ref)."""
     n = a.size  # (the means as sum / n: np.mean's own arithmetic, without its per-call cost)
     return float(math.sqrt(float(((a - b) ** 2).sum()) / n) / max(math.sqrt(float((b ** 2).sum()) / n), 1e-12))
 
@@ -117,11 +121,12 @@ class LightingFilter:
         if c < self.min_confidence:
             return self._out(self.state, lighting, 0.0, 0.0, False, c)
 
-        change = irradiance_change(lighting.sh, self.state.sh)
+        lum_new = _irradiance_lum(lighting.sh)  # (once: compared with the state and the pending frame)
+        change = _relative_change(lum_new, _irradiance_lum(self.state.sh))
         threshold = max(self.change_threshold, 4.0 * self.noise_rms)
         if change > threshold:
             consistent = (not self._pending
-                          or irradiance_change(lighting.sh, self._pending[-1]) < threshold)
+                          or _relative_change(lum_new, _irradiance_lum(self._pending[-1])) < threshold)
             self._pending = (self._pending if consistent else []) + [np.asarray(lighting.sh)]
             if len(self._pending) >= self.change_frames:
                 return self._snap(lighting, c, change)
