@@ -374,7 +374,7 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
         if got is not None:
             S, shares, alpha = got
             point_search["result"] = (int(look[j]), S, float(min(alpha, 1.0)))
-    shares = np.clip(shares, 0.0, 1.0)
+    shares = shares.clip(0.0, 1.0)  # (np.clip's own method: without its wrappers)
     for j in seen_j:
         out[int(look[j])] = shares[j]
     return out
@@ -954,7 +954,7 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
             lab = lab.copy()
             lab[S] = n
             irr_S = (wflat.take(S)[:, None] * part.take(S, axis=0)).sum(0)  # (3,)
-            frac = np.clip(irr_S / np.maximum(part_irr3[c], 1e-12), 0.0, 1.0)
+            frac = (irr_S / np.maximum(part_irr3[c], 1e-12)).clip(0.0, 1.0)
             extra_S = extra[c] * (alpha + (1.0 - alpha) * frac)
             extra = np.concatenate([extra, extra_S[None]])
             extra[c] = extra[c] - extra_S
