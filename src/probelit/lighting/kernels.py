@@ -141,25 +141,61 @@ def upper_moments(env, sa, dx, dy, dz, block):
     h, w = H2 // block, W // block
     out = np.zeros((h, w, 7), np.float32)
     inv = np.float32(1.0 / (block * block))
-    for i in range(h):
-        for j in range(w):
+    # (flat, C-contiguous arrays and unsigned indices: numba checks a signed index for
+    # wrapping on every access; 18 -> 11 us on a 128 x 64 map)
+    ef, saf, dxf, dyf, dzf, of = env.reshape(-1), sa.reshape(-1), dx.reshape(-1), dy.reshape(-1), dz.reshape(-1), \
+        out.reshape(-1)
+    one, ub, uW, uw = np.uint64(1), np.uint64(block), np.uint64(W), np.uint64(w)
+    if block == 2:
+        # (a probe map at work_width 128: 2 x 2 cells, the loops' trip counts known to the
+        # compiler and unrolled; the same sums in the same order, 11 -> 4.4 us)
+        c1, c2, c3 = np.float32(0.2126), np.float32(0.7152), np.float32(0.0722)
+        for i in range(np.uint64(h)):
+            for j in range(uw):
+                a0 = a1 = a2 = a3 = a4 = a5 = a6 = np.float32(0.0)
+                for yy in range(2):
+                    y = np.uint64(2) * i + np.uint64(yy)
+                    for xx in range(2):
+                        p = y * uW + np.uint64(2) * j + np.uint64(xx)
+                        wt = saf[p]
+                        q = np.uint64(3) * p
+                        r, g, b = ef[q] * wt, ef[q + one] * wt, ef[q + np.uint64(2)] * wt
+                        lum = c1 * r + c2 * g + c3 * b
+                        a0 = np.float32(a0 + r)
+                        a1 = np.float32(a1 + g)
+                        a2 = np.float32(a2 + b)
+                        a3 = np.float32(a3 + lum * dxf[p])
+                        a4 = np.float32(a4 + lum * dyf[p])
+                        a5 = np.float32(a5 + lum * dzf[p])
+                        a6 = np.float32(a6 + lum)
+                o = (i * uw + j) * np.uint64(7)
+                of[o], of[o + one], of[o + np.uint64(2)] = a0 * inv, a1 * inv, a2 * inv
+                of[o + np.uint64(3)], of[o + np.uint64(4)] = a3 * inv, a4 * inv
+                of[o + np.uint64(5)], of[o + np.uint64(6)] = a5 * inv, a6 * inv
+        return out
+    for i in range(np.uint64(h)):
+        for j in range(uw):
             # (seven scalar sums: a small array per cell is a heap allocation in numba)
             a0 = a1 = a2 = a3 = a4 = a5 = a6 = np.float32(0.0)
-            for y in range(i * block, (i + 1) * block):
-                for x in range(j * block, (j + 1) * block):
-                    wt = sa[y, x]
-                    r, g, b = env[y, x, 0] * wt, env[y, x, 1] * wt, env[y, x, 2] * wt
+            for y in range(i * ub, (i + one) * ub):
+                for x in range(j * ub, (j + one) * ub):
+                    p = y * uW + x
+                    wt = saf[p]
+                    q = np.uint64(3) * p
+                    r, g, b = ef[q] * wt, ef[q + one] * wt, ef[q + np.uint64(2)] * wt
                     lum = np.float32(0.2126) * r + np.float32(0.7152) * g + np.float32(0.0722) * b
                     # (each sum rounded to float32 at every step, as the float32 array was)
                     a0 = np.float32(a0 + r)
                     a1 = np.float32(a1 + g)
                     a2 = np.float32(a2 + b)
-                    a3 = np.float32(a3 + lum * dx[y, x])
-                    a4 = np.float32(a4 + lum * dy[y, x])
-                    a5 = np.float32(a5 + lum * dz[y, x])
+                    a3 = np.float32(a3 + lum * dxf[p])
+                    a4 = np.float32(a4 + lum * dyf[p])
+                    a5 = np.float32(a5 + lum * dzf[p])
                     a6 = np.float32(a6 + lum)
-            out[i, j, 0], out[i, j, 1], out[i, j, 2] = a0 * inv, a1 * inv, a2 * inv
-            out[i, j, 3], out[i, j, 4], out[i, j, 5], out[i, j, 6] = a3 * inv, a4 * inv, a5 * inv, a6 * inv
+            o = (i * uw + j) * np.uint64(7)
+            of[o], of[o + one], of[o + np.uint64(2)] = a0 * inv, a1 * inv, a2 * inv
+            of[o + np.uint64(3)], of[o + np.uint64(4)] = a3 * inv, a4 * inv
+            of[o + np.uint64(5)], of[o + np.uint64(6)] = a5 * inv, a6 * inv
     return out
 
 
@@ -172,23 +208,32 @@ def core_solid_angles(env, d_rows, sa, directions, cos_window):
     upper pixels' directions and solid angles."""
     K = directions.shape[0]
     N = sa.shape[0]
-    flat = env.reshape(-1, 3)
+    flat = env.reshape(-1)  # (C-contiguous; unsigned indices below: see upper_moments)
+    dx, dy, dz = d_rows[0], d_rows[1], d_rows[2]
+    one, uN = np.uint64(1), np.uint64(N)
     lum = np.empty(N, np.float32)
-    for t in range(N):
-        lum[t] = np.float32(0.2126) * flat[t, 0] + np.float32(0.7152) * flat[t, 1] + np.float32(0.0722) * flat[t, 2]
+    for t in range(uN):
+        u = np.uint64(3) * t
+        lum[t] = np.float32(0.2126) * flat[u] + np.float32(0.7152) * flat[u + one] + np.float32(0.0722) * flat[
+            u + np.uint64(2)]
     out = np.zeros(K)
+    inside = np.empty(N, np.uint64)  # the pixels in the cone, ascending (the second pass reads them only)
     for k in range(K):
         ax, ay, az = np.float32(directions[k, 0]), np.float32(directions[k, 1]), np.float32(directions[k, 2])
         peak = np.float32(0.0)
-        for t in range(N):
-            if ax * d_rows[0, t] + ay * d_rows[1, t] + az * d_rows[2, t] >= cos_window:
+        m = np.uint64(0)
+        for t in range(uN):
+            if ax * dx[t] + ay * dy[t] + az * dz[t] >= cos_window:
                 peak = max(peak, lum[t])
+                inside[m] = t
+                m += one
         if peak <= 0:
             continue
         half = np.float32(0.5) * peak
         acc = 0.0
-        for t in range(N):
-            if lum[t] >= half and ax * d_rows[0, t] + ay * d_rows[1, t] + az * d_rows[2, t] >= cos_window:
+        for q in range(m):
+            t = inside[q]
+            if lum[t] >= half:
                 acc += sa[t]
         out[k] = acc
     return out
@@ -204,26 +249,65 @@ def median_cut_regions(cells, block, levels, sin_c, dth, dph, rows_sa):
     (K, 7) float64 and solid angles (K,)."""
     h, w, nc = cells.shape
     sat = np.zeros((h + 1, w + 1, nc))
-    for y in range(h):
-        for c in range(nc):
-            run = 0.0
-            for x in range(w):
-                run += cells[y, x, c]
-                sat[y + 1, x + 1, c] = sat[y, x + 1, c] + run
-    bb = float(block * block)
-    for y in range(h + 1):
-        for x in range(w + 1):
+    if nc == 7 and cells.flags.c_contiguous:
+        # the cell moments' seven channels: their row sums in scalars, flat and unsigned (the
+        # same sums in the same order; 9 -> 6 us for 64 x 16 cells)
+        cf, sf = cells.reshape(-1), sat.reshape(-1)
+        one, unc, row_s = np.uint64(1), np.uint64(7), np.uint64((w + 1) * 7)
+        for y in range(np.uint64(h)):
+            src = y * np.uint64(w) * unc
+            prev = y * row_s + unc  # sat[y, 1, 0]
+            dst = prev + row_s  # sat[y + 1, 1, 0]
+            a0 = a1 = a2 = a3 = a4 = a5 = a6 = 0.0
+            for _ in range(w):
+                a0 += cf[src]
+                a1 += cf[src + one]
+                a2 += cf[src + np.uint64(2)]
+                a3 += cf[src + np.uint64(3)]
+                a4 += cf[src + np.uint64(4)]
+                a5 += cf[src + np.uint64(5)]
+                a6 += cf[src + np.uint64(6)]
+                sf[dst] = sf[prev] + a0
+                sf[dst + one] = sf[prev + one] + a1
+                sf[dst + np.uint64(2)] = sf[prev + np.uint64(2)] + a2
+                sf[dst + np.uint64(3)] = sf[prev + np.uint64(3)] + a3
+                sf[dst + np.uint64(4)] = sf[prev + np.uint64(4)] + a4
+                sf[dst + np.uint64(5)] = sf[prev + np.uint64(5)] + a5
+                sf[dst + np.uint64(6)] = sf[prev + np.uint64(6)] + a6
+                src += unc
+                prev += unc
+                dst += unc
+        bb = float(block * block)
+        for i in range(np.uint64(sf.shape[0])):
+            sf[i] *= bb
+    else:
+        for y in range(h):
             for c in range(nc):
-                sat[y, x, c] *= bb
+                run = 0.0
+                for x in range(w):
+                    run += cells[y, x, c]
+                    sat[y + 1, x + 1, c] = sat[y, x + 1, c] + run
+        bb = float(block * block)
+        for y in range(h + 1):
+            for x in range(w + 1):
+                for c in range(nc):
+                    sat[y, x, c] *= bb
     h1, w1 = h + 1, w + 1
     L = max(h1, w1)
     cums = np.zeros((2, L, L))
+    cut0, cut1 = cums[0], cums[1]
     for y in range(h1):
-        for x in range(L):
-            cums[0, y, x] = sat[y, min(x, w1 - 1), 6]
+        row = cut0[y]
+        for x in range(w1):
+            row[x] = sat[y, x, 6]
+        for x in range(w1, L):  # (padded with the last column)
+            row[x] = sat[y, w1 - 1, 6]
     for x in range(w1):
-        for y in range(L):
-            cums[1, x, y] = sat[min(y, h1 - 1), x, 6]
+        row = cut1[x]
+        for y in range(h1):
+            row[y] = sat[y, x, 6]
+        for y in range(h1, L):
+            row[y] = sat[h1 - 1, x, 6]
     B = median_cut_boxes(cums, sin_c, dth, dph, h, w, levels)
     K = B.shape[1]
     sums = np.empty((K, nc))
@@ -292,6 +376,51 @@ def kept_light_sums(energy, solid, moment, energy_rgb, cos_merge, min_share, max
 
 
 @njit(**_JIT)
+def median_cut_light_sums(env, sa, dx, dy, dz, block, levels, sin_c, dth, dph, rows_sa, cos_merge, min_share,
+                          max_lights, min_contrast, d_rows, w_flat, cos_window):
+    """:func:`probelit.lighting.lights.median_cut_lights` up to its Light objects, in one call
+    (each step a call of its own cost more in NumPy glue than in arithmetic): the cell moments
+    (:func:`upper_moments`), the median cut (:func:`median_cut_regions`), the kept lights
+    (:func:`kept_light_sums`), their unit directions (the moment over its norm, as
+    ``lights._lights_from_sums``) and their core solid angles (:func:`core_solid_angles`, the
+    upper ``sa.shape[0]`` rows of ``env`` (H, W, 3) float32). Returns the kept sums (n, 6),
+    whether the strongest is only sky, the directions (n, 3) and, of the solid angles omega (n,),
+    clip(1 - omega / (2 pi), -1, 1) (as ``lights._core_extents`` computes it: NaN and -0.0
+    stay), whose arccos is the core's angular radius."""
+    cells = upper_moments(env, sa, dx, dy, dz, block)
+    B, sums, solid = median_cut_regions(cells, block, levels, sin_c, dth, dph, rows_sa)
+    K = sums.shape[0]
+    energy = np.empty(K)
+    moment = np.empty((K, 3))
+    energy_rgb = np.empty((K, 3))
+    for k in range(K):
+        energy[k] = sums[k, 6]
+        for a in range(3):
+            energy_rgb[k, a] = sums[k, a]
+            moment[k, a] = sums[k, 3 + a]
+    kept, only_sky = kept_light_sums(energy, solid, moment, energy_rgb, cos_merge, min_share, max_lights,
+                                     min_contrast)
+    n = kept.shape[0]
+    dirs = np.empty((n, 3))
+    for k in range(n):
+        m0, m1, m2 = kept[k, 3], kept[k, 4], kept[k, 5]
+        nrm = max(np.sqrt(m0 * m0 + m1 * m1 + m2 * m2), 1e-30)  # (((m0^2 + m1^2) + m2^2): np.linalg.norm's order)
+        dirs[k, 0], dirs[k, 1], dirs[k, 2] = m0 / nrm, m1 / nrm, m2 / nrm
+    if n == 0:
+        return kept, only_sky, dirs, np.zeros(0)
+    omega = core_solid_angles(env, d_rows, w_flat, dirs, cos_window)
+    c = np.empty(n)
+    for k in range(n):
+        v = 1.0 - omega[k] / (2 * np.pi)
+        if v < -1.0:
+            v = -1.0
+        elif v > 1.0:
+            v = 1.0
+        c[k] = v
+    return kept, only_sky, dirs, c
+
+
+@njit(**_JIT)
 def finite_nonnegative(a):
     """Whether every value of ``a`` (any shape, C-contiguous float) is finite and >= 0, in one
     pass (branch-free: the whole array is read)."""
@@ -313,13 +442,19 @@ def half_area_checked(a):
     out = np.empty((h, w, 3), np.float32)
     q = np.float32(0.25)
     ok = True
-    for y in range(h):
-        r0, r1 = a[2 * y], a[2 * y + 1]
-        for x in range(w):
-            for ch in range(3):
-                p00, p01 = r0[2 * x, ch], r0[2 * x + 1, ch]
-                p10, p11 = r1[2 * x, ch], r1[2 * x + 1, ch]
-                out[y, x, ch] = (((p00 + p01) + p10) + p11) * q
+    # (flat arrays, unsigned indices: no wrap check per access; 22-38 -> 16 us on a 256 x 128 map)
+    af, of = a.reshape(-1), out.reshape(-1)
+    row, uw3, three = np.uint64(a.shape[1] * 3), np.uint64(w * 3), np.uint64(3)
+    for y in range(np.uint64(h)):
+        b0 = np.uint64(2) * y * row  # rows 2y and 2y + 1
+        b1 = b0 + row
+        o = y * uw3
+        for x in range(np.uint64(w)):
+            s = np.uint64(6) * x
+            for ch in range(three):
+                p00, p01 = af[b0 + s + ch], af[b0 + s + three + ch]
+                p10, p11 = af[b1 + s + ch], af[b1 + s + three + ch]
+                of[o + three * x + ch] = (((p00 + p01) + p10) + p11) * q
                 ok &= ((p00 >= 0) & (p00 < np.inf) & (p01 >= 0) & (p01 < np.inf)
                        & (p10 >= 0) & (p10 < np.inf) & (p11 >= 0) & (p11 < np.inf))
     return out, ok
@@ -335,7 +470,8 @@ def warm_up() -> None:
     env = np.ones((32, 64, 3), np.float32)
     env[4:6, 10:12] = 100.0
     median_cut(env, 2)
-    median_cut_lights(env)
+    median_cut_lights(env)  # (the fused kernel, median_cut_light_sums)
+    median_cut_lights(env, regions=median_cut(env))  # (given regions: kept_light_sums and core_solid_angles)
     finite_nonnegative(env)
     from probelit.lighting.estimate import lighting_from_env
 

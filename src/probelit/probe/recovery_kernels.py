@@ -130,16 +130,24 @@ def apply_clipped_gains(out, idx, lab, part, wflat, full, g, missing, max_scale,
                     flat[c, ch] = sh / plain_full[c, ch]
                 if not plain_full[c, ch] > 1e-12:
                     orphan[ch] += sh
-        cap_all = np.zeros(3)
-        plain_all = np.zeros(3)
+        ca0 = ca1 = ca2 = pa0 = pa1 = pa2 = 0.0  # (the sums in scalars: see above)
         for t in range(N):
             if full[t]:
                 c = lab[t]
-                for ch in range(3):
-                    gain[t, ch] = gain[t, ch] * (1.0 + more[c, ch]) + flat[c, ch]
-                    wt = wflat[t] * part[t, ch]
-                    cap_all[ch] += wt * gain[t, ch]
-                    plain_all[ch] += wt
+                w_ = wflat[t]
+                g0 = gain[t, 0] * (1.0 + more[c, 0]) + flat[c, 0]
+                g1 = gain[t, 1] * (1.0 + more[c, 1]) + flat[c, 1]
+                g2 = gain[t, 2] * (1.0 + more[c, 2]) + flat[c, 2]
+                gain[t, 0], gain[t, 1], gain[t, 2] = g0, g1, g2
+                wt0, wt1, wt2 = w_ * part[t, 0], w_ * part[t, 1], w_ * part[t, 2]
+                ca0 += wt0 * g0
+                ca1 += wt1 * g1
+                ca2 += wt2 * g2
+                pa0 += wt0
+                pa1 += wt1
+                pa2 += wt2
+        cap_all = np.array([ca0, ca1, ca2])
+        plain_all = np.array([pa0, pa1, pa2])
         o_more = np.zeros(3)
         o_flat = np.zeros(3)
         for ch in range(3):
@@ -375,20 +383,26 @@ def region_cell_parts(idx, width, dirs, weight, lab, slot, n_looks, cell):
     N = idx.shape[0]
     cw = width // cell
     bins = 0
+    # each texel's key once (-1: not looked up), by unsigned divisions (the indices are
+    # non-negative: the same quotients, without floor division's fix-ups)
+    keys = np.empty(N, np.int64)
+    uw, uc, ucw, ul = np.uint64(width), np.uint64(cell), np.uint64(cw), np.uint64(n_looks)
     for t in range(N):
         j = slot[lab[t]]
         if j >= 0:
-            i = idx[t]
-            key = ((i // width) // cell * cw + (i % width) // cell) * n_looks + j
+            i = np.uint64(idx[t])
+            y = i // uw
+            key = np.int64(((y // uc) * ucw + (i - y * uw) // uc) * ul + np.uint64(j))
+            keys[t] = key
             bins = max(bins, key + 1)
+        else:
+            keys[t] = -1
     wsum = np.zeros(bins)
     dsum = np.zeros((bins, 3))
     for t in range(N):
-        j = slot[lab[t]]
-        if j < 0:
+        key = keys[t]
+        if key < 0:
             continue
-        i = idx[t]
-        key = ((i // width) // cell * cw + (i % width) // cell) * n_looks + j
         wt = max(float(weight[t]), 1e-12)
         wsum[key] += wt
         for a in range(3):
@@ -479,6 +493,8 @@ def clipped_blob_directions(clipped, k, dirs_low, max_lights):
     h, w = H // k, W // k
     low = np.zeros((h, w), np.bool_)
     half = (k * k) // 2
+    cf = np.ascontiguousarray(clipped).reshape(-1)  # (flat, unsigned indices: no wrap checks)
+    uW = np.uint64(W)
     for i in range(h):
         up = False
         for j in range(w):
@@ -486,18 +502,24 @@ def clipped_blob_directions(clipped, k, dirs_low, max_lights):
         if not up:
             continue
         hits = 0  # (a row of cells with nothing clipped, most of them, in one vectorised count)
-        for y in range(i * k, i * k + k):
-            for x in range(W):
-                hits += clipped[y, x]
+        for p in range(np.uint64(i * k * W), np.uint64((i * k + k) * W)):
+            hits += cf[p]
         if hits == 0:
             continue
         for j in range(w):
             if dirs_low[i, j, 2] <= 0:
                 continue
             cnt = 0
-            for y in range(i * k, i * k + k):
-                for x in range(j * k, j * k + k):
-                    cnt += clipped[y, x]
+            if k == 4:  # (the default grid: loops of known trip counts, unrolled; 12-19 -> 8-11 us)
+                for yy in range(4):
+                    row = np.uint64(4 * i + yy) * uW + np.uint64(4 * j)
+                    for xx in range(4):
+                        cnt += cf[row + np.uint64(xx)]
+            else:
+                for y in range(np.uint64(i * k), np.uint64(i * k + k)):
+                    row = y * uW
+                    for x in range(np.uint64(j * k), np.uint64(j * k + k)):
+                        cnt += cf[row + x]
             low[i, j] = cnt > half
     n, label = _flood_regions(low, False)  # (no seam join: as cv2.connectedComponents)
     area = np.zeros(n, np.int64)
@@ -570,6 +592,26 @@ def unclipped_block_means(env, clipped, rows, k):
     h, w = rows // k, W // k
     out = np.zeros((h, w, 3), np.float32)
     inv = np.float32(1.0 / (k * k))
+    if k == 4:
+        # (the 64 x 16 coarse map of a 256-wide probe map: each block by loops of known trip
+        # counts over flat unsigned indices, the sums in the same order; 13 -> 11 us)
+        ef, cf, of = np.ascontiguousarray(env).reshape(-1), np.ascontiguousarray(clipped).reshape(-1), out.reshape(-1)
+        uW, uw, one, two = np.uint64(W), np.uint64(w), np.uint64(1), np.uint64(2)
+        for i in range(np.uint64(h)):
+            for j in range(uw):
+                r = g = b = np.float32(0.0)
+                for yy in range(4):
+                    row = (np.uint64(4) * i + np.uint64(yy)) * uW + np.uint64(4) * j
+                    for xx in range(4):
+                        p = row + np.uint64(xx)
+                        if not cf[p]:
+                            q = np.uint64(3) * p
+                            r += ef[q]
+                            g += ef[q + one]
+                            b += ef[q + two]
+                o = (i * uw + j) * np.uint64(3)
+                of[o], of[o + one], of[o + two] = r * inv, g * inv, b * inv
+        return out
     w4 = w - w % 4
     for i in range(h):
         # four blocks at a time: each block's sums are chains of dependent adds (kept in their
@@ -705,9 +747,12 @@ def _band_regions(m, W, idx, base, lab):
     the count. (Unsigned flat indices: see _U in probelit.probe.kernels.)"""
     N = idx.shape[0]
     L = m.shape[0]
-    stack = np.empty(N, np.uint64)
+    # (the stack holds each texel's row and column as well: no division per texel popped)
+    stack_y = np.empty(N, np.uint64)
+    stack_x = np.empty(N, np.uint64)
     uW = np.uint64(W)
     one = np.uint64(1)
+    y_last = np.uint64(L) // uW - one
     n = 0
     for t in range(N):
         p0 = np.uint64(idx[t] - base)
@@ -715,17 +760,17 @@ def _band_regions(m, W, idx, base, lab):
             continue
         n += 1
         lab[p0] = n
-        stack[0] = p0
+        stack_y[0] = p0 // uW
+        stack_x[0] = p0 - stack_y[0] * uW
         top = 1
         while top > 0:
             top -= 1
-            p = stack[top]
-            y = p // uW
-            x = p - y * uW
+            y = stack_y[top]
+            x = stack_x[top]
             xl = x - one if x > 0 else x
             xr = x + one if x + one < uW else x
             ylo = y - one if y > 0 else y
-            yhi = y + one if (y + one) * uW < np.uint64(L) else y
+            yhi = y + one if y < y_last else y
             yy = ylo
             while yy <= yhi:
                 row = yy * uW
@@ -734,15 +779,18 @@ def _band_regions(m, W, idx, base, lab):
                     q = row + xx
                     if m[q] and not lab[q]:
                         lab[q] = n
-                        stack[top] = q
+                        stack_y[top] = yy
+                        stack_x[top] = xx
                         top += 1
                     xx += one
                 yy += one
             if x == 0 or x == uW - one:
-                q = y * uW + (uW - one if x == 0 else np.uint64(0))
+                xx = uW - one if x == 0 else np.uint64(0)
+                q = y * uW + xx
                 if m[q] and not lab[q]:
                     lab[q] = n
-                    stack[top] = q
+                    stack_y[top] = y
+                    stack_x[top] = xx
                     top += 1
     return n
 
@@ -826,13 +874,10 @@ def clipped_regions(upper, core_fraction, min_core, dynamic, neck):
     r0, r1 = max(first_row - 1, 0), min(last_row + 2, h)
     Hb = r1 - r0
     base = r0 * W
-    m = np.empty(Hb * W, np.bool_)
+    m = upper.reshape(-1)[base: base + Hb * W]  # (the band: a view, read only)
     t = 0
-    for y in range(Hb):
-        for x in range(W):
-            m[y * W + x] = upper[r0 + y, x]
     for i in range(Hb * W):
-        if m[i]:
+        if m[np.uint64(i)]:
             idx[t] = base + i
             t += 1
     lab = labels.reshape(-1)[base: base + Hb * W]
@@ -860,18 +905,26 @@ def clipped_regions(upper, core_fraction, min_core, dynamic, neck):
     none = np.zeros((0, W), np.int32)
     if n_core < 2:
         return n, labels, idx, depth, False, none
-    nc, core_labels = _flood_regions(core2, True)
+    # the cores' own regions (as _flood_regions(core2, True) numbers them: seeded in raster
+    # order), from the list of the core texels (all clipped, so among idx) in raster order
+    core_at = np.empty(N, np.int64)
+    q = 0
+    for t in range(N):
+        if core[np.uint64(idx[t] - base)]:
+            core_at[q] = idx[t] - base
+            q += 1
+    core_lab = np.zeros(Hb * W, np.int32)
+    _band_regions(core, W, core_at[:q], 0, core_lab)
     first_core = np.zeros(n + 1, np.int64)  # per region: the label of its first core
-    for y in range(Hb):
-        for x in range(W):
-            if core2[y, x]:
-                reg, cl = band_labels[y, x], core_labels[y, x]
-                if first_core[reg] == 0:
-                    first_core[reg] = cl
-                elif first_core[reg] != cl:
-                    cores = np.zeros((h, W), np.int32)  # (the cores in raster order, as region_cores numbers them)
-                    cores[r0:r1] = core_labels
-                    return n, labels, idx, depth, True, cores
+    for a in range(q):
+        p = np.uint64(core_at[a])
+        reg, cl = lab[p], core_lab[p]
+        if first_core[reg] == 0:
+            first_core[reg] = cl
+        elif first_core[reg] != cl:
+            cores = np.zeros((h, W), np.int32)  # (the cores in raster order, as region_cores numbers them)
+            cores[r0:r1] = core_lab.reshape(Hb, W)
+            return n, labels, idx, depth, True, cores
     return n, labels, idx, depth, False, none
 
 
@@ -913,9 +966,11 @@ def _blob_cores_at(dist, labels, reach, core_fraction, min_core, dynamic, neck, 
         return 0
     n_cand = 0
     cand = np.empty(texels.shape[0], np.int64)
+    uW = np.uint64(W)
     for t in range(texels.shape[0]):
-        p = texels[t] - base
-        y, x = p // W, p % W
+        up = np.uint64(texels[t] - base)  # (unsigned: no floor-division fix-ups)
+        uy = up // uW
+        y, x = np.int64(uy), np.int64(up - uy * uW)
         reg = labels[y, x]
         if reg == 0:
             continue
@@ -1064,9 +1119,12 @@ def _cores_split(n, idx, lab, nc, core, core_labels):
     for reg in range(1, n + 1):
         split[reg] = count[reg] >= 2
     y0, y1, x0, x1 = h, -1, W, -1
+    uW = np.uint64(W)
     for t in range(N):
         if split[lab[t]]:
-            y, x = idx[t] // W, idx[t] % W
+            i = np.uint64(idx[t])  # (unsigned: no floor-division fix-ups)
+            uy = i // uW
+            y, x = np.int64(uy), np.int64(i - uy * uW)
             y0, y1, x0, x1 = min(y0, y), max(y1, y), min(x0, x), max(x1, x)
     if y1 < 0:
         return nc, core, core_labels, region_of_core, split, 0, 0, 0, 0
@@ -1085,23 +1143,30 @@ def assign_to_cores(labels, n, idx, core_labels, nc, region_of_core, split, near
     h, W = labels.shape
     N = idx.shape[0]
     bh, bw = near.shape
+    # (flat, unsigned indices: no wrap check per access, no floor-division fix-ups)
+    near_flat = np.ascontiguousarray(near).reshape(-1)
+    ubw, uW = np.uint64(bw), np.uint64(W)
     n_near = 0
-    for y in range(bh):
-        for x in range(bw):
-            n_near = max(n_near, near[y, x])
+    for p in range(np.uint64(bh * bw)):
+        n_near = max(n_near, near_flat[p])
     ours = np.zeros(n_near + 1, np.int64)  # a core texel's label -> its core
     for y in range(bh):
-        for x in range(bw):
-            c = core_labels[r0 + y, c0 + x]
+        row = core_labels[r0 + y]
+        base = np.uint64(y) * ubw
+        for x in range(np.uint64(bw)):
+            c = row[np.uint64(c0) + x]
             if c > 0:
-                ours[near[y, x]] = c
+                ours[near_flat[base + x]] = c
     new = np.empty(N, np.int64)
     labels_flat = labels.reshape(-1)
+    ur0, uc0 = np.uint64(r0), np.uint64(c0)
     for t in range(N):
-        reg = labels_flat[idx[t]]
+        i = np.uint64(idx[t])
+        reg = labels_flat[i]
         new[t] = reg
-        if split[reg]:
-            c = ours[near[idx[t] // W - r0, idx[t] % W - c0]]
+        if split[reg]:  # (its texels lie in the box: the unsigned offsets below are in range)
+            y = i // uW
+            c = ours[near_flat[(y - ur0) * ubw + (i - y * uW - uc0)]]
             if region_of_core[c] == reg:
                 new[t] = n + c
     lut = np.zeros(n + nc + 1, np.int32)
