@@ -20,7 +20,8 @@ machine does not inflate them; cv2 runs with one thread and the process is pinne
    thread and numba's parallel kernels on one thread; (b) wall time with every CPU
    of the machine allowed: our remap kernel splits the texels over numba's threads (one per
    CPU), the fill uses cv2's, and skylibs runs as it does (NumPy/SciPy, single-threaded here):
-   what a user waits for. Both are timed the same way within (a) and within (b). The issue's
+   what a user waits for. Both are timed the same way within (a) and within (b), interleaved
+   (ours 4 calls, skylibs 1, ten times over; the best of each). The issue's
    target (at least 30x faster at equal accuracy) is printed for both; (b) depends on how busy
    the other CPUs are. The kernels are compiled (or loaded from numba's cache) before the
    process is pinned to one core, so that numba's worker threads may run on every CPU.
@@ -180,19 +181,25 @@ def bench_vs_skylibs(repeats: int = 5, png_dir: str | None = None) -> None:
     t = clock_all()
     ours = convert(ball, "ball", "equirect", 1024)
     t_cold = clock_all() - t
-    t_ours = _best_of(lambda: convert(ball, "ball", "equirect", 1024), repeats, clock_all)
     ours = convert(ball, "ball", "equirect", 1024)
     try:
         import envmap as skylibs  # skylibs==0.7.7 (benchmark-only dependency)
     except ImportError:
-        print("skylibs not installed (pip install skylibs==0.7.7): comparison skipped")
+        t_ours = _best_of(lambda: convert(ball, "ball", "equirect", 1024), repeats, clock_all)
+        print(f"ours, maps cached {1e3 * t_ours:.1f} ms; skylibs not installed (pip install skylibs==0.7.7): "
+              "comparison skipped")
         return
 
     def run_sky():
         return skylibs.EnvironmentMap(ball.copy(), "sphere").convertTo("latlong", 512)
 
     e = run_sky()
-    t_sky = _best_of(run_sky, max(2, repeats // 2), clock_all)
+    # (a) Interleaved too: the host's speed swings by up to 2x within seconds here, and a
+    # ratio of two bests taken a minute apart swung with it (23-33x from run to run).
+    t_ours = t_sky = np.inf
+    for _ in range(2 * repeats):
+        t_ours = min(t_ours, _best_of(lambda: convert(ball, "ball", "equirect", 1024), 4, clock_all))
+        t_sky = min(t_sky, _best_of(run_sky, 1, clock_all))
     # (b) wall time, all CPUs allowed, cv2 with its threads; skylibs as it runs.
     n_cpu = len(_all_cpus())
     with _all_cores():
