@@ -21,7 +21,7 @@ machine does not inflate them; cv2 runs with one thread and the process is pinne
    of the machine allowed: our remap kernel splits the texels over numba's threads (one per
    CPU), the fill uses cv2's, and skylibs runs as it does (NumPy/SciPy, single-threaded here):
    what a user waits for. Both are timed the same way within (a) and within (b), interleaved
-   (ours 4 calls, skylibs 1, ten times over; the best of each). The issue's
+   (rounds of 4 calls of ours and 1 of skylibs, ten in (a), five in (b); the best of each). The issue's
    target (at least 30x faster at equal accuracy) is printed for both; (b) depends on how busy
    the other CPUs are. The kernels are compiled (or loaded from numba's cache) before the
    process is pinned to one core, so that numba's worker threads may run on every CPU.
