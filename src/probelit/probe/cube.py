@@ -115,8 +115,9 @@ def _cube_taps(n: int, width: int, height: int) -> tuple | None:
 def equirect_to_cube(env: np.ndarray, n: int = 64, compiled: bool = True) -> np.ndarray:
     """(6, n, n, C) cube faces (order and orientation above) resampled bilinearly from an
     equirect (H, W, C) in M. Down-sizing beyond 2x should be area-resized first by the caller.
-    ``compiled``: for (H, W, 3) maps, the kernel :func:`probelit.probe.kernels.remap_wrap_rgb`
-    (cv2.remap's samples to the bit, for less); False: cv2.remap."""
+    ``compiled``: for (H, W, 3) maps, the kernel :func:`probelit.probe.kernels.remap_wrap_rgb_taps`
+    on the footprints worked out once (:func:`_cube_taps`; ``remap_wrap_rgb`` for a map too large
+    for 32-bit offsets), cv2.remap's samples to the bit, for less; False: cv2.remap."""
     h, w = env.shape[:2]
     m1, m2 = _equirect_to_cube_maps(n, w, h)
     src = np.ascontiguousarray(env, np.float32)
