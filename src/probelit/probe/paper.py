@@ -239,7 +239,7 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
                        known_upper: np.ndarray | None = None, sources: tuple | None = None,
                        min_elevation_deg: float = 12.0, reach_m: float = 0.08,
                        min_samples: int = 2, ball_margin: float = 1.15, point_search: dict | None = None,
-                       min_point_share: float = 0.4, search_parts: int = 8, search_min_texels: int = 300,
+                       min_point_share: float = 0.4, search_parts: int = 8, search_min_texels: int = 250,
                        search_min_share: float = 0.3,
                        compiled: bool = True) -> list[np.ndarray | None]:
     """Shares of the floor's irradiance, per channel, from lights along K unit directions
@@ -291,7 +291,9 @@ def ball_shadow_shares(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, p
     (8-bit and HDR), 6 more meet the light-direction target (a courtyard lamp inside 0.7 sr of
     clipped sky: 25 -> 0.3 deg) and 3 more both targets, none fewer; from 200 texels a benchmark
     frame's light moves 1.7 -> 2.2 deg at 1280x720, from 400 two fresh frames are not mended.
-    About 0.1 ms on such frames.
+    About 0.1 ms on such frames. 250 (was 300, once the update had the time to spare): the six
+    tuning and checking sets unchanged; in the fresh draws three 8-bit lights closer (lebombo
+    #2 5.3 -> 0.9 deg), one HDR light 0.56 -> 0.69 deg; +0.03 ms on their timing scenes.
     ``compiled``: the samples by :func:`probelit.probe.recovery_kernels.shadow_disc_samples` where the
     camera has no distortion (the same samples).
     """
