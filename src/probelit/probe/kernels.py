@@ -903,22 +903,10 @@ def remap_wrap_rgb(src, m1, m2, wtab):
             for ch in range(3):
                 k = np.uint64(ch)
                 o[u + k] = s[a + k] * w0 + s[b + k] * w1 + s[c + k] * w2 + s[d + k] * w3
-        else:  # a footprint over an edge (cv2's borderInterpolate, BORDER_WRAP): below
+        else:  # a footprint over an edge: _wrapped_texels, below
             rest[n_rest] = t
             n_rest += 1
-    for i in range(n_rest):
-        t = rest[i]
-        sx, sy = np.int64(m1[t, 0]), np.int64(m1[t, 1])
-        fi = np.uint64(m2[t])
-        w0, w1 = wtab[fi, np.uint64(0)], wtab[fi, np.uint64(1)]
-        w2, w3 = wtab[fi, np.uint64(2)], wtab[fi, np.uint64(3)]
-        xa, xb, ya, yb = sx % W, (sx + 1) % W, sy % H, (sy + 1) % H
-        a, b = np.uint64((ya * W + xa) * 3), np.uint64((ya * W + xb) * 3)
-        c, d = np.uint64((yb * W + xa) * 3), np.uint64((yb * W + xb) * 3)
-        u = np.uint64(3 * t)
-        for ch in range(3):
-            k = np.uint64(ch)
-            o[u + k] = s[a + k] * w0 + s[b + k] * w1 + s[c + k] * w2 + s[d + k] * w3
+    _wrapped_texels(s, H, W, m1, m2, wtab, rest, n_rest, o)
     return out
 
 
@@ -947,8 +935,17 @@ def remap_wrap_rgb_taps(src, offs, m1, m2, edges, wtab):
         for ch in range(3):
             k = np.uint64(ch)
             o[u + k] = s[a + k] * w0 + s[b + k] * w1 + s[c + k] * w2 + s[d + k] * w3
-    for i in range(edges.shape[0]):  # (cv2's borderInterpolate, BORDER_WRAP)
-        t = edges[i]
+    _wrapped_texels(s, H, W, m1, m2, wtab, edges, edges.shape[0], o)
+    return out
+
+
+@njit(**_JIT)
+def _wrapped_texels(s, H, W, m1, m2, wtab, texels, n, o):
+    """The first ``n`` of ``texels`` (int64), whose footprints are over an edge of the flat
+    (H * W * 3,) ``s``, sampled into the flat ``o`` as cv2 does (borderInterpolate,
+    BORDER_WRAP), for :func:`remap_wrap_rgb` and :func:`remap_wrap_rgb_taps`."""
+    for i in range(n):
+        t = texels[i]
         sx, sy = np.int64(m1[t, 0]), np.int64(m1[t, 1])
         fi = np.uint64(m2[t])
         w0, w1 = wtab[fi, np.uint64(0)], wtab[fi, np.uint64(1)]
@@ -960,7 +957,6 @@ def remap_wrap_rgb_taps(src, offs, m1, m2, edges, wtab):
         for ch in range(3):
             k = np.uint64(ch)
             o[u + k] = s[a + k] * w0 + s[b + k] * w1 + s[c + k] * w2 + s[d + k] * w3
-    return out
 
 
 # --- hole fill: push-pull on a coarse grid -------------------------------------------------
