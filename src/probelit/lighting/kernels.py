@@ -149,7 +149,6 @@ def upper_moments(env, sa, dx, dy, dz, block):
     if block == 2:
         # (a probe map at work_width 128: 2 x 2 cells, the loops' trip counts known to the
         # compiler and unrolled; the same sums in the same order, 11 -> 4.4 us)
-        c1, c2, c3 = np.float32(0.2126), np.float32(0.7152), np.float32(0.0722)
         for i in range(np.uint64(h)):
             for j in range(uw):
                 a0 = a1 = a2 = a3 = a4 = a5 = a6 = np.float32(0.0)
@@ -157,21 +156,9 @@ def upper_moments(env, sa, dx, dy, dz, block):
                     y = np.uint64(2) * i + np.uint64(yy)
                     for xx in range(2):
                         p = y * uW + np.uint64(2) * j + np.uint64(xx)
-                        wt = saf[p]
-                        q = np.uint64(3) * p
-                        r, g, b = ef[q] * wt, ef[q + one] * wt, ef[q + np.uint64(2)] * wt
-                        lum = c1 * r + c2 * g + c3 * b
-                        a0 = np.float32(a0 + r)
-                        a1 = np.float32(a1 + g)
-                        a2 = np.float32(a2 + b)
-                        a3 = np.float32(a3 + lum * dxf[p])
-                        a4 = np.float32(a4 + lum * dyf[p])
-                        a5 = np.float32(a5 + lum * dzf[p])
-                        a6 = np.float32(a6 + lum)
-                o = (i * uw + j) * np.uint64(7)
-                of[o], of[o + one], of[o + np.uint64(2)] = a0 * inv, a1 * inv, a2 * inv
-                of[o + np.uint64(3)], of[o + np.uint64(4)] = a3 * inv, a4 * inv
-                of[o + np.uint64(5)], of[o + np.uint64(6)] = a5 * inv, a6 * inv
+                        a0, a1, a2, a3, a4, a5, a6 = _add_moments(ef, saf, dxf, dyf, dzf, p, a0, a1, a2, a3, a4,
+                                                                  a5, a6)
+                _store_moments(of, (i * uw + j) * np.uint64(7), inv, a0, a1, a2, a3, a4, a5, a6)
         return out
     for i in range(np.uint64(h)):
         for j in range(uw):
@@ -179,24 +166,32 @@ def upper_moments(env, sa, dx, dy, dz, block):
             a0 = a1 = a2 = a3 = a4 = a5 = a6 = np.float32(0.0)
             for y in range(i * ub, (i + one) * ub):
                 for x in range(j * ub, (j + one) * ub):
-                    p = y * uW + x
-                    wt = saf[p]
-                    q = np.uint64(3) * p
-                    r, g, b = ef[q] * wt, ef[q + one] * wt, ef[q + np.uint64(2)] * wt
-                    lum = np.float32(0.2126) * r + np.float32(0.7152) * g + np.float32(0.0722) * b
-                    # (each sum rounded to float32 at every step, as the float32 array was)
-                    a0 = np.float32(a0 + r)
-                    a1 = np.float32(a1 + g)
-                    a2 = np.float32(a2 + b)
-                    a3 = np.float32(a3 + lum * dxf[p])
-                    a4 = np.float32(a4 + lum * dyf[p])
-                    a5 = np.float32(a5 + lum * dzf[p])
-                    a6 = np.float32(a6 + lum)
-            o = (i * uw + j) * np.uint64(7)
-            of[o], of[o + one], of[o + np.uint64(2)] = a0 * inv, a1 * inv, a2 * inv
-            of[o + np.uint64(3)], of[o + np.uint64(4)] = a3 * inv, a4 * inv
-            of[o + np.uint64(5)], of[o + np.uint64(6)] = a5 * inv, a6 * inv
+                    a0, a1, a2, a3, a4, a5, a6 = _add_moments(ef, saf, dxf, dyf, dzf, y * uW + x, a0, a1, a2, a3,
+                                                              a4, a5, a6)
+            _store_moments(of, (i * uw + j) * np.uint64(7), inv, a0, a1, a2, a3, a4, a5, a6)
     return out
+
+
+@njit(inline="always")
+def _add_moments(ef, saf, dxf, dyf, dzf, p, a0, a1, a2, a3, a4, a5, a6):
+    """:func:`upper_moments`' seven sums with pixel ``p`` (flat, unsigned) added, each rounded to
+    float32 at every step, as the float32 array was."""
+    one = np.uint64(1)
+    wt = saf[p]
+    q = np.uint64(3) * p
+    r, g, b = ef[q] * wt, ef[q + one] * wt, ef[q + np.uint64(2)] * wt
+    lum = np.float32(0.2126) * r + np.float32(0.7152) * g + np.float32(0.0722) * b
+    return (np.float32(a0 + r), np.float32(a1 + g), np.float32(a2 + b), np.float32(a3 + lum * dxf[p]),
+            np.float32(a4 + lum * dyf[p]), np.float32(a5 + lum * dzf[p]), np.float32(a6 + lum))
+
+
+@njit(inline="always")
+def _store_moments(of, o, inv, a0, a1, a2, a3, a4, a5, a6):
+    """A cell's seven means into the flat output ``of`` from offset ``o``."""
+    one = np.uint64(1)
+    of[o], of[o + one], of[o + np.uint64(2)] = a0 * inv, a1 * inv, a2 * inv
+    of[o + np.uint64(3)], of[o + np.uint64(4)] = a3 * inv, a4 * inv
+    of[o + np.uint64(5)], of[o + np.uint64(6)] = a5 * inv, a6 * inv
 
 
 @njit(**_JIT)
@@ -242,56 +237,46 @@ def core_solid_angles(env, d_rows, sa, directions, cos_window):
 @njit(**_JIT)
 def median_cut_regions(cells, block, levels, sin_c, dth, dph, rows_sa):
     """:func:`probelit.lighting.lights.median_cut` after the cell moments, in one call: the
-    summed-area table of ``cells`` (h, w, 7) float32 in float64 (as cv2.integral: row sums
+    summed-area table of ``cells`` (h, w, 7) float32 (C-contiguous, as both paths of
+    ``lights._upper_moments`` give them) in float64 (as cv2.integral: row sums
     added to the row above) times block^2, the energy cut tables (``lights._cut_tables``), the
     boxes (:func:`median_cut_boxes`), their sums and solid angles (``rows_sa`` (h + 1,)
     cumulative solid angle of a cell column over the rows). Returns boxes (4, K) int64, sums
     (K, 7) float64 and solid angles (K,)."""
     h, w, nc = cells.shape
+    if nc != 7 or not cells.flags.c_contiguous:
+        raise ValueError("median_cut_regions: cells must be C-contiguous (h, w, 7) cell moments")
     sat = np.zeros((h + 1, w + 1, nc))
-    if nc == 7 and cells.flags.c_contiguous:
-        # the cell moments' seven channels: their row sums in scalars, flat and unsigned (the
-        # same sums in the same order; 9 -> 6 us for 64 x 16 cells)
-        cf, sf = cells.reshape(-1), sat.reshape(-1)
-        one, unc, row_s = np.uint64(1), np.uint64(7), np.uint64((w + 1) * 7)
-        for y in range(np.uint64(h)):
-            src = y * np.uint64(w) * unc
-            prev = y * row_s + unc  # sat[y, 1, 0]
-            dst = prev + row_s  # sat[y + 1, 1, 0]
-            a0 = a1 = a2 = a3 = a4 = a5 = a6 = 0.0
-            for _ in range(w):
-                a0 += cf[src]
-                a1 += cf[src + one]
-                a2 += cf[src + np.uint64(2)]
-                a3 += cf[src + np.uint64(3)]
-                a4 += cf[src + np.uint64(4)]
-                a5 += cf[src + np.uint64(5)]
-                a6 += cf[src + np.uint64(6)]
-                sf[dst] = sf[prev] + a0
-                sf[dst + one] = sf[prev + one] + a1
-                sf[dst + np.uint64(2)] = sf[prev + np.uint64(2)] + a2
-                sf[dst + np.uint64(3)] = sf[prev + np.uint64(3)] + a3
-                sf[dst + np.uint64(4)] = sf[prev + np.uint64(4)] + a4
-                sf[dst + np.uint64(5)] = sf[prev + np.uint64(5)] + a5
-                sf[dst + np.uint64(6)] = sf[prev + np.uint64(6)] + a6
-                src += unc
-                prev += unc
-                dst += unc
-        bb = float(block * block)
-        for i in range(np.uint64(sf.shape[0])):
-            sf[i] *= bb
-    else:
-        for y in range(h):
-            for c in range(nc):
-                run = 0.0
-                for x in range(w):
-                    run += cells[y, x, c]
-                    sat[y + 1, x + 1, c] = sat[y, x + 1, c] + run
-        bb = float(block * block)
-        for y in range(h + 1):
-            for x in range(w + 1):
-                for c in range(nc):
-                    sat[y, x, c] *= bb
+    # the seven channels' row sums in scalars, flat and unsigned (the
+    # same sums in the same order; 9 -> 6 us for 64 x 16 cells)
+    cf, sf = cells.reshape(-1), sat.reshape(-1)
+    one, unc, row_s = np.uint64(1), np.uint64(7), np.uint64((w + 1) * 7)
+    for y in range(np.uint64(h)):
+        src = y * np.uint64(w) * unc
+        prev = y * row_s + unc  # sat[y, 1, 0]
+        dst = prev + row_s  # sat[y + 1, 1, 0]
+        a0 = a1 = a2 = a3 = a4 = a5 = a6 = 0.0
+        for _ in range(w):
+            a0 += cf[src]
+            a1 += cf[src + one]
+            a2 += cf[src + np.uint64(2)]
+            a3 += cf[src + np.uint64(3)]
+            a4 += cf[src + np.uint64(4)]
+            a5 += cf[src + np.uint64(5)]
+            a6 += cf[src + np.uint64(6)]
+            sf[dst] = sf[prev] + a0
+            sf[dst + one] = sf[prev + one] + a1
+            sf[dst + np.uint64(2)] = sf[prev + np.uint64(2)] + a2
+            sf[dst + np.uint64(3)] = sf[prev + np.uint64(3)] + a3
+            sf[dst + np.uint64(4)] = sf[prev + np.uint64(4)] + a4
+            sf[dst + np.uint64(5)] = sf[prev + np.uint64(5)] + a5
+            sf[dst + np.uint64(6)] = sf[prev + np.uint64(6)] + a6
+            src += unc
+            prev += unc
+            dst += unc
+    bb = float(block * block)
+    for i in range(np.uint64(sf.shape[0])):
+        sf[i] *= bb
     h1, w1 = h + 1, w + 1
     L = max(h1, w1)
     cums = np.zeros((2, L, L))
