@@ -272,9 +272,16 @@ def _lights_from_sums(env: np.ndarray, sums: np.ndarray, window_rad: float, min_
     mom = sums[:, 3:]
     directions = mom / np.maximum(np.linalg.norm(mom, axis=1, keepdims=True), 1e-30)
     extents = np.maximum(_core_extents(env, directions, window_rad, compiled), min_extent_rad)
-    solid = 2 * np.pi * (1 - np.cos(extents))
-    return [Light(directions[i], np.maximum(sums[i, :3], 0.0), float(solid[i]), float(extents[i]))
-            for i in range(len(sums))]
+    return _lights_at(directions, sums[:, :3], extents)
+
+
+def _lights_at(directions: np.ndarray, energy_rgb: np.ndarray, extents: np.ndarray) -> list[Light]:
+    """Lights at unit ``directions`` (K, 3) of summed radiance x dω ``energy_rgb`` (K, 3)
+    (negatives to 0) and angular radii ``extents`` (K,) rad, with their discs' solid angles."""
+    solid = (2 * np.pi * (1 - np.cos(extents))).tolist()
+    colors = np.maximum(energy_rgb, 0.0)
+    ext = extents.tolist()
+    return [Light(directions[i], colors[i], solid[i], ext[i]) for i in range(len(ext))]
 
 
 def _light_from_sums(env: np.ndarray, energy_rgb: np.ndarray, moment: np.ndarray,
@@ -388,11 +395,7 @@ def _median_cut_lights_fused(env: np.ndarray, block: int, levels: int, merge_deg
     if len(kept_sums) == 0:
         return []
     # as _lights_from_sums and _core_extents (the kernel gives clip(1 - omega / 2 pi, -1, 1))
-    extents = np.maximum(np.arccos(cos_core), 0.5 * np.pi / H)
-    solid = (2 * np.pi * (1 - np.cos(extents))).tolist()
-    colors = np.maximum(kept_sums[:, :3], 0.0)
-    ext = extents.tolist()
-    lights = [Light(directions[i], colors[i], solid[i], ext[i]) for i in range(len(kept_sums))]
+    lights = _lights_at(directions, kept_sums[:, :3], np.maximum(np.arccos(cos_core), 0.5 * np.pi / H))
     if len(lights) > 1 and only_sky:
         lights = lights[1:]  # the strongest is only sky; lamps were found besides it
     return _sorted(lights)
