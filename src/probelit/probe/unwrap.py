@@ -499,10 +499,10 @@ def equirect_maps(view: BallView, width: int = 256, height: int = 128, lowres: i
     return EquirectMaps(xy, valid, cos_gamma, cf, density_ref, _footprint_box(view.camera, lo, hi), view_dir_m=v0)
 
 
-def gamma_index(cos_gamma: np.ndarray) -> np.ndarray:
+def gamma_index(cos_gamma: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """Continuous reflection-table index (same shape) of gamma for its cosine (any shape;
-    float32 in, float32 out: NumPy's vectorised arccos)."""
-    x = np.asarray(cos_gamma).clip(-1.0, 1.0)  # (the method: np.clip's wrappers cost more)
+    float32 in, float32 out: NumPy's vectorised arccos); into ``out`` (same shape) if given."""
+    x = np.asarray(cos_gamma).clip(-1.0, 1.0, out=out)  # (the method: np.clip's wrappers cost more)
     x = np.arccos(x, out=x) if isinstance(x, np.ndarray) else np.arccos(x)  # (in place: one temporary, not two)
     x *= x.dtype.type((_N_GAMMA - 1) / np.pi)
     return x
@@ -564,10 +564,7 @@ def _band_gamma_index(cos_gamma: np.ndarray, v_m: np.ndarray, rim_refine_deg: fl
     if r0 == 0 and r1 == h:
         return gamma_index(cos_gamma).reshape(-1)
     out = np.empty(h * w, np.float32)
-    seg = out[r0 * w:r1 * w]
-    cos_gamma.reshape(-1)[r0 * w:r1 * w].clip(-1.0, 1.0, out=seg)
-    np.arccos(seg, out=seg)
-    seg *= np.float32((_N_GAMMA - 1) / np.pi)
+    gamma_index(cos_gamma.reshape(-1)[r0 * w:r1 * w], out=out[r0 * w:r1 * w])
     return out
 
 
