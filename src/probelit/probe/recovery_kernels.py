@@ -612,40 +612,8 @@ def unclipped_block_means(env, clipped, rows, k):
                 o = (i * uw + j) * np.uint64(3)
                 of[o], of[o + one], of[o + two] = r * inv, g * inv, b * inv
         return out
-    w4 = w - w % 4
-    for i in range(h):
-        # four blocks at a time: each block's sums are chains of dependent adds (kept in their
-        # order: the same bits), and four independent chains overlap
-        for j in range(0, w4, 4):
-            r0 = g0 = b0 = r1 = g1 = b1 = r2 = g2 = b2 = r3 = g3 = b3 = np.float32(0.0)
-            for y in range(i * k, i * k + k):
-                uy = np.uint64(y)  # (unsigned: see kernels._U)
-                for x in range(j * k, j * k + k):
-                    u0 = np.uint64(x)
-                    u1 = u0 + np.uint64(k)
-                    u2 = u1 + np.uint64(k)
-                    u3 = u2 + np.uint64(k)
-                    if not clipped[uy, u0]:
-                        r0 += env[uy, u0, 0]
-                        g0 += env[uy, u0, 1]
-                        b0 += env[uy, u0, 2]
-                    if not clipped[uy, u1]:
-                        r1 += env[uy, u1, 0]
-                        g1 += env[uy, u1, 1]
-                        b1 += env[uy, u1, 2]
-                    if not clipped[uy, u2]:
-                        r2 += env[uy, u2, 0]
-                        g2 += env[uy, u2, 1]
-                        b2 += env[uy, u2, 2]
-                    if not clipped[uy, u3]:
-                        r3 += env[uy, u3, 0]
-                        g3 += env[uy, u3, 1]
-                        b3 += env[uy, u3, 2]
-            out[i, j, 0], out[i, j, 1], out[i, j, 2] = r0 * inv, g0 * inv, b0 * inv
-            out[i, j + 1, 0], out[i, j + 1, 1], out[i, j + 1, 2] = r1 * inv, g1 * inv, b1 * inv
-            out[i, j + 2, 0], out[i, j + 2, 1], out[i, j + 2, 2] = r2 * inv, g2 * inv, b2 * inv
-            out[i, j + 3, 0], out[i, j + 3, 1], out[i, j + 3, 2] = r3 * inv, g3 * inv, b3 * inv
-        for j in range(w4, w):
+    for i in range(h):  # (other grids: the plain loop, the same sums in the same order)
+        for j in range(w):
             r = g = b = np.float32(0.0)
             for y in range(i * k, i * k + k):
                 uy = np.uint64(y)  # (unsigned: see kernels._U)
