@@ -292,6 +292,9 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--rig-error-mm", type=float, default=0.0,
                     help="give the probe a rig whose ball centre is this far off per axis (random, "
                          "standard deviation, mm), as a hand-measured rig is; the frames keep the true one")
+    ap.add_argument("--jpeg", type=int, default=0, metavar="Q",
+                    help="send the frames through JPEG at quality Q first, as a webcam's MJPEG stream or a "
+                         "video codec does (0: off)")
     ap.add_argument("--orbits", action="store_true",
                     help="instead: 12-view orbits round the rig, one per map, each view alone and with the "
                          "shadow memory of the views before (a video's frames)")
@@ -324,7 +327,8 @@ def main(argv: list[str]) -> int:
             # seed alone (0.8-1.0 % at 4 x 4, 0.6-0.8 % at 6 x 6), which measures the synthetic
             # camera, not the probe.
             fr = render_frame(cam, rig, pose, env, exposure=exposure, noise_std=0.002, supersample=SUPERSAMPLE,
-                              ball_shadow=True, blur_px=0.5, seed=int(rng.integers(1 << 30)))
+                              ball_shadow=True, blur_px=0.5, seed=int(rng.integers(1 << 30)),
+                              jpeg_quality=args.jpeg or None)
             frames.append((p.name if args.draws <= 1 else f"{p.name} #{draw + 1}", f"{w}x{h}", fr, lamp, true_map))
             if w == 640 and draw == 0:
                 frames640.append(fr)

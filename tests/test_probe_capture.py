@@ -709,3 +709,35 @@ def test_a_lamp_merged_with_the_sun_gets_its_own_energy():
     np.testing.assert_allclose(got_lamp, E_lamp, rtol=0.15)
     lights = lighting_from_env(out).lights
     assert angle_deg(lights[0].direction, d_lamp) < 2.0
+
+
+def test_a_compressed_frames_clipped_lamps_are_recovered(lamp_frames):
+    """Through JPEG a clipped white lamp reads, say, (255, 247, 238): clipped in red only by the
+    clip level alone, so the light the paper says is missing has nowhere to go. The frame is
+    read as compressed and the lamp's near-clip channels as clipped: the irradiance error stays
+    near the uncompressed frame's; read as uncompressed it is several times larger."""
+    clean_err, auto_err, plain_err = [], [], []
+
+    def error(E, env, exp):
+        out = []
+        for n in NORMALS:
+            t = synth.irradiance(env, n) * exp
+            out.append(np.abs(synth.irradiance(E.equirect, n) - t).mean() / t.mean())
+        return np.mean(out)
+
+    for i, (env, exp, pose, _) in enumerate(lamp_frames):
+        # (the benchmark's recipe: the ball's shadow on the paper, the optics' blur)
+        fr = synth.render_frame(CAM, RIG, pose, env, exposure=exp, seed=i, ball_shadow=True, blur_px=0.5)
+        jpeg = synth.render_frame(CAM, RIG, pose, env, exposure=exp, seed=i, ball_shadow=True, blur_px=0.5,
+                                  jpeg_quality=85)
+        lin = decode_8bit(jpeg.image_bgr)
+        clean = capture_environment(decode_8bit(fr.image_bgr), CAM, RIG, pose)
+        auto = capture_environment(lin, CAM, RIG, pose)
+        plain = capture_environment(lin, CAM, RIG, pose, compressed=False)
+        assert auto.meta["compressed"] and not clean.meta["compressed"]
+        assert auto.meta["near_clip_fraction"] >= 0.6 > clean.meta["near_clip_fraction"]
+        clean_err.append(error(clean, env, exp))
+        auto_err.append(error(auto, env, exp))
+        plain_err.append(error(plain, env, exp))
+    assert np.mean(auto_err) < 1.5 * np.mean(clean_err) + 0.01
+    assert np.mean(plain_err) > 3 * np.mean(auto_err)

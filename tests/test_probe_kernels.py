@@ -753,3 +753,33 @@ def test_cube_taps_kernel_equals_the_fixed_point_kernel_to_the_bit():
         ref = kernels.remap_wrap_rgb(env, m1.reshape(-1, 2), m2.reshape(-1), kernels.remap_weights())
         fast = kernels.remap_wrap_rgb_taps(env, *_cube_taps(n, w, h), kernels.remap_weights())
         assert np.array_equal(fast.view(np.uint32), ref.view(np.uint32))
+
+
+def test_compressed_frames_saturation_counts_and_samples_match_the_reference(frames):
+    """A compressed frame's clipped lamp (channels a few codes under the clip level): the
+    counts of saturated and near-clip pixels and the repaired samples and flags, compiled
+    against NumPy."""
+    from probelit.probe.capture import NEAR_CLIP, sample_ball, saturation_counts
+
+    cam, rig, fr = frames
+    rng = np.random.default_rng(5)
+    scale = np.array([1.25, 1.1, 1.4])
+    for lin, pose in fr:
+        _, fast = _maps_pair(cam, rig, lin, pose)
+        s = BallSampler.from_maps(fast)
+        jpeg = lin.copy()
+        sat = jpeg.max(-1) >= 0.999
+        jpeg[sat] = np.where(jpeg[sat] >= 0.999, 1.0 - rng.random((np.count_nonzero(sat), 3)) * 0.15, jpeg[sat])
+        jpeg[sat, 0] = 1.0
+        box = fast.box_px
+        a = saturation_counts(jpeg, box, 0.999)
+        b = saturation_counts(jpeg, box, 0.999, compiled=False)
+        assert a[0] == b[0] > 0 and a[1] == b[1] > 0 and a[2] == b[2] == 1.0
+        for near in (None, NEAR_CLIP):
+            rad, crgb, cany = sample_ball(jpeg, s, scale, 0.999, near_level=near)
+            rad_r, crgb_r, cany_r = sample_ball(jpeg, s, scale, 0.999, compiled=False, near_level=near)
+            assert np.allclose(rad, rad_r, rtol=1e-6, atol=1e-7)
+            assert np.array_equal(crgb, crgb_r) and np.array_equal(cany, cany_r)
+        # repaired: a texel clipped in red is clipped in the channels its pixels had near the clip
+        _, crgb0, _ = sample_ball(jpeg, s, scale, 0.999)
+        assert crgb.sum() > crgb0.sum() and np.array_equal(crgb0 & crgb, crgb0)

@@ -218,6 +218,9 @@ def _numbers(lighting: Lighting, observation: ProbeObservation | None, width: in
                                           f"   sharpness {observation.sharpness:.2f}")
     lines.append((f"clipped {clipped:.1f} % of map   energy recovered from clipping: {rec_s}   "
                   f"ball radius {radius}{vis}", (235, 235, 235)))
+    if lighting.meta.get("compressed"):
+        lines.append(("compressed frame (JPEG, video): channels near the clip level in a clipped pixel "
+                      "read as clipped", (235, 235, 235)))
     img = np.full((22 * len(lines) + 14, width, 3), 24, np.uint8)
     for i, (s, color) in enumerate(lines):
         _text(img, s, (8, 24 + 22 * i), 0.5, color)

@@ -98,8 +98,54 @@ def _taps_of_fraction_index() -> np.ndarray:
     return (1 + 2 * fx + 4 * fy + 8 * (fx & fy)).astype(np.uint8)
 
 
+# A compressed frame (JPEG, a video codec, a webcam's YUV stream: chroma at half resolution)
+# does not leave a clipped lamp at the clip level in every channel: the lamp's pixels read,
+# say, (255, 247, 238), so with the clip level alone it looks clipped in red only, a tinted
+# patch barely over the clip, and the light the paper says is missing has nowhere to go (on the
+# 40 benchmark frames rendered through JPEG at quality 70-90: both targets on 0-2 of 40 8-bit
+# frames). In such a frame, a pixel with a channel at the clip level has its channels at or
+# over NEAR_CLIP clipped too. The frame is taken as compressed where at least
+# COMPRESSED_FRACTION of the ball's saturated pixels have a channel in [NEAR_CLIP, clip): on
+# 480 frames rendered without compression that fraction is at most 0.55 (the rim of a white
+# lamp's blob, a warm sky clipped in red), through JPEG at quality 70-90 at least 0.63 (120
+# frames; median 0.94).
+NEAR_CLIP = 0.8  # linear camera units: sRGB code 231
+COMPRESSED_FRACTION = 0.6
+
+
+def saturation_counts(frame: np.ndarray, box: tuple, clip_level: float, near_level: float = NEAR_CLIP,
+                      compiled: bool = True) -> tuple[int, int, float]:
+    """In the frame (H, W, 3) region ``box`` (x0, y0, x1, y1), end exclusive: the saturated
+    pixels (a channel at or above ``clip_level``), how many of them have another channel in
+    [``near_level``, ``clip_level``), and the largest value. ``compiled``:
+    :func:`probelit.probe.kernels.saturation_counts`."""
+    if compiled and frame.dtype == np.float32 and frame.ndim == 3 and frame.flags.c_contiguous:
+        from probelit.probe.kernels import saturation_counts as counts
+
+        n_sat, n_near, top = counts(frame, np.asarray(box, np.int64), float(clip_level), float(near_level))
+        return int(n_sat), int(n_near), float(top)
+    x0, y0, x1, y1 = (int(v) for v in box)
+    px = np.asarray(frame[max(y0, 0):y1, max(x0, 0):x1], np.float32).reshape(-1, 3)
+    if len(px) == 0:
+        return 0, 0, -np.inf
+    mx = px.max(axis=1)
+    sat = mx >= np.float32(clip_level)
+    near = sat & ((px >= np.float32(near_level)) & (px < np.float32(clip_level))).any(axis=1)
+    return int(np.count_nonzero(sat)), int(np.count_nonzero(near)), float(mx.max())
+
+
+def looks_compressed(frame: np.ndarray, box: tuple, clip_level: float, compiled: bool = True) -> tuple[bool, float]:
+    """Whether the 8-bit frame's saturated pixels in ``box`` (the ball's region) show the
+    chroma errors of compression (see NEAR_CLIP), and the fraction that does. A frame with
+    values over 1 (an HDR merge) is not clipped at 1: False."""
+    n_sat, n_near, top = saturation_counts(frame, box, clip_level, NEAR_CLIP, compiled)
+    frac = n_near / n_sat if n_sat else 0.0
+    return bool(n_sat > 0 and top <= 1.0 and frac >= COMPRESSED_FRACTION), frac
+
+
 def sample_ball(frame: np.ndarray, sampler: BallSampler, scale: np.ndarray,
-                clip_level: float, compiled: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                clip_level: float, compiled: bool = True,
+                near_level: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sample the frame (H, W, 3) float32 at the sampler's equirect maps, on the ball only.
 
     Returns ``radiance`` (h, w, 3) float32: the bilinear samples times ``scale`` (3,) (1 /
@@ -115,6 +161,8 @@ def sample_ball(frame: np.ndarray, sampler: BallSampler, scale: np.ndarray,
     ``compiled``: instead, one kernel (:func:`probelit.probe.kernels.sample_and_clip_flags`)
     that samples the frame itself as cv2.remap does (to the bit), scales the samples and reads
     the footprints' pixels for the flags (the same result; the tests compare the two).
+    ``near_level`` (a compressed frame, see NEAR_CLIP): in a pixel with a channel at or above the
+    clip level, the channels at or above it count as clipped too and read as its largest channel.
     """
     maps = sampler.maps
     H, W = frame.shape[:2]
@@ -130,7 +178,7 @@ def sample_ball(frame: np.ndarray, sampler: BallSampler, scale: np.ndarray,
         box = np.array([x0, y0, x1, y1], np.int64)
         return sample_and_clip_flags(np.ascontiguousarray(frame), box, np.ascontiguousarray(sampler.map1),
                                      np.ascontiguousarray(sampler.map2), remap_weights(),
-                                     float(clip_level), s)
+                                     float(clip_level), s, 2.0 if near_level is None else float(near_level))
     if x1 <= x0 or y1 <= y0:
         if not maps.valid.any():
             z = np.zeros((h, w, 3), bool)
@@ -138,6 +186,10 @@ def sample_ball(frame: np.ndarray, sampler: BallSampler, scale: np.ndarray,
         x0, y0, x1, y1 = 0, 0, W, H  # maps built without a box: the whole frame
     buf_f, buf_u8 = _zero_frames(H, W)
     src = frame[y0:y1, x0:x1]
+    if near_level is not None and near_level < clip_level:
+        src = src.copy()
+        mx = src.max(axis=2, keepdims=True)
+        src = np.where((mx >= np.float32(clip_level)) & (src >= np.float32(near_level)), mx, src)
     box_f, box_u8 = buf_f[y0:y1, x0:x1], buf_u8[y0:y1, x0:x1]
     try:
         s = np.broadcast_to(np.asarray(scale, np.float64), (3,))
@@ -240,7 +292,7 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
                         rim_px: float = 1.5, lowres: int = 4, observation: ProbeObservation | None = None,
                         paper_ring: tuple[float, float] = (0.08, 0.30), reuse_maps: bool = True,
                         timings: dict | None = None, compiled: bool = True, shadow_memory=None,
-                        **locate_kwargs) -> Environment:
+                        compressed: bool | None = None, **locate_kwargs) -> Environment:
     """The environment around the ball in one frame.
 
     ``frame_linear_rgb`` (H, W, 3) float32 linear camera units (core.color.decode_8bit or the
@@ -255,7 +307,8 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     "density_px_per_sr" (frame pixels per steradian where the confidence is 1),
     "energy_scale" (3,) factor applied to the clipped texels above the horizon,
     "paper_irradiance" (3,) or None, "predicted_irradiance" (3,) or None (+Z irradiance of the
-    map before recovery), "paper_samples".
+    map before recovery), "paper_samples", "compressed" (whether the frame was read as
+    compressed) and "near_clip_fraction".
 
     Raises :class:`~probelit.probe.extract.ProbeRejected` when the ball is not usable
     (``locate_kwargs`` go to :func:`~probelit.probe.extract.locate_probe`). ``paper_ring``: the
@@ -265,7 +318,9 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     the CPU seconds of each stage. ``shadow_memory``: a
     :class:`~probelit.probe.shadow_memory.ShadowMemory` kept across a video's frames (see
     :func:`~probelit.probe.paper.recover_clipped_energy`; meta "shadow_recalled": how many
-    clipped regions took shares measured on earlier frames). ``compiled``: the fused kernels of
+    clipped regions took shares measured on earlier frames). ``compressed``: whether the frame's
+    clipped lamps carry a compression's chroma errors (see NEAR_CLIP); None: decided from the
+    ball's saturated pixels (:func:`looks_compressed`). ``compiled``: the fused kernels of
     :mod:`probelit.probe.kernels` and :mod:`probelit.probe.recovery_kernels` where they apply
     (False: the NumPy reference throughout).
     """
@@ -290,7 +345,11 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     seen = maps.valid  # shown by the ball, in the frame, outside the blind spot
     clock("maps")
     frame = np.asarray(frame_linear_rgb, np.float32)
-    radiance, clipped_rgb, clipped = sample_ball(frame, sampler, 1.0 / view.reflectance, clip_level, compiled)
+    near_frac = None
+    if compressed is None:
+        compressed, near_frac = looks_compressed(frame, maps.box_px, clip_level, compiled)
+    radiance, clipped_rgb, clipped = sample_ball(frame, sampler, 1.0 / view.reflectance, clip_level, compiled,
+                                                 NEAR_CLIP if compressed else None)
     camera_hides = confidence = None
     if sampler.camera_cone is not None:
         # Round the direction to the camera the ball shows the camera itself, not the room:
@@ -314,7 +373,8 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     meta: dict = {"view_dir_m": view.view_dir_m, "blind_spot_deg": blind, "camera_mask_deg": camera_deg,
                   "density_px_per_sr": maps.density_ref, "energy_scale": np.ones(3), "paper_irradiance": None,
                   "predicted_irradiance": None, "paper_samples": 0,
-                  "seen_fraction": np.count_nonzero(seen) / max(seen.size, 1)}
+                  "seen_fraction": np.count_nonzero(seen) / max(seen.size, 1), "compressed": bool(compressed),
+                  "near_clip_fraction": near_frac}
     if recover_clipped:
         if obs.offset_px is not None and float(np.hypot(*obs.offset_px)) > 1.0:
             # the paper and the ball's shadow on it, with the ball where the edge search found it

@@ -700,7 +700,30 @@ def remap_weights() -> np.ndarray:
 
 
 @njit(**_JIT)
-def sample_and_clip_flags(frame, box, m1, m2, wtab, clip_level, scale):
+def saturation_counts(frame, box, clip_level, near_level):
+    """Over the frame (H, W, 3) float32 region ``box`` (x0, y0, x1, y1), end exclusive: the
+    pixels with a channel at or above ``clip_level`` (saturated), how many of those have another
+    channel in [``near_level``, ``clip_level``), and the largest value (above 1: not an 8-bit
+    frame). The NumPy twin is :func:`probelit.probe.capture.saturation_counts`."""
+    H, W = frame.shape[0], frame.shape[1]
+    clip, near = np.float32(clip_level), np.float32(near_level)
+    n_sat = 0
+    n_near = 0
+    top = np.float32(-np.inf)
+    for y in range(max(box[1], 0), min(box[3], H)):
+        for x in range(max(box[0], 0), min(box[2], W)):
+            r, g, b = frame[y, x, 0], frame[y, x, 1], frame[y, x, 2]
+            mx = max(r, max(g, b))
+            top = max(top, mx)
+            if mx >= clip:
+                n_sat += 1
+                if (near <= r < clip) or (near <= g < clip) or (near <= b < clip):
+                    n_near += 1
+    return n_sat, n_near, top
+
+
+@njit(**_JIT)
+def sample_and_clip_flags(frame, box, m1, m2, wtab, clip_level, scale, near_level=2.0):
     """The ball's samples and clipped flags in one pass over the texels of the fixed-point map
     ``m1`` (h, w, 2) int16 (footprint top-left pixel x, y; -1 where invalid), ``m2`` (h, w)
     uint16 (fraction index: y fraction * 32 + x fraction, in 1/32 pixel).
@@ -712,7 +735,10 @@ def sample_and_clip_flags(frame, box, m1, m2, wtab, clip_level, scale):
     exclusive, that holds every valid footprint. Flags: per channel, whether a footprint pixel
     with non-zero weight is at or above ``clip_level``. ``frame`` (H, W, 3) float32. Returns
     radiance (h, w, 3) float32, clipped_rgb (h, w, 3) bool and clipped (h, w) bool (any
-    channel). ``m1``, ``m2`` C-contiguous.
+    channel). ``m1``, ``m2`` C-contiguous. ``near_level`` (under ``clip_level``: a compressed
+    frame, see :func:`probelit.probe.capture.sample_ball`): in a box pixel with a channel at or
+    above the clip level, the channels at or above ``near_level`` are clipped too and read as
+    its largest channel.
 
     The box and one more row and column are copied first into a small zero-padded array (0
     beyond the frame's edge, as cv2's border taps), with the pixels' clipped bits beside it: the
@@ -725,11 +751,19 @@ def sample_and_clip_flags(frame, box, m1, m2, wtab, clip_level, scale):
     x0, y0, x1, y1 = box[0], box[1], box[2], box[3]
     bw, bh = x1 - x0, y1 - y0
     clip = np.float32(clip_level)
+    near = np.float32(near_level)
+    repair = near < clip
     sub = np.zeros((bh + 1, bw + 1, 4), np.float32)  # (4 floats a pixel: a tap's offset is a shift)
     code = np.zeros((bh + 2, bw + 2), np.uint8)  # clipped bits 1, 2, 4 (R, G, B) of the box's pixels
     for y in range(y0, min(y1 + 1, H)):
         for x in range(x0, min(x1 + 1, W)):
             r, g, b = frame[y, x, 0], frame[y, x, 1], frame[y, x, 2]
+            if repair:
+                mx = max(r, max(g, b))
+                if mx >= clip:
+                    r = mx if r >= near else r
+                    g = mx if g >= near else g
+                    b = mx if b >= near else b
             sub[y - y0, x - x0, 0] = r
             sub[y - y0, x - x0, 1] = g
             sub[y - y0, x - x0, 2] = b
