@@ -741,3 +741,16 @@ def test_a_compressed_frames_clipped_lamps_are_recovered(lamp_frames):
         plain_err.append(error(plain, env, exp))
     assert np.mean(auto_err) < 1.5 * np.mean(clean_err) + 0.01
     assert np.mean(plain_err) > 3 * np.mean(auto_err)
+
+
+def test_a_videos_compression_is_decided_once_by_its_first_frames():
+    from probelit.probe.capture import CompressionVote
+
+    vote = CompressionVote(frames=3)
+    vote.add({"compressed": False, "near_clip_fraction": None})  # nothing saturated: no vote
+    assert vote.decision is None and vote.votes == []
+    for c in (True, False, True):
+        vote.add({"compressed": c, "near_clip_fraction": 0.7 if c else 0.5})
+    assert vote.decision is True
+    vote.add({"compressed": False, "near_clip_fraction": 0.1})  # decided: later frames do not change it
+    assert vote.decision is True and len(vote.votes) == 3

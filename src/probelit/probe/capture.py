@@ -134,13 +134,38 @@ def saturation_counts(frame: np.ndarray, box: tuple, clip_level: float, near_lev
     return int(np.count_nonzero(sat)), int(np.count_nonzero(near)), float(mx.max())
 
 
-def looks_compressed(frame: np.ndarray, box: tuple, clip_level: float, compiled: bool = True) -> tuple[bool, float]:
+def looks_compressed(frame: np.ndarray, box: tuple, clip_level: float,
+                     compiled: bool = True) -> tuple[bool, float | None]:
     """Whether the 8-bit frame's saturated pixels in ``box`` (the ball's region) show the
-    chroma errors of compression (see NEAR_CLIP), and the fraction that does. A frame with
-    values over 1 (an HDR merge) is not clipped at 1: False."""
+    chroma errors of compression (see NEAR_CLIP), and the fraction that does (None: no
+    saturated pixel, nothing to tell). A frame with values over 1 (an HDR merge) is not
+    clipped at 1: False."""
     n_sat, n_near, top = saturation_counts(frame, box, clip_level, NEAR_CLIP, compiled)
-    frac = n_near / n_sat if n_sat else 0.0
-    return bool(n_sat > 0 and top <= 1.0 and frac >= COMPRESSED_FRACTION), frac
+    if n_sat == 0:
+        return False, None
+    frac = n_near / n_sat
+    return bool(top <= 1.0 and frac >= COMPRESSED_FRACTION), frac
+
+
+class CompressionVote:
+    """Whether a video's frames are compressed, decided once by a majority of its first
+    ``frames`` frames that have saturated pixels to tell by (meta "near_clip_fraction" of
+    :func:`capture_environment`): a video's codec does not change, and deciding frame by frame
+    near the threshold would switch how its clipped lamps are read, and the lighting with it.
+    ``decision``: None until then (each frame decides for itself)."""
+
+    def __init__(self, frames: int = 5) -> None:
+        self.frames = int(frames)
+        self.votes: list[bool] = []
+        self.decision: bool | None = None
+
+    def add(self, meta: dict) -> None:
+        """Count a frame's vote from its environment's (or lighting's) meta."""
+        if self.decision is not None or meta.get("near_clip_fraction") is None:
+            return
+        self.votes.append(bool(meta.get("compressed")))
+        if len(self.votes) >= self.frames:
+            self.decision = 2 * sum(self.votes) > len(self.votes)
 
 
 def sample_ball(frame: np.ndarray, sampler: BallSampler, scale: np.ndarray,
