@@ -295,6 +295,8 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--jpeg", type=int, default=0, metavar="Q",
                     help="send the frames through JPEG at quality Q first, as a webcam's MJPEG stream or a "
                          "video codec does (0: off)")
+    ap.add_argument("--clip-code", type=int, default=255, metavar="C",
+                    help="a camera whose 8-bit frames clip at code C instead of 255 (a tone curve's knee)")
     ap.add_argument("--orbits", action="store_true",
                     help="instead: 12-view orbits round the rig, one per map, each view alone and with the "
                          "shadow memory of the views before (a video's frames)")
@@ -329,6 +331,8 @@ def main(argv: list[str]) -> int:
             fr = render_frame(cam, rig, pose, env, exposure=exposure, noise_std=0.002, supersample=SUPERSAMPLE,
                               ball_shadow=True, blur_px=0.5, seed=int(rng.integers(1 << 30)),
                               jpeg_quality=args.jpeg or None)
+            if args.clip_code < 255:
+                fr.image_bgr = np.minimum(fr.image_bgr, np.uint8(args.clip_code))
             frames.append((p.name if args.draws <= 1 else f"{p.name} #{draw + 1}", f"{w}x{h}", fr, lamp, true_map))
             if w == 640 and draw == 0:
                 frames640.append(fr)

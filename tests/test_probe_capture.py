@@ -754,3 +754,27 @@ def test_a_videos_compression_is_decided_once_by_its_first_frames():
     assert vote.decision is True
     vote.add({"compressed": False, "near_clip_fraction": 0.1})  # decided: later frames do not change it
     assert vote.decision is True and len(vote.votes) == 3
+
+
+def test_a_sensor_that_clips_under_code_255(lamp_frames):
+    """A camera whose lamps clip at code 250 (a tone curve's knee, a video's range): the probe
+    finds the clip level from the plateau of the ball's brightest pixels and recovers the
+    light as from a camera clipping at 255; at the 255 threshold it would see nothing clipped.
+    A frame in which nothing clips keeps the 255 threshold."""
+    from probelit.core.color import encode_8bit
+
+    for env, exp, pose, fr in lamp_frames:
+        bgr = np.minimum(fr.image_bgr, np.uint8(250))
+        auto = capture_environment(decode_8bit(bgr), CAM, RIG, pose)
+        at255 = capture_environment(decode_8bit(bgr), CAM, RIG, pose, clip_level=0.999)
+        full = capture_environment(decode_8bit(fr.image_bgr), CAM, RIG, pose)
+        assert abs(auto.meta["clip_level"] - float(decode_8bit(np.full((1, 1, 3), 250, np.uint8))[0, 0, 0])) < 1e-6
+        assert auto.clipped.any() and not at255.clipped.any()
+        errs = []
+        for E in (auto, at255, full):
+            errs.append(np.mean([np.abs(synth.irradiance(E.equirect, n) - synth.irradiance(env, n) * exp).mean()
+                                 / (synth.irradiance(env, n) * exp).mean() for n in NORMALS]))
+        assert errs[0] < 1.5 * errs[2] + 0.02 and errs[1] > 5 * errs[0]
+        dim = fr.linear_rgb * np.float32(0.9 / fr.linear_rgb.max())  # nothing over the clip
+        dim = capture_environment(decode_8bit(encode_8bit(dim)), CAM, RIG, pose)
+        assert dim.meta["clip_level"] >= 0.999 and not dim.clipped.any()

@@ -134,17 +134,43 @@ def saturation_counts(frame: np.ndarray, box: tuple, clip_level: float, near_lev
     return int(np.count_nonzero(sat)), int(np.count_nonzero(near)), float(mx.max())
 
 
-def looks_compressed(frame: np.ndarray, box: tuple, clip_level: float,
-                     compiled: bool = True) -> tuple[bool, float | None]:
-    """Whether the 8-bit frame's saturated pixels in ``box`` (the ball's region) show the
-    chroma errors of compression (see NEAR_CLIP), and the fraction that does (None: no
-    saturated pixel, nothing to tell). A frame with values over 1 (an HDR merge) is not
-    clipped at 1: False."""
-    n_sat, n_near, top = saturation_counts(frame, box, clip_level, NEAR_CLIP, compiled)
+# Not every camera clips at code 255: a tone curve's knee or a video's range can leave a lamp
+# at, say, 250 (a clip level of 0.956). Then nothing reached 0.999, the lamps were not clipped
+# at all to the probe and no light was recovered (the benchmark's 8-bit frames cut at code 250
+# or 240: both targets on 0 of 20). Where nothing in the ball's region reaches 0.999, but at
+# least SENSOR_CLIP_PIXELS of its pixels share the largest value exactly (a plateau: light
+# beyond the sensor's range), that value is the clip level.
+SENSOR_CLIP_PIXELS = 8
+SENSOR_CLIP_MIN = 0.5  # (a "clip level" under half the range is a dark frame's brightest patch)
+SENSOR_CLIP_BAND = 0.973  # the band under the top: about 3 sRGB codes near code 250
+
+
+def saturation_level(frame: np.ndarray, box: tuple, clip_level: float = 0.999, *, find_level: bool = True,
+                     compiled: bool = True) -> tuple[float, float, bool, float | None]:
+    """How the 8-bit frame (H, W, 3) clips in the ball's region ``box``, and whether it went
+    through a codec: (clip threshold, clip value, compressed, near-clip fraction).
+
+    The clip threshold is ``clip_level`` unless (``find_level``) the region's largest value is
+    under it and at least SENSOR_CLIP_PIXELS pixels reach it exactly (see there); the clip
+    value is 1 for a threshold of 0.999 or more, else the threshold. Compressed: at
+    least COMPRESSED_FRACTION of the saturated pixels have another channel in [NEAR_CLIP x the
+    clip value, the threshold) (see NEAR_CLIP); the fraction is None where no pixel
+    saturated. A frame with values over 1 (an HDR merge) is not clipped at 1: not compressed."""
+    threshold = float(clip_level)
+    value = 1.0 if threshold >= 0.999 else threshold
+    n_sat, n_near, top = saturation_counts(frame, box, threshold, NEAR_CLIP * value, compiled)
+    if find_level and n_sat == 0 and SENSOR_CLIP_MIN <= top < threshold:
+        t = float(np.float32(top))
+        n2, near2, _ = saturation_counts(frame, box, t, NEAR_CLIP * t, compiled)
+        # a plateau, not the top of a smooth patch (whose pixels thin out towards its largest
+        # value): more pixels at the top than in the band of about 3 codes under it, halved
+        n_band = saturation_counts(frame, box, SENSOR_CLIP_BAND * t, NEAR_CLIP * t, compiled)[0] - n2
+        if n2 >= SENSOR_CLIP_PIXELS and 2 * n2 >= n_band:
+            threshold, value, n_sat, n_near = t, t, n2, near2
     if n_sat == 0:
-        return False, None
+        return threshold, value, False, None
     frac = n_near / n_sat
-    return bool(top <= 1.0 and frac >= COMPRESSED_FRACTION), frac
+    return threshold, value, bool(top <= 1.0 and frac >= COMPRESSED_FRACTION), frac
 
 
 class CompressionVote:
@@ -312,7 +338,7 @@ def light_directions(clipped: np.ndarray, max_lights: int = 8, lowres: int = 4, 
 
 def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, pose: Pose, *,
                         width: int = 256, height: int = 128, cube_size: int = 64,
-                        recover_clipped: bool = True, clip_level: float = 0.999,
+                        recover_clipped: bool = True, clip_level: float | None = None,
                         refine: bool = True, blind_deg: float = 10.0, camera_deg: float = 8.0,
                         rim_px: float = 1.5, lowres: int = 4, observation: ProbeObservation | None = None,
                         paper_ring: tuple[float, float] = (0.08, 0.30), reuse_maps: bool = True,
@@ -345,7 +371,9 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     :func:`~probelit.probe.paper.recover_clipped_energy`; meta "shadow_recalled": how many
     clipped regions took shares measured on earlier frames). ``compressed``: whether the frame's
     clipped lamps carry a compression's chroma errors (see NEAR_CLIP); None: decided from the
-    ball's saturated pixels (:func:`looks_compressed`). ``compiled``: the fused kernels of
+    ball's saturated pixels (:func:`saturation_level`). ``clip_level``: where the sensor
+    clips, in linear camera units; None: 0.999 (code 255), or lower where the ball's region
+    shows a plateau under it (:func:`saturation_level`; meta "clip_level"). ``compiled``: the fused kernels of
     :mod:`probelit.probe.kernels` and :mod:`probelit.probe.recovery_kernels` where they apply
     (False: the NumPy reference throughout).
     """
@@ -370,11 +398,17 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     seen = maps.valid  # shown by the ball, in the frame, outside the blind spot
     clock("maps")
     frame = np.asarray(frame_linear_rgb, np.float32)
-    near_frac = None
-    if compressed is None:
-        compressed, near_frac = looks_compressed(frame, maps.box_px, clip_level, compiled)
+    near_frac, clip_value = None, 1.0
+    if clip_level is None or compressed is None:
+        level, clip_value, seen_compressed, near_frac = saturation_level(
+            frame, maps.box_px, 0.999 if clip_level is None else clip_level, find_level=clip_level is None,
+            compiled=compiled)
+        clip_level = level
+        compressed = seen_compressed if compressed is None else compressed
+    elif clip_level < 0.999:
+        clip_value = float(clip_level)
     radiance, clipped_rgb, clipped = sample_ball(frame, sampler, 1.0 / view.reflectance, clip_level, compiled,
-                                                 NEAR_CLIP if compressed else None)
+                                                 NEAR_CLIP * clip_value if compressed else None)
     camera_hides = confidence = None
     if sampler.camera_cone is not None:
         # Round the direction to the camera the ball shows the camera itself, not the room:
@@ -399,7 +433,7 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
                   "density_px_per_sr": maps.density_ref, "energy_scale": np.ones(3), "paper_irradiance": None,
                   "predicted_irradiance": None, "paper_samples": 0,
                   "seen_fraction": np.count_nonzero(seen) / max(seen.size, 1), "compressed": bool(compressed),
-                  "near_clip_fraction": near_frac}
+                  "near_clip_fraction": near_frac, "clip_level": float(clip_level)}
     if recover_clipped:
         if obs.offset_px is not None and float(np.hypot(*obs.offset_px)) > 1.0:
             # the paper and the ball's shadow on it, with the ball where the edge search found it
