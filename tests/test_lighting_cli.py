@@ -40,7 +40,8 @@ def test_lighting_command_writes_json_env_and_report(frame, capsys):
     d = frame["dir"]
     rc = main(_args(frame, "--json", str(d / "L.json"), "--env", str(d / "env.hdr"), "--report", str(d / "R.png")))
     assert rc == 0
-    assert "ball r =" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "ball r =" in out and "not recovered" not in out
     lighting, raw = read_lighting_json(d / "L.json")
     assert raw["marker_found"] is True
     R = np.asarray(raw["pose"]["R"])
@@ -149,3 +150,17 @@ def test_ball_out_of_frame_exits_2_with_marker_in_json(frame, tmp_path, capsys):
     assert "frame.png" in capsys.readouterr().err
     raw = json.loads(out.read_text())
     assert raw["marker_found"] is True and raw["pose"] is not None and raw["sh"] is None
+
+
+def test_lighting_command_says_when_the_paper_is_clipped(tmp_path, capsys):
+    """Overexposed so that the paper itself clips: the clipped lamps' light cannot be recovered,
+    and the command says so (and why) instead of lighting the object too dark in silence."""
+    env = procedural_room_env(256, 128)
+    pose = orbit_pose(0.45, 50.0, -100.0)
+    fr = render_frame(default_camera(), default_rig(), pose, env, exposure=4.0 * auto_exposure(env), supersample=1,
+                      seed=2)
+    cv2.imwrite(str(tmp_path / "bright.png"), fr.image_bgr)
+    rc = main(["lighting", str(tmp_path / "bright.png"), "--camera", str(DEFAULT_CAMERA_FILE), "--rig",
+               str(DEFAULT_RIG_FILE)])
+    assert rc == 0
+    assert "not recovered; lower the exposure" in capsys.readouterr().out

@@ -99,6 +99,11 @@ def run(args: argparse.Namespace) -> int:
         az = np.degrees(np.arctan2(L.direction[1], L.direction[0]))
         parts.append(f"light {i + 1} el {el:.1f} az {az:.1f} deg")
     print(", ".join(parts))
+    if lighting.env is not None and lighting.env.clipped.any() and lighting.meta.get("paper_irradiance") is None:
+        # the light that clipped can only come back from the paper's brightness
+        print(f"{args.frame}: lamps clip in the ball, but the white paper round the marker is not usable "
+              f"({lighting.meta.get('paper_samples', 0)} samples in view under the clip level): the light "
+              f"they lost is not recovered; lower the exposure, or bring the paper into view")
     shift_px = float(np.hypot(*obs.offset_px)) if obs is not None and obs.offset_px is not None else 0.0
     if obs is not None and shift_px > 0.05 * obs.radius_px:
         # (the pose's own error moves it a few tenths of a pixel; the search reaches 0.3 radii)
