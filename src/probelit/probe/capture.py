@@ -359,7 +359,8 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     "energy_scale" (3,) factor applied to the clipped texels above the horizon,
     "paper_irradiance" (3,) or None, "predicted_irradiance" (3,) or None (+Z irradiance of the
     map before recovery), "paper_samples", "compressed" (whether the frame was read as
-    compressed) and "near_clip_fraction".
+    compressed), "near_clip_fraction" (None where it was given, or no pixel saturated) and
+    "clip_level" (the clip threshold used).
 
     Raises :class:`~probelit.probe.extract.ProbeRejected` when the ball is not usable
     (``locate_kwargs`` go to :func:`~probelit.probe.extract.locate_probe`). ``paper_ring``: the
