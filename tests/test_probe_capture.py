@@ -778,3 +778,17 @@ def test_a_sensor_that_clips_under_code_255(lamp_frames):
         dim = fr.linear_rgb * np.float32(0.9 / fr.linear_rgb.max())  # nothing over the clip
         dim = capture_environment(decode_8bit(encode_8bit(dim)), CAM, RIG, pose)
         assert dim.meta["clip_level"] >= 0.999 and not dim.clipped.any()
+
+
+def test_a_videos_sensor_clip_level_is_kept_once_found_twice():
+    from probelit.probe.capture import ClipLevelMemory
+
+    mem = ClipLevelMemory()
+    mem.add({"clip_level": 0.999})  # clips at 255: nothing to keep
+    mem.add({"clip_level": 0.95597})
+    assert mem.level is None
+    mem.add({"clip_level": 0.999})  # a frame whose lamps were too small to tell
+    mem.add({"clip_level": 0.95597})
+    assert mem.level == pytest.approx(0.95597)
+    mem.add({"clip_level": 0.87})
+    assert mem.level == pytest.approx(0.95597)

@@ -131,7 +131,7 @@ class ARPipeline:
                  response: np.ndarray | None = None, fps: float = 30.0, hold_frames: int = 5,
                  lighting_kw: dict | None = None) -> None:
         from probelit.lighting.temporal import LightingFilter
-        from probelit.probe.capture import CompressionVote
+        from probelit.probe.capture import ClipLevelMemory, CompressionVote
         from probelit.probe.shadow_memory import ShadowMemory
         from probelit.render.context import gl_context
         from probelit.render.floor_shadow import FloorShadowCaster
@@ -145,6 +145,7 @@ class ARPipeline:
         self.lighting_filter = LightingFilter()
         self.shadow_memory = ShadowMemory()  # the lamps' shadows seen on earlier frames
         self.compression = CompressionVote()  # whether the video went through a codec, once
+        self.clip_memory = ClipLevelMemory()  # the sensor's clip level, where under code 255
         self.shadow_caster = FloorShadowCaster(self.ctx, light_grid=light_grid, ambient_grid=ambient_grid,
                                                resolution=shadow_resolution, lights_per_frame=lights_per_frame)
         self.shadow_caster.set_model(model)
@@ -194,8 +195,10 @@ class ARPipeline:
         try:
             # the filter weighs the frame down while the camera moves (pose_stable there), once
             raw = estimate_lighting(frame_bgr, self.camera, self.rig, pose, shadow_memory=self.shadow_memory,
-                                    compressed=self.compression.decision, **self.lighting_kw)
+                                    compressed=self.compression.decision, clip_level=self.clip_memory.level,
+                                    **self.lighting_kw)
             self.compression.add(raw.meta)
+            self.clip_memory.add(raw.meta)
             return raw, None
         except ProbelitError as err:  # the ball is cut, too small, blurred...: keep the last
             return None, str(err)

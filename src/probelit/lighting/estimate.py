@@ -119,7 +119,8 @@ def estimate_lighting(frame_bgr_or_linear: np.ndarray, camera: Camera, rig: Rig,
                       method: str = "median_cut", max_lights: int = 4, width: int = 256,
                       height: int = 128, cube_size: int = 64, recover_clipped: bool = True,
                       pose_stable: bool = True, work_width: int | None = 128, shadow_memory=None,
-                      compressed: bool | None = None, **light_kw) -> Lighting:
+                      compressed: bool | None = None, clip_level: float | None = None,
+                      **light_kw) -> Lighting:
     """The lighting at the marker from one frame with a known pose.
 
     ``frame_bgr_or_linear``: a BGR uint8 frame (sRGB-decoded) or linear RGB float32 (H, W, 3).
@@ -130,12 +131,13 @@ def estimate_lighting(frame_bgr_or_linear: np.ndarray, camera: Camera, rig: Rig,
     a lamp's share of the floor's light measured from its shadow on one frame is used on the
     frames where that shadow hides behind the ball's image. ``compressed``: whether the frame
     went through a codec (see :func:`probelit.probe.capture.looks_compressed`; None: decided
-    from the frame).
+    from the frame). ``clip_level``: the sensor's clip level in linear camera units (None:
+    found from the frame, see :func:`probelit.probe.capture.saturation_level`).
     """
     from probelit.probe.capture import capture_environment
 
     env = capture_environment(_frame_linear(frame_bgr_or_linear), camera, rig, pose, width=width,
                               height=height, cube_size=cube_size, recover_clipped=recover_clipped,
-                              shadow_memory=shadow_memory, compressed=compressed)
+                              shadow_memory=shadow_memory, compressed=compressed, clip_level=clip_level)
     return lighting_from_env(env, method=method, max_lights=max_lights, pose_stable=pose_stable,
                              work_width=work_width, **light_kw)

@@ -194,6 +194,28 @@ class CompressionVote:
             self.decision = 2 * sum(self.votes) > len(self.votes)
 
 
+class ClipLevelMemory:
+    """A video's sensor clip level under code 255 (meta "clip_level" of
+    :func:`capture_environment`), kept once ``frames`` frames found the same one: a frame
+    whose lamps leave too few pixels on the plateau to tell (a small lamp on a small ball)
+    would otherwise read as not clipped at all, and the object's light drop for that frame.
+    ``level``: None until then (each frame finds its own)."""
+
+    def __init__(self, frames: int = 2, tol: float = 1e-4) -> None:
+        self.frames, self.tol = int(frames), float(tol)
+        self.seen: list[float] = []
+        self.level: float | None = None
+
+    def add(self, meta: dict) -> None:
+        """Count a frame's clip level from its environment's (or lighting's) meta."""
+        lv = meta.get("clip_level")
+        if self.level is not None or lv is None or lv >= 0.999:
+            return
+        self.seen.append(float(lv))
+        if sum(abs(v - lv) <= self.tol for v in self.seen) >= self.frames:
+            self.level = float(lv)
+
+
 def sample_ball(frame: np.ndarray, sampler: BallSampler, scale: np.ndarray,
                 clip_level: float, compiled: bool = True,
                 near_level: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
