@@ -228,11 +228,12 @@ def irradiance_errors(paths) -> None:
           f"ambient SH + lights {100 * np.median(r[:, 2]):.1f} %")
 
 
-def orbit_memory(paths, views: int = 12, seed: int = 8) -> None:
+def orbit_memory(paths, views: int = 12, seed: int = 8, jpeg: int = 0) -> None:
     """8-bit frames of a camera going round the rig (``views`` views 360/views deg apart in
     azimuth, elevation 45 +- 10 deg), one scene per map: each view's update alone, and with a
     ShadowMemory carried along the orbit (a lamp's share measured from its shadow in one view
-    is used in the views where that shadow hides behind the ball's image)."""
+    is used in the views where that shadow hides behind the ball's image). ``jpeg``: the frames
+    through JPEG at that quality first (0: off)."""
     from probelit.core.errors import ProbelitError
     from probelit.probe.shadow_memory import ShadowMemory
     from probelit.synth import orbit_pose
@@ -253,7 +254,8 @@ def orbit_memory(paths, views: int = 12, seed: int = 8) -> None:
         for i in range(views):
             pose = orbit_pose(0.45, 45 + 10 * np.sin(2 * np.pi * i / views), -180 + 360 * i / views)
             fr = render_frame(cam, rig, pose, env, exposure=exposure, noise_std=0.002, supersample=SUPERSAMPLE,
-                              ball_shadow=True, blur_px=0.5, seed=int(rng.integers(1 << 30)))
+                              ball_shadow=True, blur_px=0.5, seed=int(rng.integers(1 << 30)),
+                              jpeg_quality=jpeg or None)
             img = decode_8bit(fr.image_bgr)
             cell = []
             for key, mem in (("alone", None), ("memory", memory)):
@@ -306,7 +308,7 @@ def main(argv: list[str]) -> int:
         return 1
     all_paths = sorted(p for p in DATA.rglob("*") if p.suffix in (".hdr", ".exr"))
     if args.orbits:
-        orbit_memory(all_paths[::7] if args.quick else all_paths if args.all_maps else all_paths[::2])
+        orbit_memory(all_paths[::7] if args.quick else all_paths if args.all_maps else all_paths[::2], jpeg=args.jpeg)
         return 0
     irradiance_errors(all_paths[::7] if args.quick else all_paths)
     paths = all_paths[::7] if args.quick else all_paths if args.all_maps else all_paths[::2]
