@@ -711,20 +711,21 @@ def test_a_lamp_merged_with_the_sun_gets_its_own_energy():
     assert angle_deg(lights[0].direction, d_lamp) < 2.0
 
 
+def _irradiance_error(E, env, exp) -> float:
+    """Mean relative irradiance error of the environment ``E`` over NORMALS against the truth."""
+    out = []
+    for n in NORMALS:
+        t = synth.irradiance(env, n) * exp
+        out.append(np.abs(synth.irradiance(E.equirect, n) - t).mean() / t.mean())
+    return float(np.mean(out))
+
+
 def test_a_compressed_frames_clipped_lamps_are_recovered(lamp_frames):
     """Through JPEG a clipped white lamp reads, say, (255, 247, 238): clipped in red only by the
     clip level alone, so the light the paper says is missing has nowhere to go. The frame is
     read as compressed and the lamp's near-clip channels as clipped: the irradiance error stays
     near the uncompressed frame's; read as uncompressed it is several times larger."""
     clean_err, auto_err, plain_err = [], [], []
-
-    def error(E, env, exp):
-        out = []
-        for n in NORMALS:
-            t = synth.irradiance(env, n) * exp
-            out.append(np.abs(synth.irradiance(E.equirect, n) - t).mean() / t.mean())
-        return np.mean(out)
-
     for i, (env, exp, pose, _) in enumerate(lamp_frames):
         # (the benchmark's recipe: the ball's shadow on the paper, the optics' blur)
         fr = synth.render_frame(CAM, RIG, pose, env, exposure=exp, seed=i, ball_shadow=True, blur_px=0.5)
@@ -736,9 +737,9 @@ def test_a_compressed_frames_clipped_lamps_are_recovered(lamp_frames):
         plain = capture_environment(lin, CAM, RIG, pose, compressed=False)
         assert auto.meta["compressed"] and not clean.meta["compressed"]
         assert auto.meta["near_clip_fraction"] >= 0.6 > clean.meta["near_clip_fraction"]
-        clean_err.append(error(clean, env, exp))
-        auto_err.append(error(auto, env, exp))
-        plain_err.append(error(plain, env, exp))
+        clean_err.append(_irradiance_error(clean, env, exp))
+        auto_err.append(_irradiance_error(auto, env, exp))
+        plain_err.append(_irradiance_error(plain, env, exp))
     assert np.mean(auto_err) < 1.5 * np.mean(clean_err) + 0.01
     assert np.mean(plain_err) > 3 * np.mean(auto_err)
 
@@ -770,10 +771,7 @@ def test_a_sensor_that_clips_under_code_255(lamp_frames):
         full = capture_environment(decode_8bit(fr.image_bgr), CAM, RIG, pose)
         assert abs(auto.meta["clip_level"] - float(decode_8bit(np.full((1, 1, 3), 250, np.uint8))[0, 0, 0])) < 1e-6
         assert auto.clipped.any() and not at255.clipped.any()
-        errs = []
-        for E in (auto, at255, full):
-            errs.append(np.mean([np.abs(synth.irradiance(E.equirect, n) - synth.irradiance(env, n) * exp).mean()
-                                 / (synth.irradiance(env, n) * exp).mean() for n in NORMALS]))
+        errs = [_irradiance_error(E, env, exp) for E in (auto, at255, full)]
         assert errs[0] < 1.5 * errs[2] + 0.02 and errs[1] > 5 * errs[0]
         dim = fr.linear_rgb * np.float32(0.9 / fr.linear_rgb.max())  # nothing over the clip
         dim = capture_environment(decode_8bit(encode_8bit(dim)), CAM, RIG, pose)

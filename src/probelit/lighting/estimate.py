@@ -130,7 +130,7 @@ def estimate_lighting(frame_bgr_or_linear: np.ndarray, camera: Camera, rig: Rig,
     :class:`probelit.probe.shadow_memory.ShadowMemory` kept across the frames of one video:
     a lamp's share of the floor's light measured from its shadow on one frame is used on the
     frames where that shadow hides behind the ball's image. ``compressed``: whether the frame
-    went through a codec (see :func:`probelit.probe.capture.looks_compressed`; None: decided
+    went through a codec (see :func:`probelit.probe.capture.saturation_level`; None: decided
     from the frame). ``clip_level``: the sensor's clip level in linear camera units (None:
     found from the frame, see :func:`probelit.probe.capture.saturation_level`).
     """

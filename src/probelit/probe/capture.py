@@ -145,20 +145,24 @@ SENSOR_CLIP_MIN = 0.5  # (a "clip level" under half the range is a dark frame's 
 SENSOR_CLIP_BAND = 0.973  # the band under the top: about 3 sRGB codes near code 250
 
 
+def _clip_value(threshold: float) -> float:
+    """The value a clipped pixel reads at a clip threshold: 1 for code 255's (0.999 and up),
+    else the threshold itself (a sensor clipping under code 255)."""
+    return 1.0 if threshold >= 0.999 else float(threshold)
+
+
 def saturation_level(frame: np.ndarray, box: tuple, clip_level: float = 0.999, *, find_level: bool = True,
-                     compiled: bool = True) -> tuple[float, float, bool, float | None]:
+                     compiled: bool = True) -> tuple[float, bool, float | None]:
     """How the 8-bit frame (H, W, 3) clips in the ball's region ``box``, and whether it went
-    through a codec: (clip threshold, clip value, compressed, near-clip fraction).
+    through a codec: (clip threshold, compressed, near-clip fraction).
 
     The clip threshold is ``clip_level`` unless (``find_level``) the region's largest value is
-    under it and at least SENSOR_CLIP_PIXELS pixels reach it exactly (see there); the clip
-    value is 1 for a threshold of 0.999 or more, else the threshold. Compressed: at
-    least COMPRESSED_FRACTION of the saturated pixels have another channel in [NEAR_CLIP x the
-    clip value, the threshold) (see NEAR_CLIP); the fraction is None where no pixel
-    saturated. A frame with values over 1 (an HDR merge) is not clipped at 1: not compressed."""
+    under it and at least SENSOR_CLIP_PIXELS pixels reach it exactly (see there). Compressed:
+    at least COMPRESSED_FRACTION of the saturated pixels have another channel in [NEAR_CLIP x
+    the clip value (:func:`_clip_value`), the threshold) (see NEAR_CLIP); the fraction is None
+    where no pixel saturated. A frame with values over 1 (an HDR merge) is not clipped at 1: not compressed."""
     threshold = float(clip_level)
-    value = 1.0 if threshold >= 0.999 else threshold
-    n_sat, n_near, top = saturation_counts(frame, box, threshold, NEAR_CLIP * value, compiled)
+    n_sat, n_near, top = saturation_counts(frame, box, threshold, NEAR_CLIP * _clip_value(threshold), compiled)
     if find_level and n_sat == 0 and SENSOR_CLIP_MIN <= top < threshold:
         t = float(np.float32(top))
         n2, near2, _ = saturation_counts(frame, box, t, NEAR_CLIP * t, compiled)
@@ -166,11 +170,11 @@ def saturation_level(frame: np.ndarray, box: tuple, clip_level: float = 0.999, *
         # value): more pixels at the top than in the band of about 3 codes under it, halved
         n_band = saturation_counts(frame, box, SENSOR_CLIP_BAND * t, NEAR_CLIP * t, compiled)[0] - n2
         if n2 >= SENSOR_CLIP_PIXELS and 2 * n2 >= n_band:
-            threshold, value, n_sat, n_near = t, t, n2, near2
+            threshold, n_sat, n_near = t, n2, near2
     if n_sat == 0:
-        return threshold, value, False, None
+        return threshold, False, None
     frac = n_near / n_sat
-    return threshold, value, bool(top <= 1.0 and frac >= COMPRESSED_FRACTION), frac
+    return threshold, bool(top <= 1.0 and frac >= COMPRESSED_FRACTION), frac
 
 
 class CompressionVote:
@@ -421,15 +425,14 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     seen = maps.valid  # shown by the ball, in the frame, outside the blind spot
     clock("maps")
     frame = np.asarray(frame_linear_rgb, np.float32)
-    near_frac, clip_value = None, 1.0
+    near_frac = None
     if clip_level is None or compressed is None:
-        level, clip_value, seen_compressed, near_frac = saturation_level(
+        level, seen_compressed, near_frac = saturation_level(
             frame, maps.box_px, 0.999 if clip_level is None else clip_level, find_level=clip_level is None,
             compiled=compiled)
         clip_level = level
         compressed = seen_compressed if compressed is None else compressed
-    elif clip_level < 0.999:
-        clip_value = float(clip_level)
+    clip_value = _clip_value(clip_level)
     radiance, clipped_rgb, clipped = sample_ball(frame, sampler, 1.0 / view.reflectance, clip_level, compiled,
                                                  NEAR_CLIP * clip_value if compressed else None)
     camera_hides = confidence = None
