@@ -228,49 +228,65 @@ def irradiance_errors(paths) -> None:
           f"ambient SH + lights {100 * np.median(r[:, 2]):.1f} %")
 
 
-def orbit_memory(paths, views: int = 12, seed: int = 8, jpeg: int = 0) -> None:
+def orbit_memory(paths, views: int = 12, seed: int = 8, jpeg: int = 0, short: tuple[int, float] | None = None,
+                 known_exposure: bool = False) -> None:
     """8-bit frames of a camera going round the rig (``views`` views 360/views deg apart in
     azimuth, elevation 45 +- 10 deg), one scene per map: each view's update alone, and with a
     ShadowMemory carried along the orbit (a lamp's share measured from its shadow in one view
     is used in the views where that shadow hides behind the ball's image). ``jpeg``: the frames
-    through JPEG at that quality first (0: off)."""
+    through JPEG at that quality first (0: off). ``short`` (every, factor): every ``every``-th
+    view, from the first, is taken at 1/``factor`` of the exposure, and a third column carries
+    an ExposureMemory along too (with the shadow memory): the figures then count the other views
+    (``known_exposure``: the memory is told each view's exposure instead of measuring it)."""
     from probelit.core.errors import ProbelitError
+    from probelit.probe.exposure_memory import ExposureMemory
     from probelit.probe.shadow_memory import ShadowMemory
     from probelit.synth import orbit_pose
 
     rig = default_rig()
     rng = np.random.default_rng(seed)
     cam = default_camera(640, 480)
-    print(f"\n8-bit 640x480 orbits of {views} views, each view alone | with the shadow memory of the views before:")
-    print(f"{'map':28s} {'SH rmse per view (alone/memory, %)'}")
-    rows: dict[str, list] = {"alone": [], "memory": []}
+    keys = ("alone", "memory") + (("exposures",) if short else ())
+    print(f"\n8-bit 640x480 orbits of {views} views, each view alone | with the shadow memory of the views before"
+          + (f" | with the exposure memory too; every {short[0]}th view from the first at 1/{short[1]:g} of the "
+             f"exposure ({'told' if known_exposure else 'measured'}; '*'), not counted" if short else "") + ":")
+    print(f"{'map':28s} SH rmse per view ({'/'.join(keys)}, %)")
+    rows: dict[str, list] = {k: [] for k in keys}
     t0 = time.time()
     for p in paths:
         env, lamp = make_scene(p, rng)
         exposure = auto_exposure(env, rig.paper_albedo)
-        true_map = resize_equirect(env, 256, 128) * np.float32(exposure)
-        memory = ShadowMemory()
+        memories = {"alone": {}, "memory": {"shadow_memory": ShadowMemory()},
+                    "exposures": {"shadow_memory": ShadowMemory(), "exposure_memory": ExposureMemory()}}
         cells = []
         for i in range(views):
             pose = orbit_pose(0.45, 45 + 10 * np.sin(2 * np.pi * i / views), -180 + 360 * i / views)
-            fr = render_frame(cam, rig, pose, env, exposure=exposure, noise_std=0.002, supersample=SUPERSAMPLE,
+            dark = short is not None and i % short[0] == 0
+            ex = exposure / short[1] if dark else exposure
+            true_map = resize_equirect(env, 256, 128) * np.float32(ex)
+            fr = render_frame(cam, rig, pose, env, exposure=ex, noise_std=0.002, supersample=SUPERSAMPLE,
                               ball_shadow=True, blur_px=0.5, seed=int(rng.integers(1 << 30)),
                               jpeg_quality=jpeg or None)
             img = decode_8bit(fr.image_bgr)
             cell = []
-            for key, mem in (("alone", None), ("memory", memory)):
+            for key in keys:
+                kw = dict(memories[key])
+                if "exposure_memory" in kw and known_exposure:
+                    kw["exposure"] = ex / (exposure / short[1])  # relative to the first view's
                 try:
-                    e = capture_environment(img, cam, rig, pose, shadow_memory=mem)
+                    e = capture_environment(img, cam, rig, pose, **kw)
                 except ProbelitError:  # the ball out of view: counted as missing both targets
-                    rows[key].append((180.0, 999.0))
+                    if not dark:
+                        rows[key].append((180.0, 999.0))
                     cell.append("  - ")
                     continue
                 L = lighting_from_env(e, work_width=128)
                 err = angle_deg(L.lights[0].direction, lamp) if L.lights else 180.0
                 sh = 100 * sh_rmse(np.where((e.confidence <= 0)[..., None], true_map, e.equirect), true_map)
-                rows[key].append((err, sh))
+                if not dark:
+                    rows[key].append((err, sh))
                 cell.append(f"{sh:4.1f}")
-            cells.append("/".join(cell))
+            cells.append(("*" if dark else "") + "/".join(cell))
         print(f"{p.name:28s} {' '.join(cells)}", flush=True)
     ok = {}
     for key, r in rows.items():
@@ -281,6 +297,9 @@ def orbit_memory(paths, views: int = 12, seed: int = 8, jpeg: int = 0) -> None:
               f"mean {np.mean(np.minimum(a[:, 1], 100)):.2f} %, max {a[:, 1].max():.1f} %")
     print(f"  the memory mends {np.sum(ok['memory'] & ~ok['alone'])} views and breaks "
           f"{np.sum(ok['alone'] & ~ok['memory'])} ({time.time() - t0:.0f} s)")
+    if short:
+        print(f"  the exposure memory (with the shadow memory) against the shadow memory alone: mends "
+              f"{np.sum(ok['exposures'] & ~ok['memory'])} views and breaks {np.sum(ok['memory'] & ~ok['exposures'])}")
 
 
 def main(argv: list[str]) -> int:
@@ -302,13 +321,22 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--orbits", action="store_true",
                     help="instead: 12-view orbits round the rig, one per map, each view alone and with the "
                          "shadow memory of the views before (a video's frames)")
+    ap.add_argument("--short-every", type=int, default=0, metavar="N",
+                    help="with --orbits: every N-th view at a shorter exposure, and a third column with the "
+                         "exposure memory (probe.exposure_memory); 0: off")
+    ap.add_argument("--short-exposure", type=float, default=16.0, metavar="F",
+                    help="with --short-every: those views at 1/F of the exposure (default 16)")
+    ap.add_argument("--known-exposure", action="store_true",
+                    help="with --short-every: the memory is told each view's exposure instead of measuring it")
     args = ap.parse_args(argv)
     if not DATA.is_dir():
         print(f"shared data not found: {DATA}; nothing to measure")
         return 1
     all_paths = sorted(p for p in DATA.rglob("*") if p.suffix in (".hdr", ".exr"))
     if args.orbits:
-        orbit_memory(all_paths[::7] if args.quick else all_paths if args.all_maps else all_paths[::2], jpeg=args.jpeg)
+        orbit_memory(all_paths[::7] if args.quick else all_paths if args.all_maps else all_paths[::2], jpeg=args.jpeg,
+                     short=(args.short_every, args.short_exposure) if args.short_every > 0 else None,
+                     known_exposure=args.known_exposure)
         return 0
     irradiance_errors(all_paths[::7] if args.quick else all_paths)
     paths = all_paths[::7] if args.quick else all_paths if args.all_maps else all_paths[::2]

@@ -1,5 +1,5 @@
 """`probelit live --camera-index 0 --camera CAM --rig RIG --model MODEL`: composite live from a
-camera into a window (pygame). Keys: Esc/q quit, s save a still, r reset tracking and lighting.
+camera into a window (pygame). Keys: Esc/q quit, s save a still, r reset tracking, lighting and the memories.
 
 ``--source`` reads a video or folder instead of the camera and ``--max-frames`` stops after N
 frames (for trying it out, and for tests with SDL_VIDEODRIVER=dummy).
@@ -74,6 +74,8 @@ def run(args: argparse.Namespace) -> int:
                 elif ev.type == pygame.KEYDOWN and ev.key == pygame.K_r:
                     pipe.tracker.reset()
                     pipe.lighting_filter.reset()
+                    pipe.shadow_memory.reset()  # (the marker may be in another room now)
+                    pipe.exposure_memory.reset()
                 elif ev.type == pygame.KEYDOWN and ev.key == pygame.K_s:
                     save = True
             if quit_now:

@@ -132,6 +132,7 @@ class ARPipeline:
                  lighting_kw: dict | None = None) -> None:
         from probelit.lighting.temporal import LightingFilter
         from probelit.probe.capture import ClipLevelMemory, CompressionVote
+        from probelit.probe.exposure_memory import ExposureMemory
         from probelit.probe.shadow_memory import ShadowMemory
         from probelit.render.context import gl_context
         from probelit.render.floor_shadow import FloorShadowCaster
@@ -146,6 +147,7 @@ class ARPipeline:
         self.shadow_memory = ShadowMemory()  # the lamps' shadows seen on earlier frames
         self.compression = CompressionVote()  # whether the video went through a codec, once
         self.clip_memory = ClipLevelMemory()  # the sensor's clip level, where under code 255
+        self.exposure_memory = ExposureMemory()  # the lamps as darker frames saw them
         self.shadow_caster = FloorShadowCaster(self.ctx, light_grid=light_grid, ambient_grid=ambient_grid,
                                                resolution=shadow_resolution, lights_per_frame=lights_per_frame)
         self.shadow_caster.set_model(model)
@@ -196,7 +198,7 @@ class ARPipeline:
             # the filter weighs the frame down while the camera moves (pose_stable there), once
             raw = estimate_lighting(frame_bgr, self.camera, self.rig, pose, shadow_memory=self.shadow_memory,
                                     compressed=self.compression.decision, clip_level=self.clip_memory.level,
-                                    **self.lighting_kw)
+                                    exposure_memory=self.exposure_memory, **self.lighting_kw)
             self.compression.add(raw.meta)
             self.clip_memory.add(raw.meta)
             return raw, None

@@ -46,6 +46,9 @@ def encode_8bit(linear_rgb: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray((enc * 255.0 + 0.5).astype(np.uint8)[..., ::-1])
 
 
+LUMA_709 = np.array([0.2126, 0.7152, 0.0722], np.float32)  # Rec. 709 luminance weights of linear RGB
+
+
 def luminance(rgb: np.ndarray) -> np.ndarray:
     """Rec. 709 luminance of linear RGB (..., 3)."""
-    return np.asarray(rgb) @ np.array([0.2126, 0.7152, 0.0722], np.float32)
+    return np.asarray(rgb) @ LUMA_709

@@ -120,7 +120,7 @@ def estimate_lighting(frame_bgr_or_linear: np.ndarray, camera: Camera, rig: Rig,
                       height: int = 128, cube_size: int = 64, recover_clipped: bool = True,
                       pose_stable: bool = True, work_width: int | None = 128, shadow_memory=None,
                       compressed: bool | None = None, clip_level: float | None = None,
-                      **light_kw) -> Lighting:
+                      exposure_memory=None, exposure: float | None = None, **light_kw) -> Lighting:
     """The lighting at the marker from one frame with a known pose.
 
     ``frame_bgr_or_linear``: a BGR uint8 frame (sRGB-decoded) or linear RGB float32 (H, W, 3).
@@ -132,12 +132,16 @@ def estimate_lighting(frame_bgr_or_linear: np.ndarray, camera: Camera, rig: Rig,
     frames where that shadow hides behind the ball's image. ``compressed``: whether the frame
     went through a codec (see :func:`probelit.probe.capture.saturation_level`; None: decided
     from the frame). ``clip_level``: the sensor's clip level in linear camera units (None:
-    found from the frame, see :func:`probelit.probe.capture.saturation_level`).
+    found from the frame, see :func:`probelit.probe.capture.saturation_level`). ``exposure_memory``:
+    a :class:`probelit.probe.exposure_memory.ExposureMemory` kept across the frames of one video:
+    lamps that clip here take the radiance a darker frame measured (``exposure``: this frame's
+    exposure relative to the memory's reference, where known; None: measured).
     """
     from probelit.probe.capture import capture_environment
 
     env = capture_environment(_frame_linear(frame_bgr_or_linear), camera, rig, pose, width=width,
                               height=height, cube_size=cube_size, recover_clipped=recover_clipped,
-                              shadow_memory=shadow_memory, compressed=compressed, clip_level=clip_level)
+                              shadow_memory=shadow_memory, compressed=compressed, clip_level=clip_level,
+                              exposure_memory=exposure_memory, exposure=exposure)
     return lighting_from_env(env, method=method, max_lights=max_lights, pose_stable=pose_stable,
                              work_width=work_width, **light_kw)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from functools import cached_property, lru_cache
 
 import cv2
@@ -369,7 +369,8 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
                         rim_px: float = 1.5, lowres: int = 4, observation: ProbeObservation | None = None,
                         paper_ring: tuple[float, float] = (0.08, 0.30), reuse_maps: bool = True,
                         timings: dict | None = None, compiled: bool = True, shadow_memory=None,
-                        compressed: bool | None = None, **locate_kwargs) -> Environment:
+                        compressed: bool | None = None, exposure_memory=None, exposure: float | None = None,
+                        **locate_kwargs) -> Environment:
     """The environment around the ball in one frame.
 
     ``frame_linear_rgb`` (H, W, 3) float32 linear camera units (core.color.decode_8bit or the
@@ -400,7 +401,13 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     clipped lamps carry a compression's chroma errors (see NEAR_CLIP); None: decided from the
     ball's saturated pixels (:func:`saturation_level`). ``clip_level``: where the sensor
     clips, in linear camera units; None: 0.999 (code 255), or lower where the ball's region
-    shows a plateau under it (:func:`saturation_level`; meta "clip_level"). ``compiled``: the fused kernels of
+    shows a plateau under it (:func:`saturation_level`; meta "clip_level"). ``exposure_memory``: an
+    :class:`~probelit.probe.exposure_memory.ExposureMemory` kept across a video's frames: texels
+    clipped here take the radiance a darker frame measured there unclipped, before the paper's
+    recovery places what is still missing (meta "exposure_memory": its
+    :class:`~probelit.probe.exposure_memory.MemoryFill` as a dict; ``clipped`` then marks the texels left
+    clipped). ``exposure``: this frame's exposure relative to the memory's reference, where the
+    caller knows it (None: measured from the map). ``compiled``: the fused kernels of
     :mod:`probelit.probe.kernels` and :mod:`probelit.probe.recovery_kernels` where they apply
     (False: the NumPy reference throughout).
     """
@@ -452,6 +459,35 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
             seen = seen.copy()
             seen.reshape(-1)[camera_hides] = False
             radiance.reshape(-1, 3)[camera_hides] = 0.0
+    paper = None  # (rig with the ball where found, E_obs, n_used), measured once
+
+    def measure_paper():
+        nonlocal paper
+        if paper is None:
+            rig_found = rig
+            if obs.offset_px is not None and float(np.hypot(*obs.offset_px)) > 1.0:
+                # the paper and the ball's shadow on it, with the ball where the edge search found
+                # it (the rig file's centre, moved parallel to the image plane; its depth stays the
+                # rig file's), once that is well beyond the search's own scatter (a few tenths of
+                # a pixel): with the ball 1-2 mm off per axis, 10 more of 400 8-bit frames meet
+                # both targets, though single frames can go either way
+                found_m = pose.R.T @ (np.asarray(obs.center_c, np.float64) - pose.t)
+                rig_found = replace(rig, probe=replace(rig.probe, center_m=found_m))
+            # the lamps as the frame shows them (their shadows are kept off the paper)
+            lights = light_directions(clipped, lowres=lowres, compiled=compiled)
+            paper = (rig_found,) + tuple(paper_irradiance(
+                frame_linear_rgb, camera, rig_found, pose, ball_center_px=obs.center_px,
+                ball_radius_px=obs.radius_px, light_dirs_m=lights, clip_level=clip_level, inner=paper_ring[0],
+                outer=paper_ring[1], compiled=compiled))
+        return paper
+
+    memory_fill = None
+    if exposure_memory is not None:
+        paper_E = measure_paper()[1]  # (before the merge clears the flags of the lamps it fills)
+        clip_radiance = np.float32(clip_value) / np.asarray(view.reflectance, np.float32)
+        memory_fill = exposure_memory.merge(radiance, clipped_rgb, clipped, seen, clip_radiance, exposure=exposure,
+                                            paper_E=paper_E,
+                                            confidence=maps.confidence if confidence is None else confidence)
     clock("remap")
     env = fill_holes(radiance, seen, lowres=lowres, invalid_is_zero=True, compiled=compiled, in_place=True)
     clock("fill")
@@ -460,19 +496,10 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
                   "predicted_irradiance": None, "paper_samples": 0,
                   "seen_fraction": np.count_nonzero(seen) / max(seen.size, 1), "compressed": bool(compressed),
                   "near_clip_fraction": near_frac, "clip_level": float(clip_level)}
+    if memory_fill is not None:
+        meta["exposure_memory"] = asdict(memory_fill)
     if recover_clipped:
-        if obs.offset_px is not None and float(np.hypot(*obs.offset_px)) > 1.0:
-            # the paper and the ball's shadow on it, with the ball where the edge search found it
-            # (the rig file's centre, moved parallel to the image plane; its depth stays the rig
-            # file's), once that is well beyond the search's own scatter (a few tenths of a
-            # pixel): with the ball 1-2 mm off per axis, 10 more of 400 8-bit frames meet both
-            # targets, though single frames can go either way
-            found_m = pose.R.T @ (np.asarray(obs.center_c, np.float64) - pose.t)
-            rig = replace(rig, probe=replace(rig.probe, center_m=found_m))
-        lights = light_directions(clipped, lowres=lowres, compiled=compiled)
-        E_obs, n_used = paper_irradiance(frame_linear_rgb, camera, rig, pose, ball_center_px=obs.center_px,
-                                         ball_radius_px=obs.radius_px, light_dirs_m=lights, clip_level=clip_level,
-                                         inner=paper_ring[0], outer=paper_ring[1], compiled=compiled)
+        rig, E_obs, n_used = measure_paper()
         meta["paper_samples"] = n_used
         if E_obs is not None:
             open_L = E_obs * float(rig.paper_albedo) / np.pi  # the unshadowed paper's radiance

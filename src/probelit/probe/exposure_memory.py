@@ -1,0 +1,256 @@
+"""What a video's darker frames saw of the lamps that clip in its brighter ones.
+
+A lamp that clips in an 8-bit frame has lost its radiance there; the paper around the marker
+says how much light went missing (:func:`probelit.probe.paper.recover_clipped_energy`), but not
+where among the clipped texels it sits, and nothing says it for light near the horizon. A frame
+taken at a shorter exposure (a webcam's auto exposure turning down as the view swings towards
+a window, or a short frame put into the stream on purpose: ``probelit live --probe-exposure``)
+sees the same lamps unclipped. The ball's unwrap puts every frame's view into the marker frame
+M, which stays put in the room while the camera moves, so that a texel's radiance measured in
+one frame holds in the next: :class:`ExposureMemory` keeps, per texel of the environment map,
+the radiance last measured there unclipped, in the units of a reference exposure, and gives a
+later frame's clipped texels the remembered radiance wherever it is over that frame's clip
+level (where it is not, the light got brighter since, and the memory there is dropped). The
+paper's recovery then only has to place what is still missing.
+
+Each frame's exposure relative to the reference is the ratio of the paper's brightness in it
+to the paper's in the reference frame (thousands of pixels of a diffuse reflector: precise at
+1:64, and the same from every view), checked against the median ratio of the map's texels that
+both measured well (which a lamp switched on hardly moves, while the paper's changes: where
+the two disagree, the room's light changed and the memory starts again); or given by the caller.
+On the benchmark's rooms the map's ratio alone at 1:16 was up to 25 % off (few texels are well
+exposed in both, and the views blur them differently).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from probelit.core.color import LUMA_709 as _LUMA
+
+__all__ = ["ExposureMemory", "MemoryFill"]
+
+
+@dataclass(frozen=True)
+class MemoryFill:
+    """What :meth:`ExposureMemory.merge` did to one frame."""
+
+    exposure: float | None  # the frame's exposure relative to the memory's reference (None: unknown)
+    exposure_from: str  # "reference" (the first frame), "paper", "map", "given" or "none"
+    filled: int  # clipped texels given the remembered radiance
+    dropped: int  # remembered texels found stale (clipped now, and under the frame's sample in memory)
+    raised: int  # texels left clipped, raised to what a darker frame said of them (a lower bound)
+    ratio_texels: int  # texels the exposure was measured on
+
+
+class ExposureMemory:
+    """Unclipped radiance per texel of one video's environment maps, kept in M.
+
+    Only a frame at least ``shorter`` times darker than the present one fills or raises its
+    clipped texels (at one exposure, a texel that clips now was never measured over the clip
+    level; the views differ in blur and resolution at a lamp's edge, and those are left to the
+    paper's recovery as in a frame alone: a video at a fixed exposure gets what it got without
+    the memory). ``max_age_frames``: a texel's memory is used for at most this many frames after
+    it was measured (a lamp dimmed while it stays clipped is not seen to change).
+    ``min_texels``: the map's exposure ratio needs at least this many texels above the horizon
+    that both measured between ``low`` and ``high`` of the clip level (with 8-bit frames, up to
+    about 1:32); it checks the paper's ratio to within ``agree`` (relative). ``resolution``: a
+    texel is filled only from a view that saw it at least this fraction as sharply as the
+    present one (the ball's rim smears a lamp over tens of degrees). ``store_low``:
+    texels under this fraction of the clip level are not remembered (noise). ``change``: a new
+    measurement this far (relative) from the remembered one replaces it (a light switched), if
+    it is at least ``change_signal`` of the clip level (over the noise); otherwise the two are
+    averaged, weighted by their signal. ``tolerance``: a remembered radiance under the frame's
+    own sample of a clipped texel by more than this (relative) is stale (the light got
+    brighter) and dropped; within it, the views' blur at the lamp's edge.
+    """
+
+    def __init__(self, *, shorter: float = 1.5, max_age_frames: int = 150, min_texels: int = 100,
+                 low: float = 0.02, high: float = 0.8, store_low: float = 0.002, change: float = 0.3,
+                 change_signal: float = 0.05, tolerance: float = 0.6, agree: float = 0.3,
+                 resolution: float = 0.5) -> None:
+        self.shorter = float(shorter)
+        self.max_age_frames = int(max_age_frames)
+        self.min_texels = int(min_texels)
+        self.low, self.high, self.store_low = float(low), float(high), float(store_low)
+        self.change, self.change_signal = float(change), float(change_signal)
+        self.tolerance = float(tolerance)
+        self.agree, self.resolution = float(agree), float(resolution)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything (a new room, another map size)."""
+        self._shape: tuple[int, int] | None = None
+        self.frame = 0
+        self.last: MemoryFill | None = None
+
+    def _allocate(self, h: int, w: int) -> None:
+        self._shape = (h, w)
+        self._radiance = np.zeros((h, w, 3), np.float32)  # measured, reference units
+        self._weight = np.zeros((h, w), np.float32)  # its signal weight; 0: none
+        self._frame_of = np.zeros((h, w), np.int64)  # frame last measured
+        self._exposure = np.zeros((h, w), np.float32)  # shortest exposure averaged in
+        self._floor = np.zeros((h, w, 3), np.float32)  # a clipped texel's lower bound, reference units
+        self._floor_lum = np.zeros((h, w), np.float32)  # its luminance; 0: none
+        self._floor_frame = np.zeros((h, w), np.int64)
+        self._floor_exposure = np.zeros((h, w), np.float32)
+        self._conf = np.zeros((h, w), np.float32)  # the measuring views' resolution (confidence)
+        self._paper: np.ndarray | None = None  # (3,) the paper's irradiance, reference units
+
+    @property
+    def empty(self) -> bool:
+        return self._shape is None or not bool((self._weight > 0).any())
+
+    def exposure_of(self, radiance: np.ndarray, clipped: np.ndarray, seen: np.ndarray,
+                    clip_lum: float) -> tuple[float | None, int]:
+        """The frame's exposure relative to the memory's reference, from the texels both
+        measured well: (median luminance ratio, texel count), (None, count) when too few."""
+        if self.empty:
+            return None, 0
+        lum = radiance @ _LUMA
+        mem = self._radiance @ _LUMA
+        # (well measured in memory too: its weight is the signal of the frames that measured it,
+        # relative to their clip level; a darker frame's dim texels carry its noise)
+        live = (self._weight >= self.low) & (self.frame - self._frame_of <= self.max_age_frames)
+        good = seen & ~clipped & live & (lum >= self.low * clip_lum) & (lum <= self.high * clip_lum) & (mem > 0)
+        # Above the horizon only: below it the ball shows the floor round the rig, near enough
+        # that each view sees it differently (its own shadow, parallax); on one benchmark room
+        # the whole map's median ratio of two views at one exposure was 0.957, the upper's 1.001.
+        good[int(good.shape[0] * 85 / 180):] = False
+        n = int(np.count_nonzero(good))
+        if n < self.min_texels:
+            return None, n
+        k = float(np.median(lum[good] / mem[good]))
+        # A band chosen on the frame's values alone takes texels the view reads a little low at
+        # its top and high at its bottom (the views' blur differs): where a map's bright texels
+        # crowd under the clip level (a sky), that biases the ratio. Chosen on both, it does not.
+        pred = mem * np.float32(k)
+        both = good & (pred >= self.low * clip_lum) & (pred <= self.high * clip_lum)
+        if np.count_nonzero(both) >= self.min_texels:
+            k = float(np.median(lum[both] / mem[both]))
+            n = int(np.count_nonzero(both))
+        return k, n
+
+    def _exposure_now(self, radiance, clipped, seen, clip_lum, paper_E) -> tuple[float | None, str, int]:
+        """(exposure, where from, texels of the map's ratio); resets the memory where the paper
+        and the map disagree (the room's light changed: this frame is the new reference)."""
+        if self.empty and self._paper is None:
+            return 1.0, "reference", 0
+        k_map, n = self.exposure_of(radiance, clipped, seen, clip_lum)
+        k_paper = None
+        if paper_E is not None and self._paper is not None:
+            ref = float(self._paper @ _LUMA.astype(np.float64))
+            if ref > 0:
+                k_paper = float(np.asarray(paper_E, np.float64) @ _LUMA.astype(np.float64)) / ref
+        if k_paper is not None and k_paper > 0:
+            if k_map is None or abs(k_map / k_paper - 1.0) <= self.agree:
+                return k_paper, "paper", n
+            self._allocate(*self._shape)
+            return 1.0, "reference", n
+        return (k_map, "map", n) if k_map is not None else (None, "none", n)
+
+    def merge(self, radiance: np.ndarray, clipped_rgb: np.ndarray, clipped: np.ndarray, seen: np.ndarray,
+              clip_radiance: np.ndarray, *, exposure: float | None = None, paper_E: np.ndarray | None = None,
+              confidence: np.ndarray | None = None) -> MemoryFill:
+        """Fill the frame's clipped texels from memory and remember its unclipped ones, in place.
+
+        ``radiance`` (h, w, 3) float32 in the frame's units (divided by the ball's reflectance;
+        0 where not seen), ``clipped_rgb`` (h, w, 3) and ``clipped`` (h, w) bool (the per-channel
+        and any-channel clip flags of :func:`probelit.probe.capture.sample_ball`), ``seen``
+        (h, w) bool the texels the ball shows; ``clip_radiance`` (3,) the radiance at the clip
+        level per channel. A filled texel's clipped channels take the remembered radiance (its
+        other channels keep the frame's) and its flags are cleared; a texel left clipped is
+        raised to what a darker frame's sample there said, where that is more (it is a lower
+        bound: that frame clipped too), and stays flagged. ``exposure``: the frame's exposure
+        relative to the memory's reference, where the caller knows it (None: measured, see the
+        module's text; the first frame is the reference). ``paper_E`` (3,): the paper's
+        irradiance in this frame (:func:`probelit.probe.paper.paper_irradiance`), or None.
+        ``confidence`` (h, w): the map's resolution (as ``Environment.confidence``), or None.
+        """
+        h, w = clipped.shape
+        clip3 = np.broadcast_to(np.asarray(clip_radiance, np.float32), (3,))
+        clip_lum = float(clip3 @ _LUMA)
+        if self._shape != (h, w):
+            self._allocate(h, w)
+        n_ratio, source = 0, "given"
+        if exposure is None:
+            exposure, source, n_ratio = self._exposure_now(radiance, clipped, seen, clip_lum, paper_E)
+        if exposure is not None and paper_E is not None and self._paper is None:
+            self._paper = np.asarray(paper_E, np.float64) / float(exposure)
+        conf = np.ones((h, w), np.float32) if confidence is None else np.asarray(confidence, np.float32)
+        filled = dropped = raised = 0
+        if exposure is not None and exposure > 0:
+            k = np.float32(exposure)
+            darker = k / np.float32(self.shorter)  # a frame at most this exposure was darker
+            measured = seen & ~clipped  # (before the fill: a filled texel is not measured again)
+            cand = (clipped & seen & (self._weight > 0) & (self._exposure <= darker)
+                    & (self.frame - self._frame_of <= self.max_age_frames)
+                    & (self._conf >= np.float32(self.resolution) * conf))
+            if cand.any():
+                ys, xs = np.nonzero(cand)
+                mem = self._radiance[ys, xs] * k  # (m, 3) in the frame's units
+                crgb = clipped_rgb[ys, xs]
+                r = radiance[ys, xs]
+                # Clipping only lowers a sample: the memory agrees with the frame where it is
+                # about the sample or more in every clipped channel.
+                ok = np.all(~crgb | (mem >= r * np.float32(1.0 - self.tolerance)), axis=1)
+                if ok.any():
+                    fy, fx = ys[ok], xs[ok]
+                    radiance[fy, fx] = np.where(crgb[ok], np.maximum(mem[ok], r[ok]), r[ok])
+                    clipped_rgb[fy, fx] = False
+                    clipped[fy, fx] = False
+                    filled = int(np.count_nonzero(ok))
+                if not ok.all():
+                    self._weight[ys[~ok], xs[~ok]] = 0.0
+                    dropped = int(np.count_nonzero(~ok))
+            still = clipped & seen
+            if still.any():
+                ys, xs = np.nonzero(still)
+                crgb = clipped_rgb[ys, xs]
+                fl_live = (self._floor_lum[ys, xs] > 0) & (self.frame - self._floor_frame[ys, xs] <= self.max_age_frames)
+                r = radiance[ys, xs]
+                up = crgb & (fl_live & (self._floor_exposure[ys, xs] <= darker))[:, None] & (self._floor[ys, xs] * k > r)
+                if up.any():
+                    radiance[ys, xs] = np.where(up, self._floor[ys, xs] * k, r)
+                    raised = int(np.count_nonzero(up.any(axis=1)))
+                # This frame's bound: its sample itself (a texel flagged for its footprint's
+                # clipped pixel reads under the clip level, and its light may be under it too).
+                bound = radiance[ys, xs] / k  # (m, 3) reference units
+                bl = bound @ _LUMA
+                renew = ~fl_live | (bl > self._floor_lum[ys, xs])
+                ry, rx = ys[renew], xs[renew]
+                self._floor[ry, rx] = bound[renew]
+                self._floor_lum[ry, rx] = bl[renew]
+                self._floor_frame[ry, rx] = self.frame
+                self._floor_exposure[ry, rx] = k
+            self._remember(radiance, measured, k, clip_lum, conf)
+        self.frame += 1
+        self.last = MemoryFill(None if exposure is None else float(exposure), source, filled, dropped, raised,
+                               n_ratio)
+        return self.last
+
+    def _remember(self, radiance, measured, k, clip_lum, conf) -> None:
+        """Average the frame's unclipped texels (``radiance`` / ``k``) into memory (whole-map
+        arithmetic, written where measured: cheaper than gathering the texels)."""
+        lum = radiance @ _LUMA
+        new = measured & (lum >= np.float32(self.store_low * clip_lum))
+        if not new.any():
+            return
+        k = np.float32(k)
+        wn = np.where(new, lum / np.float32(clip_lum), np.float32(0.0))  # signal, relative to the clip level
+        wo = self._weight
+        lo, lv = self._radiance @ _LUMA, lum / k
+        # a change is only seen by a measurement well over the noise; a noisy one is averaged in
+        changed = (wo <= 0) | ((np.abs(lv - lo) > np.float32(self.change) * np.maximum(lo, np.float32(1e-12)))
+                               & (wn >= np.float32(self.change_signal)))
+        wo = np.where(changed, np.float32(0.0), wo)
+        wt = np.where(new, wo + wn, np.float32(1.0))
+        avg = (self._radiance * wo[..., None] + radiance * (wn / k)[..., None]) / wt[..., None]
+        np.copyto(self._radiance, avg, where=new[..., None])
+        np.copyto(self._conf, (self._conf * wo + conf * wn) / wt, where=new)
+        np.copyto(self._weight, np.minimum(wt, np.float32(50.0)), where=new)  # (so that a later exposure still weighs in)
+        np.copyto(self._exposure, np.where(changed, k, np.minimum(self._exposure, k)), where=new)
+        self._frame_of[new] = self.frame
+        self._floor_lum[new] = 0.0  # measured: no longer only a lower bound
