@@ -129,7 +129,9 @@ def test_a_lamp_brighter_than_remembered_stays_clipped_and_is_forgotten():
     """A lamp switched up since the darker frame: remembered at 0.1 x 2 = 0.2 where the frame
     clips at 0.999, well under the frame's own sample: stale, dropped, left clipped. Its
     neighbour, flagged for the clipped pixel in its footprint (it reads 0.5, the memory 0.4),
-    agrees within the views' blur and is filled."""
+    agrees within the views' blur and takes the larger value, but next to a texel that still
+    clips it stays flagged (``ring``: it may be that view's blur of the lamp); with ``ring=0``
+    it is filled."""
     truth, seen = _map(2)
     truth *= np.float32(0.8)  # (at twice the exposure the rest stays under the clip level)
     truth[5, 40] = 0.1
@@ -141,13 +143,18 @@ def test_a_lamp_brighter_than_remembered_stays_clipped_and_is_forgotten():
     radiance, clipped_rgb, clipped = _clip(now)
     radiance[5, 41] = 0.5
     clipped_rgb[5, 41] = clipped[5, 41] = True
+    kept = [a.copy() for a in (radiance, clipped_rgb, clipped)]
     fill = memory.merge(radiance, clipped_rgb, clipped, seen, CLIP, exposure=2.0)
-    assert fill.filled == 1 and fill.dropped == 1
-    assert clipped[5, 40] and not clipped[5, 41]
+    assert fill.filled == 0 and fill.raised == 1 and fill.dropped == 1
+    assert clipped[5, 40] and clipped[5, 41]
     np.testing.assert_array_equal(radiance[5, 40], CLIP)
     np.testing.assert_allclose(radiance[5, 41], 0.5)
     again = memory.merge(*_clip(now), seen, CLIP, exposure=2.0)  # forgotten: not filled again
     assert again.filled == 0 and again.dropped == 0
+    no_ring = ExposureMemory(ring=0)
+    no_ring.merge(*_clip(truth), seen, CLIP, exposure=1.0)
+    fill = no_ring.merge(*kept, seen, CLIP, exposure=2.0)
+    assert fill.filled == 1 and fill.dropped == 1 and not kept[2][5, 41] and kept[2][5, 40]
 
 
 def test_a_lamp_clipped_in_every_exposure_is_raised_to_the_darker_frames_clip_level():

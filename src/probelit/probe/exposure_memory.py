@@ -26,9 +26,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from probelit.core.color import LUMA_709 as _LUMA
+
+_KERNEL3 = np.ones((3, 3), np.uint8)
 
 __all__ = ["ExposureMemory", "MemoryFill"]
 
@@ -56,7 +59,9 @@ class ExposureMemory:
     it was measured (a lamp dimmed while it stays clipped is not seen to change).
     ``min_texels``: the map's exposure ratio needs at least this many texels above the horizon
     that both measured between ``low`` and ``high`` of the clip level (with 8-bit frames, up to
-    about 1:32); it checks the paper's ratio to within ``agree`` (relative). ``resolution``: a
+    about 1:32); it checks the paper's ratio to within a factor 1 + ``agree`` (on studio's
+    orbit the map's ratio was 25 % low, and a tighter check started the memory again there for
+    nothing). ``resolution``: a
     texel is filled only from a view that saw it at least this fraction as sharply as the
     present one (the ball's rim smears a lamp over tens of degrees). ``store_low``:
     texels under this fraction of the clip level are not remembered (noise). ``change``: a new
@@ -64,20 +69,21 @@ class ExposureMemory:
     it is at least ``change_signal`` of the clip level (over the noise); otherwise the two are
     averaged, weighted by their signal. ``tolerance``: a remembered radiance under the frame's
     own sample of a clipped texel by more than this (relative) is stale (the light got
-    brighter) and dropped; within it, the views' blur at the lamp's edge.
+    brighter) and dropped; within it, the views' blur at the lamp's edge. ``ring``: filled
+    texels within this many texels of one still clipped keep their flags (see :meth:`merge`).
     """
 
-    def __init__(self, *, shorter: float = 1.5, max_age_frames: int = 150, min_texels: int = 100,
+    def __init__(self, *, shorter: float = 1.5, max_age_frames: int = 150, min_texels: int = 200,
                  low: float = 0.02, high: float = 0.8, store_low: float = 0.002, change: float = 0.3,
-                 change_signal: float = 0.05, tolerance: float = 0.6, agree: float = 0.3,
-                 resolution: float = 0.5) -> None:
+                 change_signal: float = 0.05, tolerance: float = 0.6, agree: float = 0.5,
+                 resolution: float = 0.5, ring: int = 1) -> None:
         self.shorter = float(shorter)
         self.max_age_frames = int(max_age_frames)
         self.min_texels = int(min_texels)
         self.low, self.high, self.store_low = float(low), float(high), float(store_low)
         self.change, self.change_signal = float(change), float(change_signal)
         self.tolerance = float(tolerance)
-        self.agree, self.resolution = float(agree), float(resolution)
+        self.agree, self.resolution, self.ring = float(agree), float(resolution), int(ring)
         self.reset()
 
     def reset(self) -> None:
@@ -145,7 +151,7 @@ class ExposureMemory:
             if ref > 0:
                 k_paper = float(np.asarray(paper_E, np.float64) @ _LUMA.astype(np.float64)) / ref
         if k_paper is not None and k_paper > 0:
-            if k_map is None or abs(k_map / k_paper - 1.0) <= self.agree:
+            if k_map is None or abs(np.log(k_map / k_paper)) <= np.log1p(self.agree):  # (within a factor)
                 return k_paper, "paper", n
             self._allocate(*self._shape)
             return 1.0, "reference", n
@@ -199,9 +205,21 @@ class ExposureMemory:
                 if ok.any():
                     fy, fx = ys[ok], xs[ok]
                     radiance[fy, fx] = np.where(crgb[ok], np.maximum(mem[ok], r[ok]), r[ok])
+                    was_rgb = clipped_rgb[fy, fx].copy()
                     clipped_rgb[fy, fx] = False
                     clipped[fy, fx] = False
                     filled = int(np.count_nonzero(ok))
+                    if self.ring > 0:
+                        # Next to what still clips (a source clipped in every exposure) a filled
+                        # texel is mostly the darker view's blur of that source: it keeps the
+                        # remembered radiance but stays clipped, so that the paper's missing
+                        # light is shared over the source and its blur.
+                        near = cv2.dilate((clipped & seen).view(np.uint8), _KERNEL3, iterations=self.ring)
+                        back = near[fy, fx] > 0
+                        clipped_rgb[fy[back], fx[back]] = was_rgb[back]
+                        clipped[fy[back], fx[back]] = True
+                        filled -= int(np.count_nonzero(back))
+                        raised = int(np.count_nonzero(back))
                 if not ok.all():
                     self._weight[ys[~ok], xs[~ok]] = 0.0
                     dropped = int(np.count_nonzero(~ok))
@@ -214,7 +232,7 @@ class ExposureMemory:
                 up = crgb & (fl_live & (self._floor_exposure[ys, xs] <= darker))[:, None] & (self._floor[ys, xs] * k > r)
                 if up.any():
                     radiance[ys, xs] = np.where(up, self._floor[ys, xs] * k, r)
-                    raised = int(np.count_nonzero(up.any(axis=1)))
+                    raised += int(np.count_nonzero(up.any(axis=1)))
                 # This frame's bound: its sample itself (a texel flagged for its footprint's
                 # clipped pixel reads under the clip level, and its light may be under it too).
                 bound = radiance[ys, xs] / k  # (m, 3) reference units
