@@ -4,14 +4,17 @@ A lamp that clips in an 8-bit frame has lost its radiance there; the paper aroun
 says how much light went missing (:func:`probelit.probe.paper.recover_clipped_energy`), but not
 where among the clipped texels it sits, and nothing says it for light near the horizon. A frame
 taken at a shorter exposure (a webcam's auto exposure turning down as the view swings towards
-a window, or a short frame put into the stream on purpose: ``probelit live --probe-exposure``)
-sees the same lamps unclipped. The ball's unwrap puts every frame's view into the marker frame
+a window, or darker frames the user puts into the stream) sees the same lamps unclipped, or
+clipped over a smaller core. The ball's unwrap puts every frame's view into the marker frame
 M, which stays put in the room while the camera moves, so that a texel's radiance measured in
 one frame holds in the next: :class:`ExposureMemory` keeps, per texel of the environment map,
 the radiance last measured there unclipped, in the units of a reference exposure, and gives a
-later frame's clipped texels the remembered radiance wherever it is over that frame's clip
-level (where it is not, the light got brighter since, and the memory there is dropped). The
-paper's recovery then only has to place what is still missing.
+later, brighter frame's clipped texels the remembered radiance where it agrees with what the
+frame shows (where it is well under the frame's own sample, the light got brighter since, and
+the memory there is dropped); texels clipped in every exposure are raised to the darker
+frame's sample, a lower bound. The paper's recovery then only has to place what is still
+missing. (Measured on the benchmark's orbits: ``benchmarks/bench_lighting.py --orbits
+--short-every 4``, docs/lighting.md.)
 
 Each frame's exposure relative to the reference is the ratio of the paper's brightness in it
 to the paper's in the reference frame (thousands of pixels of a diffuse reflector: precise at
@@ -129,9 +132,8 @@ class ExposureMemory:
         if n < self.min_texels:
             return None, n
         k = float(np.median(lum[good] / mem[good]))
-        # A band chosen on the frame's values alone takes texels the view reads a little low at
-        # its top and high at its bottom (the views' blur differs): where a map's bright texels
-        # crowd under the clip level (a sky), that biases the ratio. Chosen on both, it does not.
+        # The band again on both sides (chosen on the frame's values alone, it selects on that
+        # frame's noise and blur).
         pred = mem * np.float32(k)
         both = good & (pred >= self.low * clip_lum) & (pred <= self.high * clip_lum)
         if np.count_nonzero(both) >= self.min_texels:
