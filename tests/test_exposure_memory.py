@@ -198,3 +198,23 @@ def test_the_exposure_comes_from_the_paper_and_a_change_of_light_starts_again():
     assert (changed.exposure, changed.exposure_from) == (1.0, "reference")
     again = memory.merge(*_clip(truth * np.float32(8)), seen, CLIP, paper_E=16 * paper)  # twice the new one
     assert again.exposure_from == "paper" and again.exposure == pytest.approx(2.0)
+
+
+def test_the_lighting_and_its_json_carry_what_the_memory_did(courtyard):
+    """Through estimate_lighting (as the video pipeline calls it) the memory fills the second
+    frame, and the lighting JSON's lighting_meta says so."""
+    import json
+
+    from probelit.lighting.estimate import estimate_lighting
+    from probelit.lighting.json_io import lighting_to_dict
+
+    env, exp = courtyard
+    memory = ExposureMemory()
+    pose_d, dark = _frame(env, exp / 16, 50, -40, 1)
+    estimate_lighting(dark, CAM, RIG, pose_d, exposure_memory=memory)
+    pose, img = _frame(env, exp, 45, 20, 2)
+    lighting = estimate_lighting(img, CAM, RIG, pose, exposure_memory=memory)
+    assert lighting.meta["exposure_memory"]["filled"] > 100
+    d = json.loads(json.dumps(lighting_to_dict(lighting, pose, None, True, None)))
+    assert d["lighting_meta"]["exposure_memory"]["exposure_from"] == "paper"
+    assert d["lighting_meta"]["exposure_memory"]["exposure"] == pytest.approx(16.0, rel=0.03)
