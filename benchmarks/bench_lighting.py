@@ -229,7 +229,7 @@ def irradiance_errors(paths) -> None:
 
 
 def orbit_memory(paths, views: int = 12, seed: int = 8, jpeg: int = 0, short: tuple[int, float] | None = None,
-                 known_exposure: bool = False) -> None:
+                 known_exposure: bool = False, sweep: float | None = None) -> None:
     """8-bit frames of a camera going round the rig (``views`` views 360/views deg apart in
     azimuth, elevation 45 +- 10 deg), one scene per map: each view's update alone, and with a
     ShadowMemory carried along the orbit (a lamp's share measured from its shadow in one view
@@ -237,7 +237,9 @@ def orbit_memory(paths, views: int = 12, seed: int = 8, jpeg: int = 0, short: tu
     through JPEG at that quality first (0: off). ``short`` (every, factor): every ``every``-th
     view, from the first, is taken at 1/``factor`` of the exposure, and a third column carries
     an ExposureMemory along too (with the shadow memory): the figures then count the other views
-    (``known_exposure``: the memory is told each view's exposure instead of measuring it)."""
+    (``known_exposure``: the memory is told each view's exposure instead of measuring it).
+    ``sweep`` LO: instead, an auto exposure that follows the view, LO times the exposure at the
+    first view, rising smoothly to the full exposure half-way round and back; every view counted."""
     from probelit.core.errors import ProbelitError
     from probelit.probe.exposure_memory import ExposureMemory
     from probelit.probe.shadow_memory import ShadowMemory
@@ -246,10 +248,12 @@ def orbit_memory(paths, views: int = 12, seed: int = 8, jpeg: int = 0, short: tu
     rig = default_rig()
     rng = np.random.default_rng(seed)
     cam = default_camera(640, 480)
-    keys = ("alone", "memory") + (("exposures",) if short else ())
+    keys = ("alone", "memory") + (("exposures",) if short or sweep else ())
     print(f"\n8-bit 640x480 orbits of {views} views, each view alone | with the shadow memory of the views before"
           + (f" | with the exposure memory too; every {short[0]}th view from the first at 1/{short[1]:g} of the "
-             f"exposure ({'told' if known_exposure else 'measured'}; '*'), not counted" if short else "") + ":")
+             f"exposure ({'told' if known_exposure else 'measured'}; '*'), not counted" if short else "")
+          + (f" | with the exposure memory too; the exposure {sweep:g}x at the first view, full half-way round"
+             if sweep else "") + ":")
     print(f"{'map':28s} SH rmse per view ({'/'.join(keys)}, %)")
     rows: dict[str, list] = {k: [] for k in keys}
     t0 = time.time()
@@ -263,6 +267,8 @@ def orbit_memory(paths, views: int = 12, seed: int = 8, jpeg: int = 0, short: tu
             pose = orbit_pose(0.45, 45 + 10 * np.sin(2 * np.pi * i / views), -180 + 360 * i / views)
             dark = short is not None and i % short[0] == 0
             ex = exposure / short[1] if dark else exposure
+            if sweep:
+                ex = exposure * (sweep + (1.0 - sweep) * 0.5 * (1.0 - np.cos(2 * np.pi * i / views)))
             true_map = resize_equirect(env, 256, 128) * np.float32(ex)
             fr = render_frame(cam, rig, pose, env, exposure=ex, noise_std=0.002, supersample=SUPERSAMPLE,
                               ball_shadow=True, blur_px=0.5, seed=int(rng.integers(1 << 30)),
@@ -272,7 +278,7 @@ def orbit_memory(paths, views: int = 12, seed: int = 8, jpeg: int = 0, short: tu
             for key in keys:
                 kw = dict(memories[key])
                 if "exposure_memory" in kw and known_exposure:
-                    kw["exposure"] = ex / (exposure / short[1])  # relative to the first view's
+                    kw["exposure"] = ex / (exposure / short[1] if short else exposure * sweep)  # to the first view's
                 try:
                     e = capture_environment(img, cam, rig, pose, **kw)
                 except ProbelitError:  # the ball out of view: counted as missing both targets
@@ -297,7 +303,7 @@ def orbit_memory(paths, views: int = 12, seed: int = 8, jpeg: int = 0, short: tu
               f"mean {np.mean(np.minimum(a[:, 1], 100)):.2f} %, max {a[:, 1].max():.1f} %")
     print(f"  the memory mends {np.sum(ok['memory'] & ~ok['alone'])} views and breaks "
           f"{np.sum(ok['alone'] & ~ok['memory'])} ({time.time() - t0:.0f} s)")
-    if short:
+    if short or sweep:
         print(f"  the exposure memory (with the shadow memory) against the shadow memory alone: mends "
               f"{np.sum(ok['exposures'] & ~ok['memory'])} views and breaks {np.sum(ok['memory'] & ~ok['exposures'])}")
 
@@ -326,6 +332,9 @@ def main(argv: list[str]) -> int:
                          "exposure memory (probe.exposure_memory); 0: off")
     ap.add_argument("--short-exposure", type=float, default=16.0, metavar="F",
                     help="with --short-every: those views at 1/F of the exposure (default 16)")
+    ap.add_argument("--exposure-sweep", type=float, default=0.0, metavar="LO",
+                    help="with --orbits: an auto exposure following the view, LO x at the first view and full "
+                         "half-way round, and a third column with the exposure memory; 0: off")
     ap.add_argument("--known-exposure", action="store_true",
                     help="with --short-every: the memory is told each view's exposure instead of measuring it")
     args = ap.parse_args(argv)
@@ -336,7 +345,7 @@ def main(argv: list[str]) -> int:
     if args.orbits:
         orbit_memory(all_paths[::7] if args.quick else all_paths if args.all_maps else all_paths[::2], jpeg=args.jpeg,
                      short=(args.short_every, args.short_exposure) if args.short_every > 0 else None,
-                     known_exposure=args.known_exposure)
+                     known_exposure=args.known_exposure, sweep=args.exposure_sweep or None)
         return 0
     irradiance_errors(all_paths[::7] if args.quick else all_paths)
     paths = all_paths[::7] if args.quick else all_paths if args.all_maps else all_paths[::2]
