@@ -459,36 +459,31 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
             seen = seen.copy()
             seen.reshape(-1)[camera_hides] = False
             radiance.reshape(-1, 3)[camera_hides] = 0.0
-    paper = None  # (rig with the ball where found, E_obs, n_used), measured once
-
-    def measure_paper():
-        nonlocal paper
-        if paper is None:
-            rig_found = rig
-            if obs.offset_px is not None and float(np.hypot(*obs.offset_px)) > 1.0:
-                # the paper and the ball's shadow on it, with the ball where the edge search found
-                # it (the rig file's centre, moved parallel to the image plane; its depth stays the
-                # rig file's), once that is well beyond the search's own scatter (a few tenths of
-                # a pixel): with the ball 1-2 mm off per axis, 10 more of 400 8-bit frames meet
-                # both targets, though single frames can go either way
-                found_m = pose.R.T @ (np.asarray(obs.center_c, np.float64) - pose.t)
-                rig_found = replace(rig, probe=replace(rig.probe, center_m=found_m))
-            # the lamps as the frame shows them (their shadows are kept off the paper)
-            lights = light_directions(clipped, lowres=lowres, compiled=compiled)
-            paper = (rig_found,) + tuple(paper_irradiance(
-                frame_linear_rgb, camera, rig_found, pose, ball_center_px=obs.center_px,
-                ball_radius_px=obs.radius_px, light_dirs_m=lights, clip_level=clip_level, inner=paper_ring[0],
-                outer=paper_ring[1], compiled=compiled))
-        return paper
-
+    clock("remap")
+    rig_found, E_obs, n_used = rig, None, 0
+    if recover_clipped or exposure_memory is not None:
+        # The paper, with the lamps as the frame shows them (their shadows are kept off it),
+        # so before the memory's merge clears the flags of the lamps it fills.
+        if obs.offset_px is not None and float(np.hypot(*obs.offset_px)) > 1.0:
+            # the paper and the ball's shadow on it, with the ball where the edge search found
+            # it (the rig file's centre, moved parallel to the image plane; its depth stays the
+            # rig file's), once that is well beyond the search's own scatter (a few tenths of a
+            # pixel): with the ball 1-2 mm off per axis, 10 more of 400 8-bit frames meet both
+            # targets, though single frames can go either way
+            found_m = pose.R.T @ (np.asarray(obs.center_c, np.float64) - pose.t)
+            rig_found = replace(rig, probe=replace(rig.probe, center_m=found_m))
+        lights = light_directions(clipped, lowres=lowres, compiled=compiled)
+        E_obs, n_used = paper_irradiance(frame_linear_rgb, camera, rig_found, pose, ball_center_px=obs.center_px,
+                                         ball_radius_px=obs.radius_px, light_dirs_m=lights, clip_level=clip_level,
+                                         inner=paper_ring[0], outer=paper_ring[1], compiled=compiled)
+        clock("recover")  # (the stage it belongs to; the dict sums a stage's parts)
     memory_fill = None
     if exposure_memory is not None:
-        paper_E = measure_paper()[1]  # (before the merge clears the flags of the lamps it fills)
         clip_radiance = np.float32(clip_value) / np.asarray(view.reflectance, np.float32)
         memory_fill = exposure_memory.merge(radiance, clipped_rgb, clipped, seen, clip_radiance, exposure=exposure,
-                                            paper_E=paper_E,
+                                            paper_E=E_obs,
                                             confidence=maps.confidence if confidence is None else confidence)
-    clock("remap")
+        clock("exposure_memory")
     env = fill_holes(radiance, seen, lowres=lowres, invalid_is_zero=True, compiled=compiled, in_place=True)
     clock("fill")
     meta: dict = {"view_dir_m": view.view_dir_m, "blind_spot_deg": blind, "camera_mask_deg": camera_deg,
@@ -499,7 +494,7 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     if memory_fill is not None:
         meta["exposure_memory"] = asdict(memory_fill)
     if recover_clipped:
-        rig, E_obs, n_used = measure_paper()
+        rig = rig_found
         meta["paper_samples"] = n_used
         if E_obs is not None:
             open_L = E_obs * float(rig.paper_albedo) / np.pi  # the unshadowed paper's radiance

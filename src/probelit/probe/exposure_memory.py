@@ -93,7 +93,6 @@ class ExposureMemory:
         """Forget everything (a new room, another map size)."""
         self._shape: tuple[int, int] | None = None
         self.frame = 0
-        self.last: MemoryFill | None = None
 
     def _allocate(self, h: int, w: int) -> None:
         self._shape = (h, w)
@@ -107,6 +106,10 @@ class ExposureMemory:
         self._floor_exposure = np.zeros((h, w), np.float32)
         self._conf = np.zeros((h, w), np.float32)  # the measuring views' resolution (confidence)
         self._paper: np.ndarray | None = None  # (3,) the paper's irradiance, reference units
+
+    def _recent(self, frame_of: np.ndarray) -> np.ndarray:
+        """Where a texel's entry, last written on ``frame_of``, is young enough to use."""
+        return self.frame - frame_of <= self.max_age_frames
 
     @property
     def empty(self) -> bool:
@@ -122,7 +125,7 @@ class ExposureMemory:
         mem = self._radiance @ _LUMA
         # (well measured in memory too: its weight is the signal of the frames that measured it,
         # relative to their clip level; a darker frame's dim texels carry its noise)
-        live = (self._weight >= self.low) & (self.frame - self._frame_of <= self.max_age_frames)
+        live = (self._weight >= self.low) & self._recent(self._frame_of)
         good = seen & ~clipped & live & (lum >= self.low * clip_lum) & (lum <= self.high * clip_lum) & (mem > 0)
         # Above the horizon only: below it the ball shows the floor round the rig, near enough
         # that each view sees it differently (its own shadow, parallax); on one benchmark room
@@ -194,7 +197,7 @@ class ExposureMemory:
             darker = k / np.float32(self.shorter)  # a frame at most this exposure was darker
             measured = seen & ~clipped  # (before the fill: a filled texel is not measured again)
             cand = (clipped & seen & (self._weight > 0) & (self._exposure <= darker)
-                    & (self.frame - self._frame_of <= self.max_age_frames)
+                    & self._recent(self._frame_of)
                     & (self._conf >= np.float32(self.resolution) * conf))
             if cand.any():
                 ys, xs = np.nonzero(cand)
@@ -229,7 +232,7 @@ class ExposureMemory:
             if still.any():
                 ys, xs = np.nonzero(still)
                 crgb = clipped_rgb[ys, xs]
-                fl_live = (self._floor_lum[ys, xs] > 0) & (self.frame - self._floor_frame[ys, xs] <= self.max_age_frames)
+                fl_live = (self._floor_lum[ys, xs] > 0) & self._recent(self._floor_frame[ys, xs])
                 r = radiance[ys, xs]
                 up = crgb & (fl_live & (self._floor_exposure[ys, xs] <= darker))[:, None] & (self._floor[ys, xs] * k > r)
                 if up.any():
@@ -247,9 +250,7 @@ class ExposureMemory:
                 self._floor_exposure[ry, rx] = k
             self._remember(radiance, measured, k, clip_lum, conf)
         self.frame += 1
-        self.last = MemoryFill(None if exposure is None else float(exposure), source, filled, dropped, raised,
-                               n_ratio)
-        return self.last
+        return MemoryFill(None if exposure is None else float(exposure), source, filled, dropped, raised, n_ratio)
 
     def _remember(self, radiance, measured, k, clip_lum, conf) -> None:
         """Average the frame's unclipped texels (``radiance`` / ``k``) into memory (whole-map
