@@ -308,6 +308,67 @@ def orbit_memory(paths, views: int = 12, seed: int = 8, jpeg: int = 0, short: tu
               f"{np.sum(ok['exposures'] & ~ok['memory'])} views and breaks {np.sum(ok['memory'] & ~ok['exposures'])}")
 
 
+VIDEO_EXPOSURES = {
+    # every 4th frame at 1/16 (darker frames for the probe, or an auto exposure hunting)
+    "short": lambda i: 1 / 16 if i % 4 == 2 else 1.0,
+    # an auto exposure closing down to half over 8 frames from frame 6, and staying there
+    "settle": lambda i: 1.0 - 0.5 * min(max(i - 5, 0), 8) / 8,
+}
+
+
+def video_exposure(paths, pattern: str, frames: int = 24, seed: int = 9) -> None:
+    """8-bit 640x480 videos of a camera moving slowly round the rig (5 deg a frame) while the
+    exposure changes (``pattern``, VIDEO_EXPOSURES), through the video pipeline's lighting
+    path (estimate_lighting with the shadow and exposure memories, then LightingFilter): the
+    filtered lighting's SH error against each frame's truth (at that frame's exposure), with
+    the filter told each frame's exposure step (the exposure memory's measure, as ARPipeline
+    does) and not told (as before)."""
+    from probelit.lighting.estimate import estimate_lighting
+    from probelit.probe.exposure_memory import ExposureMemory
+    from probelit.probe.shadow_memory import ShadowMemory
+    from probelit.synth import orbit_pose
+
+    rig = default_rig()
+    cam = default_camera(640, 480)
+    rng = np.random.default_rng(seed)
+    k_of = VIDEO_EXPOSURES[pattern]
+    print(f"\n8-bit 640x480 videos of {frames} frames, exposure pattern '{pattern}' "
+          f"({', '.join(f'{k_of(i):.3g}' for i in range(min(frames, 16)))}, ...): SH rmse of the filtered lighting "
+          f"per frame against that frame's truth, filter told the exposure step | not told (%):")
+    rows = {"told": [], "not told": []}
+    t0 = time.time()
+    for p in paths:
+        env, _ = make_scene(p, rng)
+        exposure = auto_exposure(env, rig.paper_albedo)
+        small = resize_equirect(env, 256, 128)
+        state = {key: (ShadowMemory(), ExposureMemory(), LightingFilter()) for key in rows}
+        cells = []
+        for i in range(frames):
+            pose = orbit_pose(0.45, 45 + 5 * np.sin(2 * np.pi * i / frames), -180 + 5 * i)
+            ex = exposure * k_of(i)
+            fr = render_frame(cam, rig, pose, env, exposure=ex, noise_std=0.002, supersample=SUPERSAMPLE,
+                              ball_shadow=True, blur_px=0.5, seed=int(rng.integers(1 << 30)))
+            true_map = small * np.float32(ex)
+            cell = []
+            for key, (shadows, exposures, filt) in state.items():
+                raw = estimate_lighting(fr.image_bgr, cam, rig, pose, shadow_memory=shadows,
+                                        exposure_memory=exposures)
+                step = (raw.env.meta.get("exposure_memory") or {}).get("exposure_step") if key == "told" else None
+                out = filt.update(raw, exposure_step=step)
+                Ee, Et = sh_irradiance(np.asarray(out.sh), UP_N), sh_irradiance(irradiance_sh(true_map), UP_N)
+                w = UP_W[..., None]
+                err = 100 * float(np.sqrt(np.sum(w * (Ee - Et) ** 2) / np.sum(w * Et ** 2)))
+                rows[key].append(err)
+                cell.append(f"{min(err, 999):.1f}")
+            cells.append("/".join(cell))
+        print(f"{p.name:28s} {' '.join(cells)}", flush=True)
+    for key, r in rows.items():
+        a = np.array(r)
+        print(f"  {key:8s}: SH rmse median {np.median(a):.2f} %, mean {np.mean(a):.2f} %, 90th percentile "
+              f"{np.percentile(a, 90):.1f} %, max {a.max():.1f} %; under 5 % on {np.sum(a < 5)} of {len(a)} frames")
+    print(f"  ({time.time() - t0:.0f} s)")
+
+
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="3 maps, 640x480 only")
@@ -337,11 +398,19 @@ def main(argv: list[str]) -> int:
                          "half-way round, and a third column with the exposure memory; 0: off")
     ap.add_argument("--known-exposure", action="store_true",
                     help="with --short-every: the memory is told each view's exposure instead of measuring it")
+    ap.add_argument("--video-exposure", choices=sorted(VIDEO_EXPOSURES), default=None,
+                    help="instead: slow 24-frame videos whose exposure changes (short: every 4th frame at 1/16; "
+                         "settle: an auto exposure closing down to half), the filtered lighting with and without "
+                         "the exposure steps")
     args = ap.parse_args(argv)
     if not DATA.is_dir():
         print(f"shared data not found: {DATA}; nothing to measure")
         return 1
     all_paths = sorted(p for p in DATA.rglob("*") if p.suffix in (".hdr", ".exr"))
+    if args.video_exposure:
+        video_exposure(all_paths[::7] if args.quick else all_paths if args.all_maps else all_paths[::2],
+                       args.video_exposure)
+        return 0
     if args.orbits:
         orbit_memory(all_paths[::7] if args.quick else all_paths if args.all_maps else all_paths[::2], jpeg=args.jpeg,
                      short=(args.short_every, args.short_exposure) if args.short_every > 0 else None,

@@ -44,3 +44,34 @@ def test_virtual_paper_matches_real_paper(shading):
     real_paper = _mean_linear(fr.image_bgr, on_sheet)  # the real paper the sheet now covers
     virtual = _mean_linear(out, on_sheet)
     np.testing.assert_allclose(virtual, real_paper, rtol=0.03)
+
+
+def test_virtual_paper_follows_the_cameras_exposure_without_a_relight():
+    """A video whose exposure changes (a frame at a quarter of it, then an auto exposure
+    settling at half): on every frame the virtual sheet is as bright as the real paper beside
+    it, and the exposure changes re-light nothing (the renderer keeps the lighting in the
+    first frame's units; the exposure is applied as the object is composited). Before, the
+    quarter frame was held as a possible change of light, its sheet drawn 4 x too bright, and
+    the settling exposure lagged behind in the filter."""
+    env = synth.procedural_room_env()
+    exposure = synth.auto_exposure(env)
+    sheet = trimesh.creation.box(extents=(0.03, 0.03, 0.002))
+    sheet.apply_translation((0.075, 0.0, 0.001))
+    paper = Material.metallic_roughness([RIG.paper_albedo] * 3, metallic=0.0, roughness=1.0, name="paper")
+    paper.specular = 0.0
+    pipe = ARPipeline(CAM, RIG, Model.from_trimesh(sheet, paper), hold_frames=0)
+    relit, ratios, exposures = [], [], []
+    for i, k in enumerate([1.0, 1.0, 0.25, 1.0, 0.7, 0.5, 0.5]):
+        pose = synth.orbit_pose(0.45, 55, -100)  # (a still camera: only the exposure changes)
+        fr = synth.render_frame(CAM, RIG, pose, env, exposure=exposure * k, ball_shadow=True, blur_px=0.5, seed=i)
+        out, info = pipe.process(fr.image_bgr)
+        assert info.composited
+        on_sheet = synth.project_points(CAM, pose, np.array([[0.075, 0.0, 0.002]]))[0]
+        ratios.append(float((_mean_linear(out, on_sheet) / _mean_linear(fr.image_bgr, on_sheet)).mean()))
+        relit.append(info.renderer_relit)
+        exposures.append(info.lighting.meta["filter"]["exposure"])
+    pipe.release()
+    print(f"\nvirtual / real paper per frame: {np.round(ratios, 3)}; re-lit: {relit}")
+    np.testing.assert_allclose(exposures, [1.0, 1.0, 0.25, 1.0, 0.7, 0.5, 0.5], rtol=0.03)
+    np.testing.assert_allclose(ratios, 1.0, atol=0.04)
+    assert not any(relit[1:])

@@ -218,3 +218,25 @@ def test_the_lighting_and_its_json_carry_what_the_memory_did(courtyard):
     d = json.loads(json.dumps(lighting_to_dict(lighting, pose, None, True, None)))
     assert d["lighting_meta"]["exposure_memory"]["exposure_from"] == "paper"
     assert d["lighting_meta"]["exposure_memory"]["exposure"] == pytest.approx(16.0, rel=0.03)
+
+
+def test_the_step_from_the_last_frame_tells_a_lamp_switched_on_from_a_longer_exposure():
+    """From one frame to the next the two maps' ratio (views a frame apart: the same to a few
+    per cent) and the paper's agree where only the exposure changed: the step is the paper's.
+    A lamp switched on that adds 30 % to the paper's light (within the reference check's
+    factor 1.5) leaves the map's other texels as they were: the memory starts again, and the
+    step is the maps' ratio, 1."""
+    truth, seen = _map(6)
+    truth *= np.float32(0.3)
+    memory = ExposureMemory()
+    paper = np.array([0.5, 0.45, 0.4])
+    first = memory.merge(*_clip(truth), seen, CLIP, paper_E=paper)
+    assert first.exposure_step is None
+    half = memory.merge(*_clip(truth * np.float32(0.5)), seen, CLIP, paper_E=0.5 * paper)
+    assert (half.exposure_from, half.exposure, half.exposure_step) == ("paper", pytest.approx(0.5), pytest.approx(0.5))
+    lamp = truth * np.float32(0.5)
+    lamp[2:4, 30:34] = 5.0  # a lamp, clipped
+    on = memory.merge(*_clip(lamp), seen, CLIP, paper_E=0.65 * paper)
+    assert on.exposure_from == "reference" and on.exposure_step == pytest.approx(1.0, abs=1e-3)
+    same = memory.merge(*_clip(lamp), seen, CLIP, paper_E=0.65 * paper)
+    assert (same.exposure_from, same.exposure, same.exposure_step) == ("paper", pytest.approx(1.0), pytest.approx(1.0))

@@ -7,6 +7,7 @@ captures (pose noise, a lamp switched on) are in test_lighting_synth.py.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from probelit.core.color import luminance
 from probelit.core.envmap import equirect_directions
@@ -104,3 +105,56 @@ def test_low_confidence_frames_weigh_less():
     c = LightingFilter()
     c.update(lighting_from_env(env), confidence=1.0)
     assert _e_up(c.update(brighter, confidence=0.0)) == e0
+
+
+def _exposure_video(exposures, rng):
+    """The room's still lighting seen at each exposure in turn (with the frames' noise)."""
+    env = _room()
+    return [(k, lighting_from_env(_noisy(env, rng, 0.01) * np.float32(k))) for k in exposures], _e_up(
+        lighting_from_env(env))
+
+
+def test_an_exposure_change_told_by_its_step_is_divided_out():
+    """Every fourth frame at 1/16 of the exposure (darker frames for the probe, or an auto
+    exposure swinging): told each frame's step, the filter's output is the room's lighting
+    at that frame's exposure on every frame, and nothing reads as a change of light. Not told,
+    a dark frame reads as the light going out: held back, its object drawn 16 x too bright."""
+    exposures = [1 / 16 if i % 4 == 2 else 1.0 for i in range(16)]
+    frames, e_true = _exposure_video(exposures, np.random.default_rng(4))
+    told, blind = LightingFilter(), LightingFilter()
+    last = None
+    for i, (k, raw) in enumerate(frames):
+        out = told.update(raw, exposure_step=None if last is None else k / last)
+        last = k
+        assert abs(_e_up(out) / (k * e_true) - 1) < 0.03, i
+        assert out.meta["filter"]["exposure"] == pytest.approx(k) and (i == 0 or not out.meta["filter"]["snapped"])
+        held = blind.update(raw)
+        if i >= 2 and k < 1:
+            assert _e_up(held) / (k * e_true) > 10  # the old behaviour, for contrast
+    assert told.exposure == pytest.approx(1.0)
+
+
+def test_an_auto_exposure_ramp_is_followed_at_once_and_noise_in_the_steps_is_not():
+    """An auto exposure closing down to half over ten frames: the output follows it to within
+    the dead band (2 %), where without the steps it lags behind. At a fixed exposure the
+    measured steps' noise (the paper's, a few tenths of a per cent) stays inside the dead band:
+    the output is the same as without them."""
+    rng = np.random.default_rng(5)
+    exposures = [1.0] * 5 + [1.0 - 0.05 * i for i in range(1, 11)] + [0.5] * 5
+    frames, e_true = _exposure_video(exposures, rng)
+    told, blind = LightingFilter(), LightingFilter()
+    lag_told, lag_blind, last = [], [], None
+    for k, raw in frames:
+        lag_told.append(abs(_e_up(told.update(raw, exposure_step=None if last is None else k / last)) / (k * e_true) - 1))
+        lag_blind.append(abs(_e_up(blind.update(raw)) / (k * e_true) - 1))
+        last = k
+    print(f"\nexposure ramp 1 -> 0.5: output off by at most {100 * max(lag_told):.1f} % told the steps, "
+          f"{100 * max(lag_blind):.1f} % not")
+    assert max(lag_told) < 0.035 and max(lag_blind) > 0.1
+    steady, noisy = LightingFilter(), LightingFilter()
+    paper = 1.0 + 0.003 * rng.standard_normal(12)  # each frame's paper: its step is the ratio of two
+    for i, (_, raw) in enumerate(_exposure_video([1.0] * 12, rng)[0]):
+        a = steady.update(raw)
+        b = noisy.update(raw, exposure_step=None if i == 0 else paper[i] / paper[i - 1])
+        np.testing.assert_array_equal(a.sh, b.sh)
+    assert noisy.exposure == 1.0

@@ -34,6 +34,9 @@ def _hud(pygame, font, info, fps: float) -> "pygame.Surface":
     if info.found and not info.composited:
         state += ", no lighting yet"
     text = f"{fps:5.1f} fps  {state}"
+    exposure = (info.lighting.meta.get("filter") or {}).get("exposure") if info.lighting is not None else None
+    if exposure is not None and abs(exposure - 1.0) > 0.02:  # (the camera's, relative to the first frame's)
+        text += f"  exposure x{exposure:.2f}"
     if info.timings_ms:
         text += "  " + " ".join(f"{k[:5]} {v:.0f}" for k, v in info.timings_ms.items())
     return font.render(text, True, (255, 255, 255), (0, 0, 0))

@@ -232,7 +232,11 @@ class ARPipeline:
             raw, err = self.estimate(src, tracked.raw_pose or pose)
             info.lighting_error = err
             if raw is not None:
-                self.lighting = self.lighting_filter.update(raw, pose_stable=bool(tracked.stable))
+                # the exposure's change since the last frame, as the probe measured it (the
+                # paper's brightness, checked against the map's): the filter divides it out
+                fill = (raw.env.meta.get("exposure_memory") if raw.env is not None else None) or {}
+                self.lighting = self.lighting_filter.update(raw, pose_stable=bool(tracked.stable),
+                                                            exposure_step=fill.get("exposure_step"))
         t["lighting"] = 1e3 * (time.perf_counter() - t0)
         info.lighting = self.lighting
         if self.lighting is None:  # nothing to light the object with yet
@@ -240,9 +244,15 @@ class ARPipeline:
             return frame.copy(), info
 
         t0 = time.perf_counter()
-        if self._renderer_lighting is None or lighting_changed(self.lighting, self._renderer_lighting):
-            self.renderer.set_lighting(self.lighting)
-            self._renderer_lighting = self.lighting
+        # The renderer's lighting in the exposure reference's units and the frame's exposure
+        # applied as the object is composited: an exposure change re-lights nothing.
+        gain = 1.0 if self.fixed_lighting is not None else float(
+            self.lighting.meta.get("filter", {}).get("exposure", 1.0))
+        if self._renderer_lighting is None or lighting_changed(self.lighting.scaled(1.0 / gain, env=False),
+                                                               self._renderer_lighting):
+            reference = self.lighting.scaled(1.0 / gain)
+            self.renderer.set_lighting(reference)
+            self._renderer_lighting = reference
             info.renderer_relit = True
         layer = self.renderer.render(pose)
         t["render"] = 1e3 * (time.perf_counter() - t0)
@@ -255,7 +265,7 @@ class ARPipeline:
         t["floor_shadow"] = 1e3 * (time.perf_counter() - t0)
 
         t0 = time.perf_counter()
-        out = self.compositor.composite(frame, pose, layer, shadow)
+        out = self.compositor.composite(frame, pose, layer, shadow, layer_gain=gain)
         t["composite"] = 1e3 * (time.perf_counter() - t0)
         info.composited = True
         info.timings_ms = t

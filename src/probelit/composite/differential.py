@@ -152,13 +152,16 @@ class Compositor:
         return self._layer_np
 
     def composite(self, frame_bgr: np.ndarray, pose: Pose | None, object_layer=None,
-                  floor_shadow=None) -> np.ndarray:
+                  floor_shadow=None, *, layer_gain: float = 1.0) -> np.ndarray:
         """The composited BGR uint8 frame (H, W, 3).
 
         ``pose`` marker-to-camera; ``object_layer`` the renderer's ObjectLayer (``.texture``
         premultiplied linear RGBA at frame size, row 0 = top; one with ``.coverage`` is
         resolved here as it is composited) or an (H, W, 4) float array;
         ``floor_shadow`` a :class:`probelit.render.floor_shadow.FloorShadow`. Either may be None.
+        ``layer_gain``: the object's radiance is multiplied by it (the frame's exposure
+        relative to the lighting the layer was rendered with; the floor shadow, a ratio, needs
+        none), so that a camera's exposure change does not need the object re-lit.
         """
         frame = np.ascontiguousarray(frame_bgr, np.uint8)
         H, W = self.camera.height, self.camera.width
@@ -205,7 +208,7 @@ class Compositor:
             passes = self._boxes(pose, object_layer, None) if layer is not None else []
             if floor_shadow is not None:
                 prog = self._program(False, True, mesh=True)
-                self._bind(prog, pose, floor_shadow)
+                self._bind(prog, pose, floor_shadow, layer_gain)
                 vao = self._cells_vao(prog, floor_shadow)
                 if vao is not None:
                     prog["u_mvp"].write(gl_bytes(gl_projection(self.camera) @ gl_view(pose)))
@@ -219,7 +222,7 @@ class Compositor:
         if passes:
             prog = self._program(layer is not None, floor_shadow is not None, mesh=False,
                                  coverage_samples=coverage.samples if coverage is not None else 0)
-            self._bind(prog, pose, floor_shadow)
+            self._bind(prog, pose, floor_shadow, layer_gain)
             for x0, y0, x1, y1 in passes:
                 self._fbo.scissor = (x0, y0, x1 - x0, y1 - y0)
                 self._full_quad(prog).render(moderngl.TRIANGLES, vertices=3)
@@ -232,7 +235,7 @@ class Compositor:
             cv2.cvtColor(rgba, cv2.COLOR_BGRA2BGR, dst=out[y0:y1, x0:x1])  # into the view: 15x NumPy's speed
         return out
 
-    def _bind(self, prog: moderngl.Program, pose: Pose, floor_shadow) -> None:
+    def _bind(self, prog: moderngl.Program, pose: Pose, floor_shadow, layer_gain: float = 1.0) -> None:
         for name, unit in (("u_frame", 0), ("u_rays", 1), ("u_layer", 2), ("u_ratio", 3), ("u_lut", 4),
                            ("u_coverage", 5)):
             if name in prog:
@@ -242,6 +245,8 @@ class Compositor:
         for name, M in uniforms.items():
             if name in prog:
                 prog[name].write(np.ascontiguousarray(np.asarray(M, np.float32).T).tobytes())  # column-major
+        if "u_layer_gain" in prog:
+            prog["u_layer_gain"].value = float(layer_gain)
         if "u_eye" in prog:
             prog["u_eye"].value = tuple(float(v) for v in pose.camera_center_m)
         if "u_rect" in prog:

@@ -1,7 +1,8 @@
 #version 330
 // Differential rendering (Debevec 1998) of one frame, per pixel:
 //   linear = decode(frame) * shadow_ratio(floor point seen here)
-//   out    = encode(object.rgb + (1 - object.a) * linear)      (object premultiplied)
+//   out    = encode(gain * object.rgb + (1 - object.a) * linear)      (object premultiplied)
+// gain: the frame's exposure relative to the lighting the object was rendered with.
 // Variants (#define, 0 or 1), so that llvmpipe, which runs both sides of a branch, does no
 // work that a pass cannot need:
 //   HAS_LAYER   read the object layer;  HAS_SHADOW  look up the floor shadow ratio;
@@ -28,6 +29,7 @@ uniform mat3 u_cam_to_m;     // rotation C -> M (R^T)
 uniform mat3 u_pix_to_m;     // R^T K^-1: pixel (u, v, 1) -> ray direction in M
 uniform vec3 u_eye;          // camera centre in M, metres
 uniform vec4 u_rect;         // floor shadow square x0, y0, x1, y1 in M
+uniform float u_layer_gain;  // the object layer times this (the frame's exposure over the rendered lighting's)
 #if COVERAGE
 uniform sampler2DMS u_coverage;  // R8, COVERAGE_SAMPLES a pixel: 1 where the model covers a sample
 #endif
@@ -102,6 +104,6 @@ void main() {
     }
 #endif
     vec3 lin = decode(bgr.bgr) * ratio;
-    vec3 rgb = encode(obj.rgb + (1.0 - obj.a) * lin);
+    vec3 rgb = encode(u_layer_gain * obj.rgb + (1.0 - obj.a) * lin);
     f_color = vec4(rgb.bgr, 1.0);
 }

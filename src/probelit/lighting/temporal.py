@@ -6,6 +6,19 @@ size), each frame weighted by its confidence (ball size, sharpness, visible frac
 stability), so a still scene does not flicker. A real change (a lamp switched on) shows as a
 large, consistent change of irradiance, beyond the noise the filter has seen, on
 ``change_frames`` consecutive frames; the filter then snaps to the new lighting.
+
+The lighting is in linear camera units, so a camera whose exposure changes (a webcam's auto
+exposure, or darker frames taken for the probe) changes it as much as a light would. Where the
+caller knows each frame's exposure step (the probe's exposure memory measures it from the
+paper, checked against the map), the filter works in the units of its first frame's exposure:
+each frame is divided by its exposure before it is folded in, and the output is the filtered
+lighting times the frame's exposure.
+An exposure change then neither reads as a change of the room's light (held back a frame,
+then snapped to) nor lags behind as the blend catches up, and a darker frame adds what it
+measured like any other. (Weighting darker frames down, for their noisier dim light, was
+tried: the mean SH error within 0.15 points either way where every fourth frame is 16 x
+darker, 0.3-0.6 points worse after the exposure halves, where the darker frames clip less
+and are the better ones.)
 """
 
 from __future__ import annotations
@@ -62,6 +75,12 @@ def _scaled_light(L: Light, k: float) -> Light:
     return Light(L.direction.copy(), L.color * k, L.solid_angle, L.extent_rad)
 
 
+def _scaled_lighting(L: Lighting, k: float) -> Lighting:
+    """``L`` with its SH, ambient SH and lights' colours times ``k`` (an exposure); its env is
+    left as it is (the filter passes the raw frame's env through, in the frame's units)."""
+    return L.scaled(k, env=False)
+
+
 def _lum(L: Light) -> float:
     return float(luminance(L.color.astype(np.float32)))
 
@@ -83,10 +102,15 @@ class LightingFilter:
         Lights of successive frames within this angle are the same light.
     min_confidence : float
         Frames below it do not update the estimate and do not count towards a change.
+    exposure_deadband : float
+        The exposure the filter divides out follows the measured one only once the two differ
+        by more than this (relative, as a log).
     """
 
     def __init__(self, *, forget: float = 0.9, change_threshold: float = 0.12, change_frames: int = 2,
-                 match_deg: float = 15.0, min_confidence: float = 0.02, max_lights: int = 4) -> None:
+                 match_deg: float = 15.0, min_confidence: float = 0.02, max_lights: int = 4,
+                 exposure_deadband: float = 0.02) -> None:
+        self.exposure_deadband = float(exposure_deadband)
         self.forget = float(forget)
         self.change_threshold = float(change_threshold)
         self.change_frames = int(change_frames)
@@ -102,18 +126,37 @@ class LightingFilter:
         self.noise_rms = 0.0
         self._pending: list[np.ndarray] = []  # SH of the frames that differ from the state
         self.frames = 0
+        self.exposure = 1.0  # the last frame's exposure, in the units of the first frame's
+        self._measured_exposure = 1.0  # the product of the measured steps (exposure follows it outside the dead band)
 
     def update(self, lighting: Lighting, confidence: float | None = None, *,
-               pose_stable: bool = True) -> Lighting:
+               pose_stable: bool = True, exposure_step: float | None = None) -> Lighting:
         """Fold one frame's raw ``lighting`` in and return the filtered Lighting.
 
         ``confidence`` defaults to ``lighting.confidence``; it is cut to 0.3 x when
         ``pose_stable`` is False (fast camera motion). The returned Lighting carries the raw
-        frame's env and ``meta['filter']`` = {'blend', 'change', 'snapped', 'confidence'}.
+        frame's env and ``meta['filter']`` = {'blend', 'change', 'snapped', 'confidence',
+        'exposure'}.
+
+        ``exposure_step``: the frame's exposure over the previous frame's, where known (e.g.
+        the probe's ``meta['exposure_memory']['exposure_step']``; None: unchanged). The filter
+        keeps its :attr:`state` in the units of its first frame's exposure, :attr:`exposure`
+        the present frame's in those units (the product of the steps, 'exposure' in the meta);
+        the returned Lighting is in the frame's units (the state times it).
         """
         c = float(lighting.confidence if confidence is None else confidence)
         c = min(1.0, max(0.0, c)) * (1.0 if pose_stable else 0.3)
         self.frames += 1
+        if exposure_step is not None and math.isfinite(exposure_step) and exposure_step > 0:
+            self._measured_exposure *= float(exposure_step)
+            # (a measured step carries the paper's noise, a few tenths of a per cent: at a fixed
+            # exposure it would pass into the output unfiltered; what stays within the dead band
+            # is the filter's to smooth, like any change of the lighting)
+            if abs(math.log(self._measured_exposure / self.exposure)) > self.exposure_deadband:
+                self.exposure = self._measured_exposure
+        k = self.exposure
+        if k != 1.0:
+            lighting = _scaled_lighting(lighting, 1.0 / k)
         if self.state is None:
             if c < self.min_confidence:
                 return self._out(lighting, lighting, 0.0, 0.0, False, c)
@@ -178,10 +221,11 @@ class LightingFilter:
         self._pending = []
         return self._out(self.state, lighting, 1.0, change, True, c)
 
-    @staticmethod
-    def _out(state: Lighting, raw: Lighting, blend: float, change: float, snapped: bool,
+    def _out(self, state: Lighting, raw: Lighting, blend: float, change: float, snapped: bool,
              c: float) -> Lighting:
         meta = dict(state.meta)
+        k = self.exposure
         meta["filter"] = {"blend": float(blend), "change": float(change), "snapped": bool(snapped),
-                          "confidence": float(c)}
-        return Lighting(state.sh, list(state.lights), state.sh_ambient, raw.env, c, meta)
+                          "confidence": float(c), "exposure": float(k)}
+        out = Lighting(state.sh, list(state.lights), state.sh_ambient, raw.env, c, meta)
+        return _scaled_lighting(out, k)

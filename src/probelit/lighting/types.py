@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -33,3 +33,18 @@ class Lighting:
     env: Environment | None = None
     confidence: float = 1.0
     meta: dict = field(default_factory=dict)
+
+    def scaled(self, k: float, *, env: bool = True) -> Lighting:
+        """The same lighting at ``k`` times the exposure: the SH, the ambient SH, the lights'
+        colours and (``env``) the environment map times ``k`` (the rest shared, not copied)."""
+        k = float(k)
+        if k == 1.0:
+            return self
+        scale_env, env = env, self.env
+        if scale_env and env is not None and env.equirect is not None:
+            env = replace(env, equirect=(np.asarray(env.equirect, np.float32) * np.float32(k)))
+        return replace(self, sh=(np.asarray(self.sh, np.float64) * k).astype(np.float32),
+                       sh_ambient=None if self.sh_ambient is None
+                       else (np.asarray(self.sh_ambient, np.float64) * k).astype(np.float32),
+                       lights=[Light(L.direction.copy(), L.color * k, L.solid_angle, L.extent_rad) for L in self.lights],
+                       env=env)

@@ -481,7 +481,7 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     if exposure_memory is not None:
         clip_radiance = np.float32(clip_value) / np.asarray(view.reflectance, np.float32)
         memory_fill = exposure_memory.merge(radiance, clipped_rgb, clipped, seen, clip_radiance, exposure=exposure,
-                                            paper_E=E_obs,
+                                            paper_E=E_obs, view_dir=view.view_dir_m,
                                             confidence=maps.confidence if confidence is None else confidence)
         clock("exposure_memory")
     env = fill_holes(radiance, seen, lowres=lowres, invalid_is_zero=True, compiled=compiled, in_place=True)

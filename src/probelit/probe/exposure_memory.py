@@ -48,7 +48,11 @@ class MemoryFill:
     filled: int  # clipped texels given the remembered radiance
     dropped: int  # remembered texels found stale (clipped now, and under the frame's sample in memory)
     raised: int  # texels left clipped, raised to what a darker frame said of them (a lower bound)
-    ratio_texels: int  # texels the exposure was measured on
+    ratio_texels: int  # texels the map's exposure ratio was measured on
+    exposure_map: float | None = None  # the map's own ratio (see ExposureMemory.exposure_of), None: too few texels
+    # this frame's exposure over the previous frame's (None: unknown, or the first frame);
+    # where the memory started again, the two maps' ratio (see ExposureMemory.step_of)
+    exposure_step: float | None = None
 
 
 class ExposureMemory:
@@ -74,12 +78,20 @@ class ExposureMemory:
     own sample of a clipped texel by more than this (relative) is stale (the light got
     brighter) and dropped; within it, the views' blur at the lamp's edge. ``ring``: filled
     texels within this many texels of one still clipped keep their flags (see :meth:`merge`).
+    ``step_agree``: from one frame to the next, the paper's ratio and the ratio of the two
+    maps (:meth:`step_of`) agree to within a factor 1 + ``step_agree`` where only the
+    exposure changed; beyond it the room's light changed and the memory starts again (a
+    lamp switched on that adds 30 % to the paper's light is within the reference check's
+    factor 1.5, and would otherwise read as a 1.3 x longer exposure). Only between views at
+    most ``step_deg`` apart (a video's successive frames): between views further apart the
+    ball shows each texel at another resolution, and on the benchmark's orbits (views 30 deg
+    apart, every fourth 16 x darker) the maps' ratio was off by more than that.
     """
 
     def __init__(self, *, shorter: float = 1.5, max_age_frames: int = 150, min_texels: int = 200,
                  low: float = 0.02, high: float = 0.8, store_low: float = 0.002, change: float = 0.3,
                  change_signal: float = 0.05, tolerance: float = 0.6, agree: float = 0.5,
-                 resolution: float = 0.5, ring: int = 1) -> None:
+                 resolution: float = 0.5, ring: int = 1, step_agree: float = 0.15, step_deg: float = 10.0) -> None:
         self.shorter = float(shorter)
         self.max_age_frames = int(max_age_frames)
         self.min_texels = int(min_texels)
@@ -87,12 +99,23 @@ class ExposureMemory:
         self.change, self.change_signal = float(change), float(change_signal)
         self.tolerance = float(tolerance)
         self.agree, self.resolution, self.ring = float(agree), float(resolution), int(ring)
+        self.step_agree = float(step_agree)
+        self._cos_step = float(np.cos(np.radians(step_deg)))
         self.reset()
 
     def reset(self) -> None:
         """Forget everything (a new room, another map size)."""
         self._shape: tuple[int, int] | None = None
         self.frame = 0
+        self._forget_last()
+
+    def _forget_last(self) -> None:
+        # the previous frame, for the frame-to-frame step: its luminance where well exposed
+        # (0 elsewhere; frame units), its paper's luminance and its exposure (reference units)
+        self._last_lum: np.ndarray | None = None
+        self._last_paper: float | None = None
+        self._last_exposure: float | None = None
+        self._last_view: np.ndarray | None = None
 
     def _allocate(self, h: int, w: int) -> None:
         self._shape = (h, w)
@@ -126,11 +149,7 @@ class ExposureMemory:
         # (well measured in memory too: its weight is the signal of the frames that measured it,
         # relative to their clip level; a darker frame's dim texels carry its noise)
         live = (self._weight >= self.low) & self._recent(self._frame_of)
-        good = seen & ~clipped & live & (lum >= self.low * clip_lum) & (lum <= self.high * clip_lum) & (mem > 0)
-        # Above the horizon only: below it the ball shows the floor round the rig, near enough
-        # that each view sees it differently (its own shadow, parallax); on one benchmark room
-        # the whole map's median ratio of two views at one exposure was 0.957, the upper's 1.001.
-        good[int(good.shape[0] * 85 / 180):] = False
+        good = self._well_exposed(lum, clipped, seen, clip_lum) & live & (mem > 0)
         n = int(np.count_nonzero(good))
         if n < self.min_texels:
             return None, n
@@ -144,27 +163,58 @@ class ExposureMemory:
             n = int(np.count_nonzero(both))
         return k, n
 
-    def _exposure_now(self, radiance, clipped, seen, clip_lum, paper_E) -> tuple[float | None, str, int]:
-        """(exposure, where from, texels of the map's ratio); resets the memory where the paper
+    def _well_exposed(self, lum: np.ndarray, clipped: np.ndarray, seen: np.ndarray, clip_lum: float) -> np.ndarray:
+        """The texels above the horizon measured between ``low`` and ``high`` of the clip level.
+        (Below the horizon the ball shows the floor round the rig, near enough that each view
+        sees it differently (its own shadow, parallax); on one benchmark room the whole map's
+        median ratio of two views at one exposure was 0.957, the upper's 1.001.)"""
+        good = seen & ~clipped & (lum >= self.low * clip_lum) & (lum <= self.high * clip_lum)
+        good[int(good.shape[0] * 85 / 180):] = False
+        return good
+
+    def step_of(self, lum: np.ndarray, good: np.ndarray, view_dir: np.ndarray | None = None) -> float | None:
+        """The ratio of this frame's map to the previous frame's, from the texels well exposed
+        in both (median; None when under ``min_texels``): the exposure step. The two views are
+        a frame apart, nearly the same, so this holds to a few per cent, where the ratio to
+        the memory, of views from all round, scatters by 10-15 %; and a lamp switched on moves
+        it little, while the paper's ratio takes the lamp's light in full. None also where
+        ``view_dir`` and the last frame's are over ``step_deg`` apart (None: the same view)."""
+        if self._last_lum is None or self._last_lum.shape != lum.shape:
+            return None
+        if view_dir is not None and self._last_view is not None and float(
+                np.dot(view_dir, self._last_view)) < self._cos_step:
+            return None
+        both = good & (self._last_lum > 0)
+        if np.count_nonzero(both) < self.min_texels:
+            return None
+        return float(np.median(lum[both] / self._last_lum[both]))
+
+    def _exposure_now(self, radiance, clipped, seen, clip_lum, paper_E, step_map,
+                      ) -> tuple[float | None, str, int, float | None]:
+        """(exposure, where from, texels of the map's ratio, the map's ratio); resets the memory where the paper
         and the map disagree (the room's light changed: this frame is the new reference)."""
         if self.empty and self._paper is None:
-            return 1.0, "reference", 0
+            return 1.0, "reference", 0, None
         k_map, n = self.exposure_of(radiance, clipped, seen, clip_lum)
         k_paper = None
-        if paper_E is not None and self._paper is not None:
+        paper_lum = None if paper_E is None else float(np.asarray(paper_E, np.float64) @ _LUMA.astype(np.float64))
+        if paper_lum is not None and self._paper is not None:
             ref = float(self._paper @ _LUMA.astype(np.float64))
             if ref > 0:
-                k_paper = float(np.asarray(paper_E, np.float64) @ _LUMA.astype(np.float64)) / ref
+                k_paper = paper_lum / ref
         if k_paper is not None and k_paper > 0:
-            if k_map is None or abs(np.log(k_map / k_paper)) <= np.log1p(self.agree):  # (within a factor)
-                return k_paper, "paper", n
+            step_paper = (paper_lum / self._last_paper if self._last_paper else None)
+            steps_agree = (step_map is None or step_paper is None or step_paper <= 0 or step_map <= 0
+                           or abs(np.log(step_paper / step_map)) <= np.log1p(self.step_agree))
+            if steps_agree and (k_map is None or abs(np.log(k_map / k_paper)) <= np.log1p(self.agree)):
+                return k_paper, "paper", n, k_map
             self._allocate(*self._shape)
-            return 1.0, "reference", n
-        return (k_map, "map", n) if k_map is not None else (None, "none", n)
+            return 1.0, "reference", n, k_map
+        return (k_map, "map", n, k_map) if k_map is not None else (None, "none", n, None)
 
     def merge(self, radiance: np.ndarray, clipped_rgb: np.ndarray, clipped: np.ndarray, seen: np.ndarray,
               clip_radiance: np.ndarray, *, exposure: float | None = None, paper_E: np.ndarray | None = None,
-              confidence: np.ndarray | None = None) -> MemoryFill:
+              confidence: np.ndarray | None = None, view_dir: np.ndarray | None = None) -> MemoryFill:
         """Fill the frame's clipped texels from memory and remember its unclipped ones, in place.
 
         ``radiance`` (h, w, 3) float32 in the frame's units (divided by the ball's reflectance;
@@ -179,17 +229,36 @@ class ExposureMemory:
         module's text; the first frame is the reference). ``paper_E`` (3,): the paper's
         irradiance in this frame (:func:`probelit.probe.paper.paper_irradiance`), or None.
         ``confidence`` (h, w): the map's resolution (as ``Environment.confidence``), or None.
+        ``view_dir`` (3,): the unit direction from the ball to the camera in M (None: taken as
+        the last frame's), for the frame-to-frame check (:meth:`step_of`).
         """
         h, w = clipped.shape
         clip3 = np.broadcast_to(np.asarray(clip_radiance, np.float32), (3,))
         clip_lum = float(clip3 @ _LUMA)
         if self._shape != (h, w):
             self._allocate(h, w)
-        n_ratio, source = 0, "given"
+            self._forget_last()
+        lum_now = radiance @ _LUMA
+        good_now = self._well_exposed(lum_now, clipped, seen, clip_lum)
+        view = None if view_dir is None else np.asarray(view_dir, np.float64).reshape(3)
+        step_map = self.step_of(lum_now, good_now, view)
+        n_ratio, source, k_map = 0, "given", None
         if exposure is None:
-            exposure, source, n_ratio = self._exposure_now(radiance, clipped, seen, clip_lum, paper_E)
+            exposure, source, n_ratio, k_map = self._exposure_now(radiance, clipped, seen, clip_lum, paper_E,
+                                                                  step_map)
         if exposure is not None and paper_E is not None and self._paper is None:
             self._paper = np.asarray(paper_E, np.float64) / float(exposure)
+        if source == "reference":  # (the memory started again: the maps' ratio is the step)
+            step = step_map if self._last_lum is not None else None
+        elif exposure is not None and self._last_exposure:
+            step = float(exposure) / self._last_exposure
+        else:
+            step = None
+        self._last_lum = np.where(good_now, lum_now, np.float32(0.0))
+        self._last_paper = (None if paper_E is None
+                            else float(np.asarray(paper_E, np.float64) @ _LUMA.astype(np.float64)))
+        self._last_exposure = None if exposure is None else float(exposure)
+        self._last_view = view if view is not None else self._last_view
         conf = np.ones((h, w), np.float32) if confidence is None else np.asarray(confidence, np.float32)
         filled = dropped = raised = 0
         if exposure is not None and exposure > 0:
@@ -250,7 +319,8 @@ class ExposureMemory:
                 self._floor_exposure[ry, rx] = k
             self._remember(radiance, measured, k, clip_lum, conf)
         self.frame += 1
-        return MemoryFill(None if exposure is None else float(exposure), source, filled, dropped, raised, n_ratio)
+        return MemoryFill(None if exposure is None else float(exposure), source, filled, dropped, raised, n_ratio, k_map,
+                          step)
 
     def _remember(self, radiance, measured, k, clip_lum, conf) -> None:
         """Average the frame's unclipped texels (``radiance`` / ``k``) into memory (whole-map
