@@ -790,3 +790,7 @@ def test_a_videos_sensor_clip_level_is_kept_once_found_twice():
     assert mem.level == pytest.approx(0.95597)
     mem.add({"clip_level": 0.87})
     assert mem.level == pytest.approx(0.95597)
+    long = ClipLevelMemory(window=5)  # a long session whose frames never agree keeps the last few
+    for i in range(50):
+        long.add({"clip_level": 0.5 + 0.001 * i})
+    assert long.level is None and long.seen == pytest.approx([0.545, 0.546, 0.547, 0.548, 0.549])

@@ -203,10 +203,12 @@ class ClipLevelMemory:
     :func:`capture_environment`), kept once ``frames`` frames found the same one: a frame
     whose lamps leave too few pixels on the plateau to tell (a small lamp on a small ball)
     would otherwise read as not clipped at all, and the object's light drop for that frame.
-    ``level``: None until then (each frame finds its own)."""
+    ``level``: None until then (each frame finds its own). Only the last ``window`` levels
+    found are kept (a long live session whose frames never agree would otherwise keep every
+    frame's, and count through them all on each)."""
 
-    def __init__(self, frames: int = 2, tol: float = 1e-4) -> None:
-        self.frames, self.tol = int(frames), float(tol)
+    def __init__(self, frames: int = 2, tol: float = 1e-4, window: int = 300) -> None:
+        self.frames, self.tol, self.window = int(frames), float(tol), max(int(window), 1)
         self.seen: list[float] = []
         self.level: float | None = None
 
@@ -216,6 +218,7 @@ class ClipLevelMemory:
         if self.level is not None or lv is None or lv >= 0.999:
             return
         self.seen.append(float(lv))
+        del self.seen[:-self.window]
         if sum(abs(v - lv) <= self.tol for v in self.seen) >= self.frames:
             self.level = float(lv)
 
@@ -246,7 +249,7 @@ def sample_ball(frame: np.ndarray, sampler: BallSampler, scale: np.ndarray,
     h, w = maps.valid.shape
     x0, y0, x1, y1 = maps.box_px
     if compiled:
-        from probelit.probe.kernels import remap_weights, sample_and_clip_flags
+        from probelit.probe.kernels import NO_NEAR_LEVEL, remap_weights, sample_and_clip_flags
 
         if x1 <= x0 or y1 <= y0:
             x0, y0, x1, y1 = 0, 0, W, H
@@ -255,7 +258,7 @@ def sample_ball(frame: np.ndarray, sampler: BallSampler, scale: np.ndarray,
         box = np.array([x0, y0, x1, y1], np.int64)
         return sample_and_clip_flags(np.ascontiguousarray(frame), box, np.ascontiguousarray(sampler.map1),
                                      np.ascontiguousarray(sampler.map2), remap_weights(),
-                                     float(clip_level), s, 2.0 if near_level is None else float(near_level))
+                                     float(clip_level), s, NO_NEAR_LEVEL if near_level is None else float(near_level))
     if x1 <= x0 or y1 <= y0:
         if not maps.valid.any():
             z = np.zeros((h, w, 3), bool)

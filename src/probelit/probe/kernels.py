@@ -722,8 +722,13 @@ def saturation_counts(frame, box, clip_level, near_level):
     return n_sat, n_near, top
 
 
+# near_level for a frame that is not compressed: over any clip level, so that no channel is
+# read as near-clipped (numba takes a float here, not None)
+NO_NEAR_LEVEL = 2.0
+
+
 @njit(**_JIT)
-def sample_and_clip_flags(frame, box, m1, m2, wtab, clip_level, scale, near_level=2.0):
+def sample_and_clip_flags(frame, box, m1, m2, wtab, clip_level, scale, near_level=NO_NEAR_LEVEL):
     """The ball's samples and clipped flags in one pass over the texels of the fixed-point map
     ``m1`` (h, w, 2) int16 (footprint top-left pixel x, y; -1 where invalid), ``m2`` (h, w)
     uint16 (fraction index: y fraction * 32 + x fraction, in 1/32 pixel).
