@@ -240,3 +240,20 @@ def test_the_step_from_the_last_frame_tells_a_lamp_switched_on_from_a_longer_exp
     assert on.exposure_from == "reference" and on.exposure_step == pytest.approx(1.0, abs=1e-3)
     same = memory.merge(*_clip(lamp), seen, CLIP, paper_E=0.65 * paper)
     assert (same.exposure_from, same.exposure, same.exposure_step) == ("paper", pytest.approx(1.0), pytest.approx(1.0))
+
+
+def test_the_ring_round_a_lamp_clipped_in_every_exposure_reaches_across_the_maps_seam():
+    """A lamp clipped even at 1/16 sits on the map's seam (azimuth +-180 deg: the first and last
+    columns are neighbours): the filled texel beside it on the other side of the seam keeps its
+    flag, as one beside it on the same side does."""
+    truth, seen = _map(7)
+    seen[:] = True
+    truth[:] = np.float32(0.05)  # (nothing else clips at 16 x)
+    truth[10, -1] = 500.0  # the lamp, in the last column
+    truth[10, 0] = truth[10, -2] = 8.0  # its glow on both sides: 0.5 at 1/16
+    memory = ExposureMemory()
+    memory.merge(*_clip(truth / np.float32(16)), seen, CLIP, exposure=1.0)
+    radiance, clipped_rgb, clipped = _clip(truth)
+    memory.merge(radiance, clipped_rgb, clipped, seen, CLIP, exposure=16.0)
+    assert clipped[10, -1] and clipped[10, -2] and clipped[10, 0]
+    np.testing.assert_allclose(radiance[10, [0, -2]], 8.0, rtol=1e-5)

@@ -36,6 +36,13 @@ from probelit.core.color import LUMA_709 as _LUMA
 
 _KERNEL3 = np.ones((3, 3), np.uint8)
 
+
+def _dilate_wrapped(mask: np.ndarray, texels: int) -> np.ndarray:
+    """``mask`` (h, w) uint8 grown by ``texels`` texels, across the equirect map's seam at
+    azimuth +-180 deg too (its left and right columns are neighbours)."""
+    padded = cv2.copyMakeBorder(mask, 0, 0, texels, texels, cv2.BORDER_WRAP)
+    return cv2.dilate(padded, _KERNEL3, iterations=texels)[:, texels:-texels]
+
 __all__ = ["ExposureMemory", "MemoryFill"]
 
 
@@ -288,7 +295,7 @@ class ExposureMemory:
                         # texel is mostly the darker view's blur of that source: it keeps the
                         # remembered radiance but stays clipped, so that the paper's missing
                         # light is shared over the source and its blur.
-                        near = cv2.dilate((clipped & seen).view(np.uint8), _KERNEL3, iterations=self.ring)
+                        near = _dilate_wrapped((clipped & seen).view(np.uint8), self.ring)
                         back = near[fy, fx] > 0
                         clipped_rgb[fy[back], fx[back]] = was_rgb[back]
                         clipped[fy[back], fx[back]] = True
