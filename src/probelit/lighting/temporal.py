@@ -71,16 +71,6 @@ def _blend_light(s: Light, r: Light, a: float) -> Light:
                  (1 - a) * s.extent_rad + a * r.extent_rad)
 
 
-def _scaled_light(L: Light, k: float) -> Light:
-    return Light(L.direction.copy(), L.color * k, L.solid_angle, L.extent_rad)
-
-
-def _scaled_lighting(L: Lighting, k: float) -> Lighting:
-    """``L`` with its SH, ambient SH and lights' colours times ``k`` (an exposure); its env is
-    left as it is (the filter passes the raw frame's env through, in the frame's units)."""
-    return L.scaled(k, env=False)
-
-
 def _lum(L: Light) -> float:
     return float(luminance(L.color.astype(np.float32)))
 
@@ -155,8 +145,8 @@ class LightingFilter:
             if abs(math.log(self._measured_exposure / self.exposure)) > self.exposure_deadband:
                 self.exposure = self._measured_exposure
         k = self.exposure
-        if k != 1.0:
-            lighting = _scaled_lighting(lighting, 1.0 / k)
+        if k != 1.0:  # (the env passes through as it is: the output carries the raw frame's)
+            lighting = lighting.scaled(1.0 / k, env=False)
         if self.state is None:
             if c < self.min_confidence:
                 return self._out(lighting, lighting, 0.0, 0.0, False, c)
@@ -202,11 +192,11 @@ class LightingFilter:
                 if i not in used and cs >= best_cos:
                     best, best_cos = i, cs
             if best is None:
-                out.append(_scaled_light(r, a))
+                out.append(r.scaled(a))
             else:
                 used.add(best)
                 out.append(_blend_light(state[best], r, a))
-        out += [_scaled_light(s, 1 - a) for i, s in enumerate(state) if i not in used]
+        out += [s.scaled(1 - a) for i, s in enumerate(state) if i not in used]
         out.sort(key=lambda L: -_lum(L))
         if out:
             floor = 0.02 * _lum(out[0])
@@ -215,7 +205,7 @@ class LightingFilter:
 
     def _snap(self, lighting: Lighting, c: float, change: float) -> Lighting:
         self.state = replace(lighting, sh=np.asarray(lighting.sh, np.float32),
-                             lights=[_scaled_light(L, 1.0) for L in lighting.lights],
+                             lights=[L.scaled(1.0) for L in lighting.lights],
                              meta=dict(lighting.meta))
         self.weight = c
         self._pending = []
@@ -228,4 +218,4 @@ class LightingFilter:
         meta["filter"] = {"blend": float(blend), "change": float(change), "snapped": bool(snapped),
                           "confidence": float(c), "exposure": float(k)}
         out = Lighting(state.sh, list(state.lights), state.sh_ambient, raw.env, c, meta)
-        return _scaled_lighting(out, k)
+        return out.scaled(k, env=False)

@@ -22,6 +22,10 @@ class Light:
         self.direction = np.asarray(self.direction, np.float64).reshape(3)
         self.color = np.asarray(self.color, np.float64).reshape(3)
 
+    def scaled(self, k: float) -> Light:
+        """A copy with the colour times ``k``."""
+        return Light(self.direction.copy(), self.color * k, self.solid_angle, self.extent_rad)
+
 
 @dataclass
 class Lighting:
@@ -46,5 +50,5 @@ class Lighting:
         return replace(self, sh=(np.asarray(self.sh, np.float64) * k).astype(np.float32),
                        sh_ambient=None if self.sh_ambient is None
                        else (np.asarray(self.sh_ambient, np.float64) * k).astype(np.float32),
-                       lights=[Light(L.direction.copy(), L.color * k, L.solid_angle, L.extent_rad) for L in self.lights],
+                       lights=[L.scaled(k) for L in self.lights],
                        env=env)
