@@ -240,6 +240,12 @@ def test_the_step_from_the_last_frame_tells_a_lamp_switched_on_from_a_longer_exp
     assert on.exposure_from == "reference" and on.exposure_step == pytest.approx(1.0, abs=1e-3)
     same = memory.merge(*_clip(lamp), seen, CLIP, paper_E=0.65 * paper)
     assert (same.exposure_from, same.exposure, same.exposure_step) == ("paper", pytest.approx(1.0), pytest.approx(1.0))
+    # A frame whose paper was not measured: its exposure from the map (which scatters from view
+    # to view) gives no step, and the next frame's step is from the last one that had one.
+    no_paper = memory.merge(*_clip(lamp * np.float32(1.1)), seen, CLIP)
+    assert no_paper.exposure_from == "map" and no_paper.exposure_step is None
+    back = memory.merge(*_clip(lamp * np.float32(2)), seen, CLIP, paper_E=1.3 * paper)
+    assert back.exposure_from == "paper" and back.exposure_step == pytest.approx(2.0)
 
 
 def test_the_ring_round_a_lamp_clipped_in_every_exposure_reaches_across_the_maps_seam():

@@ -57,8 +57,9 @@ class MemoryFill:
     raised: int  # texels left clipped, raised to what a darker frame said of them (a lower bound)
     ratio_texels: int  # texels the map's exposure ratio was measured on
     exposure_map: float | None = None  # the map's own ratio (see ExposureMemory.exposure_of), None: too few texels
-    # this frame's exposure over the previous frame's (None: unknown, or the first frame);
-    # where the memory started again, the two maps' ratio (see ExposureMemory.step_of)
+    # this frame's exposure over the last one's that had a step (None: unknown, measured by the
+    # map alone, or the first frame); where the memory started again, the two maps' ratio
+    # (see ExposureMemory.step_of)
     exposure_step: float | None = None
 
 
@@ -255,16 +256,22 @@ class ExposureMemory:
                                                                   step_map)
         if exposure is not None and paper_E is not None and self._paper is None:
             self._paper = np.asarray(paper_E, np.float64) / float(exposure)
+        # The step, for a caller that follows the exposure from frame to frame (the temporal
+        # filter): from the paper's exposures (or the caller's), which are all against one
+        # reference, so that the steps multiply up to the present one's without drift; the
+        # map's ratio to the memory scatters by 10-15 % from view to view: a frame measured by
+        # it alone gives no step, and the next step is from the last frame that had one.
         if source == "reference":  # (the memory started again: the maps' ratio is the step)
             step = step_map if self._last_lum is not None else None
-        elif exposure is not None and self._last_exposure:
+        elif source in ("paper", "given") and exposure is not None and self._last_exposure:
             step = float(exposure) / self._last_exposure
         else:
             step = None
         self._last_lum = np.where(good_now, lum_now, np.float32(0.0))
         self._last_paper = (None if paper_E is None
                             else float(np.asarray(paper_E, np.float64) @ _LUMA.astype(np.float64)))
-        self._last_exposure = None if exposure is None else float(exposure)
+        if source in ("paper", "given", "reference") and exposure is not None:
+            self._last_exposure = float(exposure)
         self._last_view = view if view is not None else self._last_view
         conf = np.ones((h, w), np.float32) if confidence is None else np.asarray(confidence, np.float32)
         filled = dropped = raised = 0
