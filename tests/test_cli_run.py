@@ -126,6 +126,53 @@ def test_live_runs_headless_on_a_fake_source(capture, capsys, monkeypatch):
     d, _ = capture
     assert main(["live", *common(d), "--source", str(d / "frames"), "--max-frames", "2"]) == 0
     assert "live: 2 frames" in capsys.readouterr().out
+    # Darker frames for the probe need a camera to ask: a file goes on without them.
+    assert main(["live", *common(d), "--source", str(d / "frames"), "--max-frames", "2", "--probe-exposure", "16"]) == 0
+    out = capsys.readouterr().out
+    assert "--probe-exposure needs a camera" in out and "live: 2 frames" in out
+
+
+def test_live_takes_darker_frames_for_the_probe_and_does_not_show_them(capture, capsys, monkeypatch):
+    """`probelit live --probe-exposure 16` on a camera (a fake one, V4L2's properties, that
+    renders nothing new: its darker frames are the same frames at 1/16 of the light): one
+    frame in four comes darker, and the window shows the frame before it instead."""
+    pygame = pytest.importorskip("pygame")
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    monkeypatch.setenv("SDL_AUDIODRIVER", "dummy")
+    import probelit.io.frames as frames_io
+    from probelit.core.color import decode_8bit, encode_8bit
+
+    d, _ = capture
+    bright = [cv2.imread(str(p)) for p in sorted((d / "frames").glob("*.png"))]
+    dark = [encode_8bit(decode_8bit(f) / 16) for f in bright]
+
+    class Camera:
+        def __init__(self):
+            self.props = {cv2.CAP_PROP_AUTO_EXPOSURE: 3.0, cv2.CAP_PROP_EXPOSURE: 156.0}
+
+        def get(self, prop):
+            return self.props.get(prop, 0.0)
+
+        def set(self, prop, value):
+            self.props[prop] = float(value)
+            return True
+
+    cam, shown = Camera(), []
+
+    def open_camera(index, *, width=None, height=None, max_frames=None):
+        def frames():
+            for i in range(8):
+                yield (dark if cam.props[cv2.CAP_PROP_EXPOSURE] < 156 else bright)[i % len(bright)]
+        return frames_io.FrameSource(frames(), name="fake camera", max_frames=max_frames,
+                                     exposure=frames_io.CameraExposure(cam))
+
+    monkeypatch.setattr(frames_io, "open_camera", open_camera)
+    make_surface = pygame.surfarray.make_surface
+    monkeypatch.setattr(pygame.surfarray, "make_surface", lambda a: (shown.append(np.array(a)), make_surface(a))[1])
+    assert main(["live", *common(d), "--probe-exposure", "16"]) == 0
+    assert "live: 8 frames, 1 of them darker for the probe" in capsys.readouterr().out
+    assert len(shown) == 8 and np.array_equal(shown[4], shown[3])  # the 5th came darker: the 4th stays up
+    assert cam.props[cv2.CAP_PROP_AUTO_EXPOSURE] == 3.0  # the camera's own exposure given back
 
 
 @pytest.mark.parametrize("case", ["camera", "model", "empty", "output", "no_marker", "frames", "brackets"])

@@ -36,8 +36,13 @@ def _frame(env, exp, el, az, seed):
 
 @pytest.fixture(scope="module")
 def courtyard():
+    return courtyard_scene()
+
+
+def courtyard_scene():
     """The benchmark's recipe on courtyard.exr (its sky clips wide at auto exposure, with the sun
-    and an added lamp in it; the paper cannot say how the missing light spreads over it)."""
+    and an added lamp in it; the paper cannot say how the missing light spreads over it):
+    (env, auto exposure)."""
     from conftest import shared_path
 
     from probelit.core.envmap import read_env, resize_equirect

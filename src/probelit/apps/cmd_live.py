@@ -3,6 +3,11 @@ camera into a window (pygame). Keys: Esc/q quit, s save a still, r reset trackin
 
 ``--source`` reads a video or folder instead of the camera and ``--max-frames`` stops after N
 frames (for trying it out, and for tests with SDL_VIDEODRIVER=dummy).
+
+``--probe-exposure F``: one frame in every ``--probe-every`` (4) is taken at 1/F of the
+camera's exposure for the mirror ball, and not shown: the lamps that clip in the shown frames
+get the light it measured (:mod:`probelit.apps.probe_exposure`). Needs a camera whose driver
+takes OpenCV's exposure property; where none does, it says so and goes on without.
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ import time
 from pathlib import Path
 
 from probelit.apps.cli import add_render_options
+from probelit.apps.probe_exposure import ProbeExposure
 from probelit.apps.cmd_composite import add_scene_arguments, load_scene, make_pipeline
 from probelit.core.errors import ProbelitError
 
@@ -26,6 +32,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--progressive-shadow", type=int, default=8, metavar="N",
                    help="rebuild the floor shadow N jittered lights per frame (default 8; 0 = at once)")
     p.add_argument("--save-dir", default=".", metavar="DIR", help="where 's' saves stills (default .)")
+    p.add_argument("--probe-exposure", type=float, default=0.0, metavar="F",
+                   help="take one frame in every --probe-every at 1/F of the camera's exposure, for the probe "
+                        "only (not shown): the lamps that clip in the shown frames get their light from it "
+                        "(e.g. 16; needs a camera that takes an exposure setting; default 0: off)")
+    p.add_argument("--probe-every", type=int, default=4, metavar="N",
+                   help="with --probe-exposure: one frame in N is the darker one (default 4)")
     add_render_options(p)
 
 
@@ -47,6 +59,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.brackets:
         raise ProbelitError("--brackets: exposure brackets are for one frame (probelit composite), not video")
+    if args.probe_exposure and (args.probe_exposure <= 1.0 or args.probe_every < 2):
+        raise ProbelitError("--probe-exposure F needs F over 1 and --probe-every N at least 2")
     camera, rig, model = load_scene(args)
     if args.source is not None:
         source = open_frames(args.source, max_frames=args.max_frames)
@@ -68,7 +82,16 @@ def run(args: argparse.Namespace) -> int:
         print("live: preparing (the first run after an install compiles the probe's kernels: about half a minute)")
         pipe = make_pipeline(args, camera, rig, model, fps=source.fps,
                              lights_per_frame=args.progressive_shadow or None)
-        n, t_last, fps = 0, time.perf_counter(), 0.0
+        probe = None
+        if args.probe_exposure:
+            if source.exposure is None:
+                print("live: --probe-exposure needs a camera (not --source); off")
+            else:
+                probe = ProbeExposure(source.exposure, args.probe_exposure, args.probe_every)
+                if not probe.start():
+                    print(f"live: --probe-exposure off: {probe.message}")
+                    probe = None
+        n, t_last, fps, shown = 0, time.perf_counter(), 0.0, None
         for frame in source:
             quit_now = save = False
             for ev in pygame.event.get():
@@ -84,6 +107,13 @@ def run(args: argparse.Namespace) -> int:
             if quit_now:
                 break
             out, info = pipe.process(frame)
+            if probe is not None:
+                if probe.frame_done(frame) and shown is not None:
+                    out = shown  # a darker frame, for the probe only: the last shown one stays
+                if probe.message is not None:
+                    print(f"live: --probe-exposure off: {probe.message}")
+                    probe = None
+            shown = out
             now = time.perf_counter()
             rate = 1.0 / max(now - t_last, 1e-6)
             fps = rate if fps == 0.0 else 0.9 * fps + 0.1 * rate
@@ -100,8 +130,10 @@ def run(args: argparse.Namespace) -> int:
                 write_image(path, out)
                 print(f"saved {path}")
             n += 1
-        print(f"live: {n} frames")
+        print(f"live: {n} frames" + (f", {probe.darker_frames} of them darker for the probe" if probe else ""))
     finally:
+        if probe is not None:
+            probe.stop()
         source.close()
         pygame.quit()
     return 0

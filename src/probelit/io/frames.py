@@ -70,12 +70,68 @@ def list_frames(folder: str | os.PathLike) -> list[Path]:
     return sorted(files, key=lambda f: _natural_key(f.name))
 
 
+class CameraExposure:
+    """A live camera's exposure setting, through ``cv2.VideoCapture`` properties.
+
+    What the properties mean is the capture backend's and the driver's: V4L2 (Linux) takes
+    CAP_PROP_AUTO_EXPOSURE 1 for manual and 3 for auto (older OpenCV builds 0.25 and 0.75) and
+    CAP_PROP_EXPOSURE as a time in 100 us units; DirectShow and Media Foundation (Windows) take
+    CAP_PROP_EXPOSURE as log2 of seconds (-1 .. -13); many cameras ignore one or the other.
+    So nothing here is trusted: a caller measures what exposure each frame came at (the
+    probe's exposure memory does, from the paper) and gives up where it never changes.
+    ``cap``: anything with VideoCapture's ``get`` and ``set``."""
+
+    def __init__(self, cap) -> None:
+        self.cap = cap
+        self.base: float | None = None  # the exposure found when manual control was taken
+        self._auto: float | None = None  # CAP_PROP_AUTO_EXPOSURE as it was, to give back
+
+    @property
+    def active(self) -> bool:
+        return self.base is not None
+
+    def start(self) -> bool:
+        """Take manual control at the present exposure; False where the camera gives none."""
+        self._auto = float(self.cap.get(cv2.CAP_PROP_AUTO_EXPOSURE))
+        for manual in (1.0, 0.25):  # (V4L2's manual, then the older OpenCV builds' value)
+            if self.cap.set(cv2.CAP_PROP_AUTO_EXPOSURE, manual):
+                break
+        value = float(self.cap.get(cv2.CAP_PROP_EXPOSURE))
+        if value == 0.0 or not np.isfinite(value):  # (what a backend without the control reads)
+            return False
+        self.base = value
+        return True
+
+    def value_for(self, factor: float) -> float:
+        """The property's value for 1 / ``factor`` of the base exposure (a log2 scale where the
+        backend reads negative values)."""
+        if self.base is None:
+            raise ValueError("CameraExposure: start() first")
+        return self.base - float(np.log2(factor)) if self.base < 0 else self.base / float(factor)
+
+    def set_darker(self, factor: float) -> None:
+        self.cap.set(cv2.CAP_PROP_EXPOSURE, self.value_for(factor))
+
+    def set_normal(self) -> None:
+        if self.base is not None:
+            self.cap.set(cv2.CAP_PROP_EXPOSURE, self.base)
+
+    def stop(self) -> None:
+        """Back to the base exposure and the camera's own exposure mode."""
+        self.set_normal()
+        if self._auto is not None:
+            self.cap.set(cv2.CAP_PROP_AUTO_EXPOSURE, self._auto)
+        self.base = None
+
+
 class FrameSource:
     """An iterator of BGR uint8 frames with ``fps``, ``name`` and ``len()`` (0 when unknown,
-    e.g. a live camera). ``max_frames`` stops after that many."""
+    e.g. a live camera). ``max_frames`` stops after that many. ``exposure``: a live camera's
+    :class:`CameraExposure` (None for files and folders)."""
 
     def __init__(self, frames: Iterator[np.ndarray], *, name: str, fps: float = 30.0, length: int = 0,
-                 max_frames: int | None = None, closer=None) -> None:
+                 max_frames: int | None = None, closer=None, exposure: CameraExposure | None = None) -> None:
+        self.exposure = exposure
         self._frames, self.name, self.fps = frames, name, float(fps)
         self._length = length if max_frames is None else (min(length, max_frames) if length else max_frames)
         self._max = max_frames
@@ -139,8 +195,15 @@ def open_camera(index: int, *, width: int | None = None, height: int | None = No
                 return
             yield f
 
+    exposure = CameraExposure(cap)
+
+    def close() -> None:
+        if exposure.active:
+            exposure.stop()
+        cap.release()
+
     return FrameSource(frames(), name=f"camera {index}", fps=fps if fps > 0 else 30.0, max_frames=max_frames,
-                       closer=cap.release)
+                       closer=close, exposure=exposure)
 
 
 def open_frames(source: str | os.PathLike | int, *, fps: float = 30.0, max_frames: int | None = None) -> FrameSource:

@@ -118,9 +118,10 @@ class ExposureMemory:
         self._forget_last()
 
     def _forget_last(self) -> None:
-        # the previous frame, for the frame-to-frame step: its luminance where well exposed
-        # (0 elsewhere; frame units), its paper's luminance and its exposure (reference units)
+        # the previous frame, for the frame-to-frame step: its luminance (frame units) and
+        # where it measured it, its paper's luminance and its exposure (reference units)
         self._last_lum: np.ndarray | None = None
+        self._last_valid: np.ndarray | None = None
         self._last_paper: float | None = None
         self._last_exposure: float | None = None
         self._last_view: np.ndarray | None = None
@@ -180,24 +181,43 @@ class ExposureMemory:
         good[int(good.shape[0] * 85 / 180):] = False
         return good
 
-    def step_of(self, lum: np.ndarray, good: np.ndarray, view_dir: np.ndarray | None = None) -> float | None:
-        """The ratio of this frame's map to the previous frame's, from the texels well exposed
-        in both (median; None when under ``min_texels``): the exposure step. The two views are
-        a frame apart, nearly the same, so this holds to a few per cent, where the ratio to
-        the memory, of views from all round, scatters by 10-15 %; and a lamp switched on moves
-        it little, while the paper's ratio takes the lamp's light in full. None also where
-        ``view_dir`` and the last frame's are over ``step_deg`` apart (None: the same view)."""
+    def step_of(self, lum: np.ndarray, valid: np.ndarray, clip_lum: float, view_dir: np.ndarray | None = None,
+                guess: float | None = None) -> float | None:
+        """The ratio of this frame's map to the previous frame's, from the texels above the
+        horizon that both measured between ``low`` and ``high`` of the clip level (median; None
+        when under ``min_texels``): the exposure step. The two views are a frame apart, nearly
+        the same, so this holds to a few per cent, where the ratio to the memory, of views
+        from all round, scatters by 10-15 %; and a lamp switched on moves it little, while the
+        paper's ratio takes the lamp's light in full. ``lum`` (h, w) the frame's luminance,
+        ``valid`` where it is measured (seen, not clipped, above the horizon). ``guess``: the
+        step expected (the paper's): the texels are then chosen on the brighter frame's values
+        alone (both predicted in the band), not on the darker frame's, whose noise at a
+        fiftieth of the clip level would choose its own upward errors (at 1:16 in one room:
+        0.086 for 0.0625). None also where ``view_dir`` and the last frame's are over
+        ``step_deg`` apart (None: the same view)."""
         if self._last_lum is None or self._last_lum.shape != lum.shape:
             return None
         if view_dir is not None and self._last_view is not None and float(
                 np.dot(view_dir, self._last_view)) < self._cos_step:
             return None
-        both = good & (self._last_lum > 0)
+        lo, hi = np.float32(self.low * clip_lum), np.float32(self.high * clip_lum)
+        last = self._last_lum
+        if guess is None or guess <= 0:
+            brighter, k = None, 1.0
+        elif guess <= 1.0:
+            brighter, k = last, np.float32(guess)
+        else:
+            brighter, k = lum, np.float32(1.0 / guess)
+        if brighter is None:
+            both = valid & self._last_valid & (lum >= lo) & (lum <= hi) & (last >= lo) & (last <= hi)
+        else:
+            darker = brighter * k
+            both = valid & self._last_valid & (brighter <= hi) & (darker >= lo) & (last > 0)
         if np.count_nonzero(both) < self.min_texels:
             return None
-        return float(np.median(lum[both] / self._last_lum[both]))
+        return float(np.median(lum[both] / last[both]))
 
-    def _exposure_now(self, radiance, clipped, seen, clip_lum, paper_E, step_map,
+    def _exposure_now(self, radiance, clipped, seen, clip_lum, paper_E, step_map, step_paper,
                       ) -> tuple[float | None, str, int, float | None]:
         """(exposure, where from, texels of the map's ratio, the map's ratio); resets the memory where the paper
         and the map disagree (the room's light changed: this frame is the new reference)."""
@@ -211,7 +231,6 @@ class ExposureMemory:
             if ref > 0:
                 k_paper = paper_lum / ref
         if k_paper is not None and k_paper > 0:
-            step_paper = (paper_lum / self._last_paper if self._last_paper else None)
             steps_agree = (step_map is None or step_paper is None or step_paper <= 0 or step_map <= 0
                            or abs(np.log(step_paper / step_map)) <= np.log1p(self.step_agree))
             if steps_agree and (k_map is None or abs(np.log(k_map / k_paper)) <= np.log1p(self.agree)):
@@ -247,13 +266,16 @@ class ExposureMemory:
             self._allocate(h, w)
             self._forget_last()
         lum_now = radiance @ _LUMA
-        good_now = self._well_exposed(lum_now, clipped, seen, clip_lum)
+        valid_now = seen & ~clipped
+        valid_now[int(h * 85 / 180):] = False  # (above the horizon: see _well_exposed)
         view = None if view_dir is None else np.asarray(view_dir, np.float64).reshape(3)
-        step_map = self.step_of(lum_now, good_now, view)
+        paper_lum = None if paper_E is None else float(np.asarray(paper_E, np.float64) @ _LUMA.astype(np.float64))
+        step_paper = paper_lum / self._last_paper if paper_lum and self._last_paper else None
+        step_map = self.step_of(lum_now, valid_now, clip_lum, view, guess=step_paper)
         n_ratio, source, k_map = 0, "given", None
         if exposure is None:
             exposure, source, n_ratio, k_map = self._exposure_now(radiance, clipped, seen, clip_lum, paper_E,
-                                                                  step_map)
+                                                                  step_map, step_paper)
         if exposure is not None and paper_E is not None and self._paper is None:
             self._paper = np.asarray(paper_E, np.float64) / float(exposure)
         # The step, for a caller that follows the exposure from frame to frame (the temporal
@@ -267,9 +289,7 @@ class ExposureMemory:
             step = float(exposure) / self._last_exposure
         else:
             step = None
-        self._last_lum = np.where(good_now, lum_now, np.float32(0.0))
-        self._last_paper = (None if paper_E is None
-                            else float(np.asarray(paper_E, np.float64) @ _LUMA.astype(np.float64)))
+        self._last_lum, self._last_valid, self._last_paper = lum_now, valid_now, paper_lum
         if source in ("paper", "given", "reference") and exposure is not None:
             self._last_exposure = float(exposure)
         self._last_view = view if view is not None else self._last_view
