@@ -90,7 +90,10 @@ class ExposureMemory:
     maps (:meth:`step_of`) agree to within a factor 1 + ``step_agree`` where only the
     exposure changed; beyond it the room's light changed and the memory starts again (a
     lamp switched on that adds 30 % to the paper's light is within the reference check's
-    factor 1.5, and would otherwise read as a 1.3 x longer exposure). Only between views at
+    factor 1.5, and would otherwise read as a 1.3 x longer exposure). On 22 videos of 32
+    frames moving 4 deg a frame (every 4th frame 16 x darker, the exposure halving, ramping
+    down to a quarter and back, or fixed) the two differed by 0.1-3.5 % (medians), 18 % at
+    most (kiara at a 16 x step, studio in the ramp): hence 0.25. Only between views at
     most ``step_deg`` apart (a video's successive frames): between views further apart the
     ball shows each texel at another resolution, and on the benchmark's orbits (views 30 deg
     apart, every fourth 16 x darker) the maps' ratio was off by more than that.
@@ -99,7 +102,7 @@ class ExposureMemory:
     def __init__(self, *, shorter: float = 1.5, max_age_frames: int = 150, min_texels: int = 200,
                  low: float = 0.02, high: float = 0.8, store_low: float = 0.002, change: float = 0.3,
                  change_signal: float = 0.05, tolerance: float = 0.6, agree: float = 0.5,
-                 resolution: float = 0.5, ring: int = 1, step_agree: float = 0.15, step_deg: float = 10.0) -> None:
+                 resolution: float = 0.5, ring: int = 1, step_agree: float = 0.25, step_deg: float = 10.0) -> None:
         self.shorter = float(shorter)
         self.max_age_frames = int(max_age_frames)
         self.min_texels = int(min_texels)
