@@ -36,6 +36,8 @@ from probelit.core.color import LUMA_709 as _LUMA
 
 _KERNEL3 = np.ones((3, 3), np.uint8)
 
+__all__ = ["ExposureMemory", "MemoryFill"]
+
 
 def _dilate_wrapped(mask: np.ndarray, texels: int) -> np.ndarray:
     """``mask`` (h, w) uint8 grown by ``texels`` texels, across the equirect map's seam at
@@ -43,7 +45,13 @@ def _dilate_wrapped(mask: np.ndarray, texels: int) -> np.ndarray:
     padded = cv2.copyMakeBorder(mask, 0, 0, texels, texels, cv2.BORDER_WRAP)
     return cv2.dilate(padded, _KERNEL3, iterations=texels)[:, texels:-texels]
 
-__all__ = ["ExposureMemory", "MemoryFill"]
+
+def _upper_rows(h: int) -> int:
+    """The map's rows that the exposure ratios use: above 5 deg under the horizon. (Below it
+    the ball shows the floor round the rig, near enough that each view sees it differently
+    (its own shadow, parallax); on one benchmark room the whole map's median ratio of two views
+    at one exposure was 0.957, the upper's 1.001.)"""
+    return int(h * 85 / 180)
 
 
 @dataclass(frozen=True)
@@ -176,12 +184,10 @@ class ExposureMemory:
         return k, n
 
     def _well_exposed(self, lum: np.ndarray, clipped: np.ndarray, seen: np.ndarray, clip_lum: float) -> np.ndarray:
-        """The texels above the horizon measured between ``low`` and ``high`` of the clip level.
-        (Below the horizon the ball shows the floor round the rig, near enough that each view
-        sees it differently (its own shadow, parallax); on one benchmark room the whole map's
-        median ratio of two views at one exposure was 0.957, the upper's 1.001.)"""
+        """The texels of the upper rows (:func:`_upper_rows`) measured between ``low`` and
+        ``high`` of the clip level."""
         good = seen & ~clipped & (lum >= self.low * clip_lum) & (lum <= self.high * clip_lum)
-        good[int(good.shape[0] * 85 / 180):] = False
+        good[_upper_rows(good.shape[0]):] = False
         return good
 
     def step_of(self, lum: np.ndarray, valid: np.ndarray, clip_lum: float, view_dir: np.ndarray | None = None,
@@ -220,15 +226,16 @@ class ExposureMemory:
             return None
         return float(np.median(lum[both] / last[both]))
 
-    def _exposure_now(self, radiance, clipped, seen, clip_lum, paper_E, step_map, step_paper,
+    def _exposure_now(self, radiance, clipped, seen, clip_lum, paper_lum, step_map, step_paper,
                       ) -> tuple[float | None, str, int, float | None]:
-        """(exposure, where from, texels of the map's ratio, the map's ratio); resets the memory where the paper
-        and the map disagree (the room's light changed: this frame is the new reference)."""
+        """(exposure, where from, texels of the map's ratio, the map's ratio); resets the memory
+        where the paper and the map disagree, against the reference or from the last frame
+        (the room's light changed: this frame is the new reference). ``paper_lum``: the
+        paper's luminance irradiance (None: not measured)."""
         if self.empty and self._paper is None:
             return 1.0, "reference", 0, None
         k_map, n = self.exposure_of(radiance, clipped, seen, clip_lum)
         k_paper = None
-        paper_lum = None if paper_E is None else float(np.asarray(paper_E, np.float64) @ _LUMA.astype(np.float64))
         if paper_lum is not None and self._paper is not None:
             ref = float(self._paper @ _LUMA.astype(np.float64))
             if ref > 0:
@@ -270,14 +277,14 @@ class ExposureMemory:
             self._forget_last()
         lum_now = radiance @ _LUMA
         valid_now = seen & ~clipped
-        valid_now[int(h * 85 / 180):] = False  # (above the horizon: see _well_exposed)
+        valid_now[_upper_rows(h):] = False
         view = None if view_dir is None else np.asarray(view_dir, np.float64).reshape(3)
         paper_lum = None if paper_E is None else float(np.asarray(paper_E, np.float64) @ _LUMA.astype(np.float64))
         step_paper = paper_lum / self._last_paper if paper_lum and self._last_paper else None
         step_map = self.step_of(lum_now, valid_now, clip_lum, view, guess=step_paper)
         n_ratio, source, k_map = 0, "given", None
         if exposure is None:
-            exposure, source, n_ratio, k_map = self._exposure_now(radiance, clipped, seen, clip_lum, paper_E,
+            exposure, source, n_ratio, k_map = self._exposure_now(radiance, clipped, seen, clip_lum, paper_lum,
                                                                   step_map, step_paper)
         if exposure is not None and paper_E is not None and self._paper is None:
             self._paper = np.asarray(paper_E, np.float64) / float(exposure)
