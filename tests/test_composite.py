@@ -130,6 +130,25 @@ def test_object_layer_is_blended_premultiplied_over_the_shadowed_frame(scene):
     assert np.mean(diff <= 1) > 0.99 and diff.max() <= 3
 
 
+def test_the_layer_gain_scales_the_object_and_not_the_shadowed_floor(scene):
+    """``layer_gain`` (the frame's exposure over the lighting the layer was rendered with)
+    multiplies the object's premultiplied radiance; the frame under it and the shadow ratio
+    keep theirs."""
+    camera, pose, shadow, frame, comp = scene
+    rng = np.random.default_rng(6)
+    layer = np.zeros((camera.height, camera.width, 4), np.float32)
+    a = rng.random((100, 150)).astype(np.float32)
+    layer[100:200, 100:250, :3] = 0.5 * rng.random((100, 150, 3)).astype(np.float32) * a[..., None]
+    layer[100:200, 100:250, 3] = a
+    out = comp.composite(frame, pose, layer, shadow, layer_gain=0.25)
+    ratio = floor_ratio_per_pixel(camera, pose, shadow)
+    expected = encode_8bit(0.25 * layer[..., :3] + (1 - layer[..., 3:]) * decode_8bit(frame) * ratio)
+    diff = np.abs(out.astype(int) - expected.astype(int))
+    assert np.mean(diff <= 1) > 0.99 and diff.max() <= 3
+    np.testing.assert_array_equal(comp.composite(frame, pose, layer, shadow, layer_gain=1.0),
+                                  comp.composite(frame, pose, layer, shadow))
+
+
 def test_camera_response_lut_decodes_and_encodes(scene):
     camera, pose, shadow, frame, _ = scene
     lut = (np.arange(256) / 255.0) ** 2.2  # a pure-gamma camera

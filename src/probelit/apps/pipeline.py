@@ -10,7 +10,10 @@ renderer's lighting is replaced only when the filtered lighting has changed beyo
 (it rebuilds environment cubes and shadow maps); the floor shadow is cached the same way
 (:class:`~probelit.render.floor_shadow.FloorShadowCaster`); then the object and its shadow are
 composited into the frame. When the marker is missing, or no lighting has been seen yet, the
-frame passes through untouched.
+frame passes through untouched. Where the camera's exposure changes (the probe's exposure
+memory measures each frame's step from the paper), the filter works in its first frame's
+units, the renderer keeps the lighting in them, and the compositor multiplies the object by
+the frame's exposure.
 """
 
 from __future__ import annotations
@@ -244,8 +247,9 @@ class ARPipeline:
             return frame.copy(), info
 
         t0 = time.perf_counter()
-        # The renderer's lighting in the exposure reference's units and the frame's exposure
-        # applied as the object is composited: an exposure change re-lights nothing.
+        # The renderer's lighting in the filter's units (its first frame's exposure) and the
+        # frame's exposure applied as the object is composited: an exposure change re-lights
+        # nothing.
         gain = 1.0 if self.fixed_lighting is not None else float(
             self.lighting.meta.get("filter", {}).get("exposure", 1.0))
         if self._renderer_lighting is None or lighting_changed(self.lighting.scaled(1.0 / gain, env=False),
