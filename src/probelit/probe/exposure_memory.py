@@ -104,13 +104,16 @@ class ExposureMemory:
     most (kiara at a 16 x step, studio in the ramp): hence 0.25. Only between views at
     most ``step_deg`` apart (a video's successive frames): between views further apart the
     ball shows each texel at another resolution, and on the benchmark's orbits (views 30 deg
-    apart, every fourth 16 x darker) the maps' ratio was off by more than that.
+    apart, every fourth 16 x darker) the maps' ratio was off by more than that. Nor where the
+    ratios of the texels spread wide: their quartiles more than ``step_spread`` of the median
+    apart (see :meth:`step_of`).
     """
 
     def __init__(self, *, shorter: float = 1.5, max_age_frames: int = 150, min_texels: int = 200,
                  low: float = 0.02, high: float = 0.8, store_low: float = 0.002, change: float = 0.3,
                  change_signal: float = 0.05, tolerance: float = 0.6, agree: float = 0.5,
-                 resolution: float = 0.5, ring: int = 1, step_agree: float = 0.25, step_deg: float = 10.0) -> None:
+                 resolution: float = 0.5, ring: int = 1, step_agree: float = 0.25, step_deg: float = 10.0,
+                 step_spread: float = 0.2) -> None:
         self.shorter = float(shorter)
         self.max_age_frames = int(max_age_frames)
         self.min_texels = int(min_texels)
@@ -118,7 +121,7 @@ class ExposureMemory:
         self.change, self.change_signal = float(change), float(change_signal)
         self.tolerance = float(tolerance)
         self.agree, self.resolution, self.ring = float(agree), float(resolution), int(ring)
-        self.step_agree = float(step_agree)
+        self.step_agree, self.step_spread = float(step_agree), float(step_spread)
         self._cos_step = float(np.cos(np.radians(step_deg)))
         self.reset()
 
@@ -161,7 +164,10 @@ class ExposureMemory:
     def exposure_of(self, radiance: np.ndarray, clipped: np.ndarray, seen: np.ndarray,
                     clip_lum: float) -> tuple[float | None, int]:
         """The frame's exposure relative to the memory's reference, from the texels both
-        measured well: (median luminance ratio, texel count), (None, count) when too few."""
+        measured well: (median luminance ratio, texel count), (None, count) when too few.
+        (Chosen on the memory's values predicted at the paper's exposure, as :meth:`step_of`
+        chooses on the brighter frame's, the texels took in the sun's glow that darker views
+        from elsewhere had remembered: 0.0096 for 0.062 on lebombo at 1:16.)"""
         if self.empty:
             return None, 0
         lum = radiance @ _LUMA
@@ -224,7 +230,15 @@ class ExposureMemory:
             both = valid & self._last_valid & (brighter <= hi) & (darker >= lo) & (last > 0)
         if np.count_nonzero(both) < self.min_texels:
             return None
-        return float(np.median(lum[both] / last[both]))
+        q = lum[both] / last[both]
+        p25, p50, p75 = np.percentile(q, [25, 50, 75])
+        # Two near views at one exposure step give nearly one ratio everywhere; where the
+        # ratios spread wide the views differ (a texel seen at another resolution, the sun's
+        # glow) and the median says little (lebombo at a 16 x step: 30.9, its quartiles 25 and
+        # 37.5; where right, the spread is under 0.16 at such steps).
+        if p75 - p25 > self.step_spread * p50:
+            return None
+        return float(p50)
 
     def _exposure_now(self, radiance, clipped, seen, clip_lum, paper_lum, step_map, step_paper,
                       ) -> tuple[float | None, str, int, float | None]:
@@ -234,12 +248,12 @@ class ExposureMemory:
         paper's luminance irradiance (None: not measured)."""
         if self.empty and self._paper is None:
             return 1.0, "reference", 0, None
-        k_map, n = self.exposure_of(radiance, clipped, seen, clip_lum)
         k_paper = None
         if paper_lum is not None and self._paper is not None:
             ref = float(self._paper @ _LUMA.astype(np.float64))
             if ref > 0:
                 k_paper = paper_lum / ref
+        k_map, n = self.exposure_of(radiance, clipped, seen, clip_lum)
         if k_paper is not None and k_paper > 0:
             steps_agree = (step_map is None or step_paper is None or step_paper <= 0 or step_map <= 0
                            or abs(np.log(step_paper / step_map)) <= np.log1p(self.step_agree))
@@ -293,8 +307,13 @@ class ExposureMemory:
         # reference, so that the steps multiply up to the present one's without drift; the
         # map's ratio to the memory scatters by 10-15 % from view to view: a frame measured by
         # it alone gives no step, and the next step is from the last frame that had one.
-        if source == "reference":  # (the memory started again: the maps' ratio is the step)
-            step = step_map if self._last_lum is not None else None
+        if source == "reference":
+            # The memory started again: where the two frames' maps agree with the paper's step
+            # (it was the reference check that failed), that is the step; where they do not,
+            # the light changed between the frames, and the maps' ratio is the step.
+            agree = (step_map is not None and step_paper is not None and step_paper > 0 and step_map > 0
+                     and abs(np.log(step_paper / step_map)) <= np.log1p(self.step_agree))
+            step = step_paper if agree else step_map
         elif source in ("paper", "given") and exposure is not None and self._last_exposure:
             step = float(exposure) / self._last_exposure
         else:
