@@ -83,9 +83,9 @@ def _run(camera, n, pipe=None):
     hidden, infos = [], []
     for _ in range(n):
         _, frame = camera.read()
-        if pipe is not None:
-            infos.append(pipe.process(frame)[1])
         hidden.append(probe.frame_done(frame))
+        if pipe is not None:  # (as probelit live: a darker frame's lighting only)
+            infos.append(pipe.process(frame, lighting_only=hidden[-1])[1])
         if probe.message:
             break
     return probe, hidden, infos
@@ -146,7 +146,7 @@ def test_the_darker_frames_give_the_shown_frames_lamps_their_light(room):
         errors[mode] = sh_error(shown[-1].lighting)
         if mode == "probe":
             dark = [i for i, h in zip(infos, hidden) if h]
-            assert len(dark) == 2
+            assert len(dark) == 2 and not any(d.composited for d in dark)  # (lighting only: nothing drawn)
             assert all(d.lighting.meta["filter"]["exposure"] == pytest.approx(1 / 16, rel=0.05) for d in dark)
             assert sh_error(dark[-1].lighting, 1 / 16) < 0.1
             assert shown[-1].lighting.env.meta["exposure_memory"]["filled"] > 20

@@ -106,13 +106,15 @@ def run(args: argparse.Namespace) -> int:
                     save = True
             if quit_now:
                 break
-            out, info = pipe.process(frame)
-            if probe is not None:
-                if probe.frame_done(frame) and shown is not None:
-                    out = shown  # a darker frame, for the probe only: the last shown one stays
-                if probe.message is not None:
-                    print(f"live: --probe-exposure off: {probe.message}")
-                    probe = None
+            darker = probe is not None and probe.frame_done(frame)
+            # a darker frame is for the probe only: its lighting is taken in, the last shown
+            # frame stays up
+            out, info = pipe.process(frame, lighting_only=darker and shown is not None)
+            if darker and shown is not None:
+                out = shown
+            if probe is not None and probe.message is not None:
+                print(f"live: --probe-exposure off: {probe.message}")
+                probe = None
             shown = out
             now = time.perf_counter()
             rate = 1.0 / max(now - t_last, 1e-6)

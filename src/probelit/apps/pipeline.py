@@ -209,11 +209,13 @@ class ARPipeline:
             return None, str(err)
 
     def process(self, frame_bgr: np.ndarray, timestamp_s: float | None = None, *,
-                probe_linear: np.ndarray | None = None) -> tuple[np.ndarray, FrameInfo]:
+                probe_linear: np.ndarray | None = None, lighting_only: bool = False) -> tuple[np.ndarray, FrameInfo]:
         """Composite one BGR uint8 frame; returns (the frame out, its FrameInfo).
 
         ``probe_linear``: linear RGB (H, W, 3) of the same view to read the probe from instead
-        of the frame (an HDR merge of exposure brackets)."""
+        of the frame (an HDR merge of exposure brackets). ``lighting_only``: track and take the
+        frame's lighting in, but draw nothing (a frame taken darker for the probe, not shown):
+        the frame comes back as it is."""
         frame = self._check_frame(frame_bgr)
         info = FrameInfo(self.frames)
         self.frames += 1
@@ -242,7 +244,7 @@ class ARPipeline:
                                                             exposure_step=fill.get("exposure_step"))
         t["lighting"] = 1e3 * (time.perf_counter() - t0)
         info.lighting = self.lighting
-        if self.lighting is None:  # nothing to light the object with yet
+        if self.lighting is None or lighting_only:  # nothing to light the object with yet, or not wanted
             info.timings_ms = t
             return frame.copy(), info
 

@@ -37,9 +37,10 @@ class ProbeExposure:
     """Ask ``control`` (a :class:`probelit.io.frames.CameraExposure`) for 1/``factor`` of the
     exposure on one frame in every ``every``, and tell which frames came darker.
 
-    Call :meth:`start` once, :meth:`frame_done` after each frame (it says whether that frame
-    was a darker one, not to be shown, and sets the exposure for the next), :meth:`stop` at
-    the end. ``message``: why the probe exposure stopped on its own (None while it runs)."""
+    Call :meth:`start` once, :meth:`frame_done` on each frame as it is read (it says whether
+    that frame came darker, for the probe only: its lighting is taken in, nothing drawn, see
+    ``ARPipeline.process(lighting_only=)``; and it sets the exposure for the next), :meth:`stop`
+    at the end. ``message``: why the probe exposure stopped on its own (None while it runs)."""
 
     def __init__(self, control, factor: float = 16.0, every: int = 4, *, give_up: int = 30,
                  window: int = 8) -> None:
@@ -62,8 +63,8 @@ class ProbeExposure:
         return True
 
     def frame_done(self, frame_bgr: np.ndarray) -> bool:
-        """Whether the frame just processed came darker (keep it off the screen); then ask for
-        the next frame's exposure."""
+        """Whether the frame just read came darker (keep it off the screen); then ask for the
+        next frame's exposure."""
         b = frame_brightness(frame_bgr)
         darker = bool(self._recent) and b < max(self._recent) / np.sqrt(self.factor)
         if darker:
