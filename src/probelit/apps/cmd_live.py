@@ -91,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
                 if not probe.start():
                     print(f"live: --probe-exposure off: {probe.message}")
                     probe = None
-        n, t_last, fps, shown = 0, time.perf_counter(), 0.0, None
+        n, t_last, fps, shown, shown_info = 0, time.perf_counter(), 0.0, None, None
         for frame in source:
             quit_now = save = False
             for ev in pygame.event.get():
@@ -111,11 +111,11 @@ def run(args: argparse.Namespace) -> int:
             # frame stays up
             out, info = pipe.process(frame, lighting_only=darker and shown is not None)
             if darker and shown is not None:
-                out = shown
+                out, info = shown, shown_info  # (the status line of the frame shown, too)
             if probe is not None and probe.message is not None:
                 print(f"live: --probe-exposure off: {probe.message}")
                 probe = None
-            shown = out
+            shown, shown_info = out, info
             now = time.perf_counter()
             rate = 1.0 / max(now - t_last, 1e-6)
             fps = rate if fps == 0.0 else 0.9 * fps + 0.1 * rate
