@@ -68,8 +68,13 @@ def angle_deg(a, b) -> float:
 
 def sh_rmse(est_map: np.ndarray, true_map: np.ndarray) -> float:
     """Relative RMSE of SH9 irradiance over upward normals (solid-angle weighted)."""
-    Ee = sh_irradiance(irradiance_sh(est_map), UP_N)
-    Et = sh_irradiance(irradiance_sh(true_map), UP_N)
+    return sh_coefficients_rmse(irradiance_sh(est_map), irradiance_sh(true_map))
+
+
+def sh_coefficients_rmse(est_sh: np.ndarray, true_sh: np.ndarray) -> float:
+    """:func:`sh_rmse` of two SH9 (9, 3) of radiance."""
+    Ee = sh_irradiance(np.asarray(est_sh), UP_N)
+    Et = sh_irradiance(np.asarray(true_sh), UP_N)
     w = UP_W[..., None]
     return float(np.sqrt(np.sum(w * (Ee - Et) ** 2) / np.sum(w * Et ** 2)))
 
@@ -348,16 +353,14 @@ def video_exposure(paths, pattern: str, frames: int = 24, seed: int = 9) -> None
             ex = exposure * k_of(i)
             fr = render_frame(cam, rig, pose, env, exposure=ex, noise_std=0.002, supersample=SUPERSAMPLE,
                               ball_shadow=True, blur_px=0.5, seed=int(rng.integers(1 << 30)))
-            true_map = small * np.float32(ex)
+            true_sh = irradiance_sh(small * np.float32(ex))
             cell = []
             for key, (shadows, exposures, filt) in state.items():
                 raw = estimate_lighting(fr.image_bgr, cam, rig, pose, shadow_memory=shadows,
                                         exposure_memory=exposures)
                 step = (raw.env.meta.get("exposure_memory") or {}).get("exposure_step") if key == "told" else None
                 out = filt.update(raw, exposure_step=step)
-                Ee, Et = sh_irradiance(np.asarray(out.sh), UP_N), sh_irradiance(irradiance_sh(true_map), UP_N)
-                w = UP_W[..., None]
-                err = 100 * float(np.sqrt(np.sum(w * (Ee - Et) ** 2) / np.sum(w * Et ** 2)))
+                err = 100 * sh_coefficients_rmse(out.sh, true_sh)
                 rows[key].append(err)
                 cell.append(f"{min(err, 999):.1f}")
             cells.append("/".join(cell))

@@ -139,31 +139,20 @@ def test_live_takes_darker_frames_for_the_probe_and_does_not_show_them(capture, 
     pygame = pytest.importorskip("pygame")
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
     monkeypatch.setenv("SDL_AUDIODRIVER", "dummy")
+    from test_probe_exposure import FakeCamera, _Frame
+
     import probelit.io.frames as frames_io
     from probelit.core.color import decode_8bit, encode_8bit
 
     d, _ = capture
     bright = [cv2.imread(str(p)) for p in sorted((d / "frames").glob("*.png"))]
-    dark = [encode_8bit(decode_8bit(f) / 16) for f in bright]
-
-    class Camera:
-        def __init__(self):
-            self.props = {cv2.CAP_PROP_AUTO_EXPOSURE: 3.0, cv2.CAP_PROP_EXPOSURE: 156.0}
-
-        def get(self, prop):
-            return self.props.get(prop, 0.0)
-
-        def set(self, prop, value):
-            self.props[prop] = float(value)
-            return True
-
-    cam, shown = Camera(), []
+    cam = FakeCamera({1.0: [_Frame(f) for f in bright], 1 / 16: [_Frame(encode_8bit(decode_8bit(f) / 16)) for f in bright]},
+                     latency=0)
+    shown = []
 
     def open_camera(index, *, width=None, height=None, max_frames=None):
-        def frames():
-            for i in range(8):
-                yield (dark if cam.props[cv2.CAP_PROP_EXPOSURE] < 156 else bright)[i % len(bright)]
-        return frames_io.FrameSource(frames(), name="fake camera", max_frames=max_frames,
+        frames = (cam.read()[1] for _ in range(8))
+        return frames_io.FrameSource(frames, name="fake camera", max_frames=max_frames,
                                      exposure=frames_io.CameraExposure(cam))
 
     monkeypatch.setattr(frames_io, "open_camera", open_camera)

@@ -9,6 +9,7 @@ import pytest
 
 from probelit import synth
 from probelit.apps.probe_exposure import ProbeExposure
+from probelit.core.color import encode_8bit
 from probelit.io.frames import CameraExposure
 
 CAM = synth.default_camera()
@@ -37,13 +38,12 @@ class _Frame:
 
 def _flat_frames():
     """Frames a camera's schedule needs no more than the brightness of: a textured grey at the
-    exposure and at 1/16 of it (sRGB codes of linear 0.4 and 0.025, with noise)."""
+    exposure and at 1/16 of it (linear 0.4 and 0.025, with noise)."""
     rng = np.random.default_rng(0)
     out = {}
     for k in (1.0, 1 / 16):
         lin = np.clip(0.4 * k * (1 + 0.2 * rng.standard_normal((3, 48, 64, 3))), 0, 1)
-        out[k] = [_Frame((255 * np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055)).round().astype(np.uint8))
-                  for x in lin]
+        out[k] = [_Frame(encode_8bit(x.astype(np.float32))) for x in lin]
     return out
 
 
@@ -72,7 +72,7 @@ class FakeCamera:
         now = self.pipeline.pop(0)
         self.delivered.append(now)
         k = 1.0 if now >= BASE / 2 else 1 / 16
-        frame = self.frames[k][self.n % 3].image_bgr
+        frame = self.frames[k][self.n % len(self.frames[k])].image_bgr
         self.n += 1
         return True, frame
 

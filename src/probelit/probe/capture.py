@@ -410,7 +410,7 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
     recovery places what is still missing (meta "exposure_memory": its
     :class:`~probelit.probe.exposure_memory.MemoryFill` as a dict; ``clipped`` then marks the texels left
     clipped). ``exposure``: this frame's exposure relative to the memory's reference, where the
-    caller knows it (None: measured from the map). ``compiled``: the fused kernels of
+    caller knows it (None: measured from the paper, checked against the map). ``compiled``: the fused kernels of
     :mod:`probelit.probe.kernels` and :mod:`probelit.probe.recovery_kernels` where they apply
     (False: the NumPy reference throughout).
     """

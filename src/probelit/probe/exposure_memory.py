@@ -34,6 +34,8 @@ import numpy as np
 
 from probelit.core.color import LUMA_709 as _LUMA
 
+_LUMA64 = _LUMA.astype(np.float64)  # (for the paper's irradiance, kept in float64)
+
 _KERNEL3 = np.ones((3, 3), np.uint8)
 
 __all__ = ["ExposureMemory", "MemoryFill"]
@@ -161,16 +163,16 @@ class ExposureMemory:
     def empty(self) -> bool:
         return self._shape is None or not bool((self._weight > 0).any())
 
-    def exposure_of(self, radiance: np.ndarray, clipped: np.ndarray, seen: np.ndarray,
+    def exposure_of(self, lum: np.ndarray, clipped: np.ndarray, seen: np.ndarray,
                     clip_lum: float) -> tuple[float | None, int]:
         """The frame's exposure relative to the memory's reference, from the texels both
         measured well: (median luminance ratio, texel count), (None, count) when too few.
+        ``lum`` (h, w): the frame's luminance.
         (Chosen on the memory's values predicted at the paper's exposure, as :meth:`step_of`
         chooses on the brighter frame's, the texels took in the sun's glow that darker views
         from elsewhere had remembered: 0.0096 for 0.062 on lebombo at 1:16.)"""
         if self.empty:
             return None, 0
-        lum = radiance @ _LUMA
         mem = self._radiance @ _LUMA
         # (well measured in memory too: its weight is the signal of the frames that measured it,
         # relative to their clip level; a darker frame's dim texels carry its noise)
@@ -240,7 +242,14 @@ class ExposureMemory:
             return None
         return float(p50)
 
-    def _exposure_now(self, radiance, clipped, seen, clip_lum, paper_lum, step_map, step_paper,
+    def _steps_differ(self, step_paper: float | None, step_map: float | None) -> bool | None:
+        """Whether the paper's and the maps' steps from the last frame differ by more than a
+        factor 1 + ``step_agree`` (the light changed); None where either is unknown."""
+        if step_paper is None or step_map is None or step_paper <= 0 or step_map <= 0:
+            return None
+        return bool(abs(np.log(step_paper / step_map)) > np.log1p(self.step_agree))
+
+    def _exposure_now(self, lum, clipped, seen, clip_lum, paper_lum, step_map, step_paper,
                       ) -> tuple[float | None, str, int, float | None]:
         """(exposure, where from, texels of the map's ratio, the map's ratio); resets the memory
         where the paper and the map disagree, against the reference or from the last frame
@@ -250,14 +259,12 @@ class ExposureMemory:
             return 1.0, "reference", 0, None
         k_paper = None
         if paper_lum is not None and self._paper is not None:
-            ref = float(self._paper @ _LUMA.astype(np.float64))
+            ref = float(self._paper @ _LUMA64)
             if ref > 0:
                 k_paper = paper_lum / ref
-        k_map, n = self.exposure_of(radiance, clipped, seen, clip_lum)
+        k_map, n = self.exposure_of(lum, clipped, seen, clip_lum)
         if k_paper is not None and k_paper > 0:
-            steps_agree = (step_map is None or step_paper is None or step_paper <= 0 or step_map <= 0
-                           or abs(np.log(step_paper / step_map)) <= np.log1p(self.step_agree))
-            if steps_agree and (k_map is None or abs(np.log(k_map / k_paper)) <= np.log1p(self.agree)):
+            if not self._steps_differ(step_paper, step_map) and (k_map is None or abs(np.log(k_map / k_paper)) <= np.log1p(self.agree)):
                 return k_paper, "paper", n, k_map
             self._allocate(*self._shape)
             return 1.0, "reference", n, k_map
@@ -293,12 +300,12 @@ class ExposureMemory:
         valid_now = seen & ~clipped
         valid_now[_upper_rows(h):] = False
         view = None if view_dir is None else np.asarray(view_dir, np.float64).reshape(3)
-        paper_lum = None if paper_E is None else float(np.asarray(paper_E, np.float64) @ _LUMA.astype(np.float64))
+        paper_lum = None if paper_E is None else float(np.asarray(paper_E, np.float64) @ _LUMA64)
         step_paper = paper_lum / self._last_paper if paper_lum and self._last_paper else None
         step_map = self.step_of(lum_now, valid_now, clip_lum, view, guess=step_paper)
         n_ratio, source, k_map = 0, "given", None
         if exposure is None:
-            exposure, source, n_ratio, k_map = self._exposure_now(radiance, clipped, seen, clip_lum, paper_lum,
+            exposure, source, n_ratio, k_map = self._exposure_now(lum_now, clipped, seen, clip_lum, paper_lum,
                                                                   step_map, step_paper)
         if exposure is not None and paper_E is not None and self._paper is None:
             self._paper = np.asarray(paper_E, np.float64) / float(exposure)
@@ -311,9 +318,7 @@ class ExposureMemory:
             # The memory started again: where the two frames' maps agree with the paper's step
             # (it was the reference check that failed), that is the step; where they do not,
             # the light changed between the frames, and the maps' ratio is the step.
-            agree = (step_map is not None and step_paper is not None and step_paper > 0 and step_map > 0
-                     and abs(np.log(step_paper / step_map)) <= np.log1p(self.step_agree))
-            step = step_paper if agree else step_map
+            step = step_paper if self._steps_differ(step_paper, step_map) is False else step_map
         elif source in ("paper", "given") and exposure is not None and self._last_exposure:
             step = float(exposure) / self._last_exposure
         else:
