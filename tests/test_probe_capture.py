@@ -794,3 +794,99 @@ def test_a_videos_sensor_clip_level_is_kept_once_found_twice():
     for i in range(50):
         long.add({"clip_level": 0.5 + 0.001 * i})
     assert long.level is None and long.seen == pytest.approx([0.545, 0.546, 0.547, 0.548, 0.549])
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_clipped_depth_px_reads_the_frames_clipped_blob_at_each_texels_position(compiled):
+    """The depth of a clipped texel is the distance (frame pixels) from its frame position to
+    the nearest pixel under the clip level: a 9 x 9 clipped square centred at frame pixel
+    (x 30, y 20), its centre 5 steps deep and its edge pixels 1 (OpenCV's 3 x 3 chamfer: 0.955
+    px a step), read through a map whose texels fall at known fractional positions, in a ball
+    box that does not start at the frame's origin; texels not marked clipped read 0. The kernel
+    and NumPy/OpenCV agree."""
+    import cv2
+
+    from probelit.probe.capture import BallSampler, clipped_depth_px
+    from probelit.probe.unwrap import EquirectMaps
+
+    frame = np.full((48, 64, 3), 0.2, np.float32)
+    frame[16:25, 26:35] = (1.0, 1.0, 0.4)  # clipped in red and green: a pixel clips in any channel
+    h, w = 8, 16
+    xy = np.full((h, w, 2), 5.0, np.float32)
+    xy[0, 0] = (30.0, 20.0)  # the square's centre
+    xy[0, 1] = (26.0, 20.0)  # its left edge pixel
+    xy[0, 2] = (28.5, 20.0)  # half-way between a 3 px and a 4 px deep pixel
+    xy[0, 3] = (30.0, 20.0)  # the centre again, but not marked clipped
+    xy[1, 0] = (23.0, 20.0)  # 3 px outside the square
+    m1, m2 = cv2.convertMaps(xy, None, cv2.CV_16SC2)
+    ones = np.ones((h, w), np.float32)
+    maps = EquirectMaps(map_xy=xy, valid=ones > 0, cos_gamma=ones, confidence=ones, density_ref=1.0,
+                        box_px=(10, 6, 50, 40))
+    clipped = np.zeros((h, w), bool)
+    clipped[0, :3] = clipped[1, 0] = True
+    depth = clipped_depth_px(frame, BallSampler(maps, m1, m2), clipped, 0.999, 4, compiled=compiled)
+    assert depth.shape == (4, w)
+    np.testing.assert_allclose(depth[0, :3], np.array([5.0, 1.0, 3.5]) * 0.955, atol=1e-4)
+    assert depth[0, 3] == 0.0 and depth[1, 0] == 0.0
+    assert not depth[2:].any() and not depth[0, 4:].any()
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_blobs_light_goes_to_where_the_frame_saw_its_centre(compiled):
+    """A region clipped in all three channels whose frame blob is deepest at one end (the
+    lamp, 2.5 px deep; shallower away from it): with the texels' depths given, the light the
+    paper says is missing lands round the deep end (its irradiance-weighted direction 1.3 deg
+    from it; spread evenly over the region, 6.7 deg). A region under 10 deg elevation keeps
+    its texels' weights."""
+    from probelit.probe.paper import recover_clipped_energy
+
+    h, w = 128, 256
+    d = equirect_directions(w, h)
+    el, az = np.radians(40.0), np.radians(30.0)
+    centre = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    region = _disc(d, centre, 10.0)
+    core = region & (d @ np.array([np.cos(el) * np.cos(az + 0.15), np.cos(el) * np.sin(az + 0.15), np.sin(el)])
+                     > np.cos(np.radians(3.0)))
+    env, true, wts, paper = _clipped_scene(region, ((core, 80.0),))
+    # in the frame a blob 2.5 px deep at the lamp, shallower away from it
+    core_dir = (d[core] * wts[core][:, None]).sum(0)
+    off_deg = np.degrees(np.arccos(np.clip(d @ (core_dir / np.linalg.norm(core_dir)), -1.0, 1.0)))
+    depth = np.where(region, np.clip(2.5 - off_deg / 4.0, 0.2, None), 0.0).astype(np.float32)
+    clipped = np.repeat(region[..., None], 3, axis=2)
+
+    def added_direction(out):
+        a = wts[region] * (out[region][:, 0] - env[region][:, 0])
+        v = (d[region] * a[:, None]).sum(0)
+        return v / np.linalg.norm(v)
+
+    with_depth, _, _ = recover_clipped_energy(env, clipped, paper, clip_depth_px=depth[: h // 2], compiled=compiled)
+    plain, _, _ = recover_clipped_energy(env, clipped, paper, compiled=compiled)
+    for out in (with_depth, plain):
+        assert np.allclose((wts[..., None] * out).sum((0, 1)), paper, rtol=1e-4)
+    assert angle_deg(added_direction(with_depth), core_dir) < 3.0
+    assert angle_deg(added_direction(plain), core_dir) > 5.5
+    low_el = np.radians(6.0)
+    low = _disc(d, (np.cos(low_el), 0.0, np.sin(low_el)), 4.0) & (d[..., 2] > 0)
+    env, true, wts, paper = _clipped_scene(low, ((low, 30.0),))
+    clipped = np.repeat(low[..., None], 3, axis=2)
+    depth = np.where(low, np.linspace(0.5, 3.0, w)[None, :], 0.0).astype(np.float32)
+    with_depth = recover_clipped_energy(env, clipped, paper, clip_depth_px=depth[: h // 2], compiled=compiled)[0]
+    np.testing.assert_array_equal(with_depth, recover_clipped_energy(env, clipped, paper, compiled=compiled)[0])
+
+
+def test_a_lamp_reflected_near_the_rim_is_found_where_it_is():
+    """A lamp at 15 deg elevation seen near the ball's rim, in an 8-bit frame: its clipped blob
+    is a few frame pixels wide, but the ball's compression spreads it over a wide patch of the
+    map whose middle is not the lamp. The strongest light is found within 1.5 deg of the lamp
+    (3.5 deg off with the light spread evenly over the patch)."""
+    el, az = np.radians(15.0), np.radians(90.0)
+    lamp = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    env = synth.add_lamps(synth.procedural_room_env(256, 128, seed=3), [synth.Lamp(lamp, [3.0, 3.0, 3.0],
+                                                                                    np.radians(3.0))])
+    exp = synth.auto_exposure(env)
+    pose = synth.orbit_pose(0.45, 50, -60, (0, 0.05, 0))
+    fr = synth.render_frame(CAM, RIG, pose, env, exposure=exp, seed=1, ball_shadow=True, blur_px=0.5)
+    E = capture_environment(decode_8bit(fr.image_bgr), CAM, RIG, pose)
+    from probelit.lighting.estimate import lighting_from_env
+
+    assert angle_deg(lighting_from_env(E, work_width=128).lights[0].direction, lamp) < 1.5

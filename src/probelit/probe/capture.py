@@ -73,6 +73,45 @@ class BallSampler:
         return BallSampler(maps, m1, m2, camera_cone=cone)
 
 
+def clipped_depth_px(frame: np.ndarray, sampler: BallSampler, clipped: np.ndarray, clip_level: float,
+                     rows: int, compiled: bool = True) -> np.ndarray:
+    """How deep inside the frame's clipped blob each clipped texel of the first ``rows`` rows
+    lies, in frame pixels: (rows, w) float32, 0 at texels not clipped.
+
+    ``frame`` (H, W, 3) linear, ``clipped`` (h, w) bool (the texels :func:`sample_ball`
+    marked). A pixel is clipped where a channel reaches ``clip_level``; its depth is the
+    distance to the nearest pixel that is not (OpenCV's 3 x 3 chamfer, 0.955 px a step, so a
+    pixel on the blob's edge reads 0.955; bilinear at the texel's frame position). One frame
+    pixel spans many texels away from the ball's middle, so a lamp's blob of a few pixels
+    covers a wide patch of the map whose centroid is not the lamp's: the depth says where in
+    the patch the frame saw the blob's centre. ``compiled``: one kernel (:func:`probelit.probe.recovery_kernels.clipped_depth_px`,
+    the same to rounding) instead of NumPy and OpenCV."""
+    out = np.zeros((rows, clipped.shape[1]), np.float32)
+    idx = np.flatnonzero(clipped[:rows])
+    if len(idx) == 0:
+        return out
+    x0, y0, x1, y1 = sampler.maps.box_px
+    if compiled:
+        from probelit.probe.recovery_kernels import clipped_depth_px as kernel
+
+        kernel(frame, x0, y0, x1, y1, float(clip_level), sampler.map1.reshape(-1, 2), sampler.map2.reshape(-1), idx,
+               out.reshape(-1))
+        return out
+    box = frame[y0:y1, x0:x1]
+    # (the channels' maximum as two np.maximum: .max(axis=2) on the strided box is 20 x slower)
+    blob = np.maximum(np.maximum(box[..., 0], box[..., 1]), box[..., 2]) >= np.float32(clip_level)
+    # a zero border: a blob running off the box ends there, not beyond
+    blob = cv2.copyMakeBorder(blob.view(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+    dist = cv2.distanceTransform(blob, cv2.DIST_L2, 3)  # (the 3 x 3 chamfer: within 3 % of exact, 5 x faster)
+    m1 = sampler.map1.reshape(-1, 2).take(idx, axis=0).astype(np.float32)
+    m2 = sampler.map2.reshape(-1).take(idx)
+    x = m1[:, 0] + (m2 & 31).astype(np.float32) / 32.0 - (x0 - 1)
+    y = m1[:, 1] + (m2 >> 5).astype(np.float32) / 32.0 - (y0 - 1)
+    out.reshape(-1)[idx] = cv2.remap(dist, x.reshape(1, -1), y.reshape(1, -1), cv2.INTER_LINEAR,
+                                     borderMode=cv2.BORDER_CONSTANT, borderValue=0)[0]
+    return out
+
+
 def _cone_rows(maps: EquirectMaps, cone_deg: float) -> tuple[int, int]:
     """Rows [r0, r1) of the maps' equirect that hold every texel within ``cone_deg`` of the
     direction ``cos_gamma`` is measured from (all rows where it is not known): a texel's angle
@@ -521,6 +560,9 @@ def capture_environment(frame_linear_rgb: np.ndarray, camera: Camera, rig: Rig, 
             env, scale, E_pred = recover_clipped_energy(env, clipped_rgb, E_obs, clipped_any=clipped,
                                                         shadow_shares=shadow_shares, locate_in_regions=True,
                                                         pixel_density=maps.confidence * maps.density_ref,
+                                                        clip_depth_px=clipped_depth_px(frame, sampler, clipped,
+                                                                                       clip_level, height // 2,
+                                                                                       compiled),
                                                         compiled=compiled, in_place=True,
                                                         shadow_memory=shadow_memory)
             meta.update(energy_scale=scale, paper_irradiance=E_obs, predicted_irradiance=E_pred)

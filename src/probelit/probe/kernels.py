@@ -1317,4 +1317,7 @@ def warm_up() -> None:
                        ball_radius_px=4.0, known_upper=np.ones((8, 32, 3), np.float32), sources=parts)
     recover_clipped_energy(env, clipped_rgb, np.full(3, 10.0), clipped_any=clipped,
                            shadow_shares=lambda d, parts=None: [None] * len(d),
-                           pixel_density=np.ones((16, 32), np.float32))
+                           pixel_density=np.ones((16, 32), np.float32), clip_depth_px=np.ones((8, 32), np.float32))
+    from probelit.probe.capture import clipped_depth_px
+
+    clipped_depth_px(frame, BallSampler.from_maps(maps), np.ones((16, 32), bool), 0.999, 8)

@@ -762,7 +762,7 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
                            pixel_density: np.ndarray | None = None, split_cores: bool = True,
                            locate_in_regions: bool = False, min_excess: float = 0.3, glow_prior: float = 2.0,
                            thin_prior: float = 4.0, thin_px: float = 2.0, core_power: float = 2.0,
-                           compiled: bool = True, shadow_memory=None,
+                           compiled: bool = True, shadow_memory=None, clip_depth_px: np.ndarray | None = None,
                            in_place: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Put the energy that clipping took back into the clipped texels of ``env`` (H, W, 3), so
     that its +Z irradiance equals ``paper_E`` (3,).
@@ -813,6 +813,12 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     in its cores clipped in all three, and there the texels deeper from the unclipped get more,
     as depth ** ``core_power`` (:func:`_core_weighted_part`, kernel
     ``recovery_kernels.core_weighted_part``; 0: off).
+    And where ``clip_depth_px`` (the map's upper rows or more, frame pixels, see
+    :func:`probelit.probe.capture.clipped_depth_px`) says how deep in the frame's clipped blob
+    each texel lies, a region mostly clipped in all three channels, measured or not, holds its
+    light where the frame saw the blob's centre: its white texels' weights go as
+    min(depth, 2 px) ** 2 (:func:`_blob_centre_weighted_part`; not for regions under 10 deg
+    elevation on the mean, whose light moved lower would need an absurd radiance).
     One factor per channel then makes the map's +Z irradiance match the paper exactly.
 
     ``locate_in_regions``: ``shadow_shares`` takes a ``point_search`` dict (as
@@ -962,12 +968,20 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
             extra[c] = extra[c] - extra_S
             part_irr3 = np.concatenate([part_irr3, irr_S[None]])
             part_irr3[c] = part_irr3[c] - irr_S
+            mean_cos = np.append(mean_cos, mean_cos[c])
             n += 1
     if core_power > 0 and not measured.all():
         unmeasured = np.zeros(n, bool)  # (n: with a located point's region, measured)
         unmeasured[: len(measured)] = ~measured
         core_of = kernels.core_weighted_part if compiled else _core_weighted_part
         part = core_of(part, wflat, full, depth, lab, unmeasured, _GLOW_WHITE[0], float(core_power))
+    if clip_depth_px is not None:
+        depth_px = np.asarray(clip_depth_px, np.float32).reshape(-1).take(idx)
+        if compiled:
+            part = kernels.blob_centre_weighted_part(part, wflat, full, depth_px, lab, mean_cos, _GLOW_WHITE[0],
+                                                     _BLOB_CENTRE_PX, _BLOB_CENTRE_MIN_DZ)
+        else:
+            part = _blob_centre_weighted_part(part, wflat, full, depth_px, lab, mean_cos)
     g = extra / np.maximum(part_irr3, 1e-12)  # (n, 3) per-region factor on its clipped texels (minus one)
     out = env if in_place else env.copy()
     apply_gains = kernels.apply_clipped_gains if compiled else _apply_clipped_gains
@@ -1047,6 +1061,43 @@ def _glow_factors(env_upper: np.ndarray, upper: np.ndarray, labels: np.ndarray, 
     white = white / np.maximum(size, 1)
     weight = np.clip((white - white_from) / (white_to - white_from), 0.0, 1.0)
     return (1.0 - level) ** (power * weight)
+
+
+_BLOB_CENTRE_PX = 2.0  # texels this deep in the frame's clipped blob (frame pixels) or deeper weigh alike
+_BLOB_CENTRE_MIN_DZ = 0.17  # sin 10 deg: regions lower than this on the mean keep their texels' weights
+
+
+def _blob_centre_weighted_part(part: np.ndarray, wflat: np.ndarray, full: np.ndarray, depth_px: np.ndarray,
+                               lab: np.ndarray, mean_dz: np.ndarray) -> np.ndarray:
+    """``part`` (N, 3), the clipped channels' radiance of the clipped texels the gains scale,
+    re-weighted inside the regions whose texels are mostly (at least ``_GLOW_WHITE[0]``)
+    clipped in all three channels (``full`` (N,)) and whose mean d_z (``mean_dz`` (n,)) is at
+    least ``_BLOB_CENTRE_MIN_DZ``: their white texels' weights go as min(``depth_px``,
+    ``_BLOB_CENTRE_PX``) ** 2, with ``depth_px`` (N,) how deep in the frame's clipped blob the
+    texel lies, scaled so that each region's +Z irradiance per unit gain (``wflat`` (N,) times
+    the channel) stays its own, per channel. A lamp far over the clip level clips a blob a
+    pixel or two wider than itself all round (the blur); where one frame pixel spans many
+    texels that edge covers most of the region's texels, and the light spread evenly over them
+    sat off the lamp (the strongest light 3.4-4.0 deg off on interior's fresh draws). A window
+    or a sky deeper than 2 px all round stays even inside. Over 260 8-bit frames (the
+    benchmark's, all maps' first draw, the fresh and a checking draw) both targets on 185 ->
+    189, the strongest light within its target on 243 -> 248 (docs/lighting.md). Kernel twin:
+    ``recovery_kernels.blob_centre_weighted_part``."""
+    m = len(mean_dz)
+    size, white = _region_white_counts(lab, full, m)
+    sel = (white >= _GLOW_WHITE[0] * size) & (white > 0) & (mean_dz >= _BLOB_CENTRE_MIN_DZ)
+    if not sel.any():
+        return part
+    on = np.flatnonzero(sel[lab] & full)
+    li = lab.take(on)
+    q = (np.minimum(np.maximum(depth_px.take(on).astype(np.float64), 1e-3), _BLOB_CENTRE_PX) ** 2)[:, None]
+    pl = wflat.take(on)[:, None] * part.take(on, axis=0)  # (K, 3) the white texels' +Z irradiance per unit gain
+    bins = (3 * li[:, None] + np.arange(3)).reshape(-1)  # one bincount for the three channels
+    num = np.bincount(bins, pl.reshape(-1), minlength=3 * m).reshape(m, 3)
+    den = np.bincount(bins, (pl * q).reshape(-1), minlength=3 * m).reshape(m, 3)
+    out = part.copy()
+    out[on] *= q * (num / np.maximum(den, 1e-30))[li]
+    return out
 
 
 def _region_white_counts(lab: np.ndarray, full: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:

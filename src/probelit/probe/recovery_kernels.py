@@ -303,6 +303,80 @@ def core_weighted_part(part, wflat, full, depth, lab, unmeasured, white_below, p
 
 
 @njit(**_JIT)
+def blob_centre_weighted_part(part, wflat, full, depth_px, lab, mean_dz, white_from, cap, min_dz):
+    """:func:`probelit.probe.paper._blob_centre_weighted_part` (the same weights to rounding):
+    ``part`` (N, 3), ``wflat`` (N,), ``full`` (N,) bool, ``depth_px`` (N,) float32 frame pixels,
+    ``lab`` (N,) regions 0..m-1, ``mean_dz`` (m,). Returns ``part`` itself where no region is
+    weighted."""
+    N, m = lab.shape[0], mean_dz.shape[0]
+    size, white = _region_white_counts(lab, full, m)
+    sel = np.zeros(m, np.bool_)
+    any_sel = False
+    for k in range(m):
+        if white[k] >= white_from * size[k] and white[k] > 0.0 and mean_dz[k] >= min_dz:
+            sel[k] = True
+            any_sel = True
+    if not any_sel:
+        return part
+    num = np.zeros((m, 3))
+    den = np.zeros((m, 3))
+    q = np.ones(N)
+    for t in range(N):
+        k = lab[t]
+        if sel[k] and full[t]:
+            q[t] = min(max(float(depth_px[t]), 1e-3), cap) ** 2
+            for ch in range(3):
+                pl = wflat[t] * part[t, ch]
+                num[k, ch] += pl
+                den[k, ch] += pl * q[t]
+    out = part.copy()
+    for t in range(N):
+        k = lab[t]
+        if sel[k] and full[t]:
+            for ch in range(3):
+                out[t, ch] = part[t, ch] * (q[t] * (num[k, ch] / max(den[k, ch], 1e-30)))
+    return out
+
+
+@njit(**_JIT)
+def clipped_depth_px(frame, x0, y0, x1, y1, clip, map1, map2, idx, out):
+    """:func:`probelit.probe.capture.clipped_depth_px` into ``out`` (flat, zeros) at the
+    texels ``idx``: the frame's box [x0, x1) x [y0, y1) read for pixels with a channel at
+    ``clip`` or over, a zero border round it, the 3 x 3 chamfer distance to the nearest
+    unclipped pixel (as cv2.distanceTransform(.., DIST_L2, 3)), and at each texel's frame
+    position (``map1`` (T, 2) int16, ``map2`` (T,) uint16 fixed point, flat) bilinear, 0 off
+    the box."""
+    hb, wb = y1 - y0 + 2, x1 - x0 + 2
+    mask = np.zeros((hb, wb), np.bool_)
+    c = np.float32(clip)
+    for y in range(y0, y1):
+        for x in range(x0, x1):
+            if frame[y, x, 0] >= c or frame[y, x, 1] >= c or frame[y, x, 2] >= c:
+                mask[y - y0 + 1, x - x0 + 1] = True
+    d = _chamfer_distance(mask, 0, hb)
+    for j in range(idx.shape[0]):
+        t = idx[j]
+        f = int(map2[t])
+        ix = int(map1[t, 0]) - x0 + 1
+        iy = int(map1[t, 1]) - y0 + 1
+        fx = np.float32(f & 31) / np.float32(32.0)
+        fy = np.float32(f >> 5) / np.float32(32.0)
+        v = np.float32(0.0)
+        for dy in range(2):
+            yy = iy + dy
+            if yy < 0 or yy >= hb:
+                continue
+            wy = fy if dy else np.float32(1.0) - fy
+            for dx in range(2):
+                xx = ix + dx
+                if xx < 0 or xx >= wb:
+                    continue
+                wx = fx if dx else np.float32(1.0) - fx
+                v += wy * wx * d[yy, xx]
+        out[t] = v
+
+
+@njit(**_JIT)
 def _ball_hides(rx, ry, rz, dx, dy, dz, r2):
     """Whether a ball whose centre is at (rx, ry, rz) from a point, radius sqrt(``r2``), hides
     the unit direction (dx, dy, dz) from it (as ``paper._hidden_by_ball``)."""
