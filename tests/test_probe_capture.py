@@ -890,3 +890,33 @@ def test_a_lamp_reflected_near_the_rim_is_found_where_it_is():
     from probelit.lighting.estimate import lighting_from_env
 
     assert angle_deg(lighting_from_env(E, work_width=128).lights[0].direction, lamp) < 1.5
+
+
+def test_over_read_shadows_give_way_broad_regions_first():
+    """Two clipped regions, both shadows read: a lamp (a 3 deg disc, 60 x the clip level), its
+    share read right, and a broad bright sky (25 deg, 2 x), its share read 40 % too high (a
+    soft penumbra overlapped by the lamp's shadow reads too dark). Together they claim more
+    than the paper says is missing; the sky gives way, so the lamp keeps its light within 5 %
+    (scaled down with the sky alike it kept 0.71 of it) and the map's +Z irradiance still
+    equals the paper's."""
+    from probelit.probe.paper import recover_clipped_energy
+
+    h, w = 128, 256
+    d = equirect_directions(w, h)
+    lamp_dir = np.array([0.5, -0.3, 0.81])
+    sky_dir = np.array([-0.3, 0.4, 0.866])
+    lamp = _disc(d, lamp_dir, 3.0)
+    sky = _disc(d, sky_dir, 25.0)
+    clipped = lamp | sky
+    env, true, wts, paper = _clipped_scene(clipped, ((lamp, 60.0), (sky, 2.0)))
+    E = lambda a, m: float((wts[m] * a[m][:, 0]).sum())  # noqa: E731
+    true_share = {"lamp": E(true, lamp) / paper[0], "sky": 1.4 * E(true, sky) / paper[0]}
+
+    def shadow_shares(dirs, parts=None, point_search=None):
+        near_lamp = dirs @ (lamp_dir / np.linalg.norm(lamp_dir)) > dirs @ (sky_dir / np.linalg.norm(sky_dir))
+        return [np.full(3, true_share["lamp" if k else "sky"]) for k in near_lamp]
+
+    out, _, _ = recover_clipped_energy(env, np.repeat(clipped[..., None], 3, axis=2), paper,
+                                       shadow_shares=shadow_shares)
+    assert np.allclose((wts[..., None] * out).sum((0, 1)), paper, rtol=1e-4)
+    assert abs(E(out, lamp) / E(true, lamp) - 1.0) < 0.05, E(out, lamp) / E(true, lamp)
