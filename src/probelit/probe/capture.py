@@ -84,8 +84,9 @@ def clipped_depth_px(frame: np.ndarray, sampler: BallSampler, clipped: np.ndarra
     pixel on the blob's edge reads 0.955; bilinear at the texel's frame position). One frame
     pixel spans many texels away from the ball's middle, so a lamp's blob of a few pixels
     covers a wide patch of the map whose centroid is not the lamp's: the depth says where in
-    the patch the frame saw the blob's centre. ``compiled``: one kernel (:func:`probelit.probe.recovery_kernels.clipped_depth_px`,
-    the same to rounding) instead of NumPy and OpenCV."""
+    the patch the frame saw the blob's centre. ``compiled``: one kernel
+    (:func:`probelit.probe.recovery_kernels.clipped_depth_px`, the same to rounding) instead of
+    NumPy and OpenCV."""
     out = np.zeros((rows, clipped.shape[1]), np.float32)
     idx = np.flatnonzero(clipped[:rows])
     if len(idx) == 0:
@@ -103,11 +104,10 @@ def clipped_depth_px(frame: np.ndarray, sampler: BallSampler, clipped: np.ndarra
     # a zero border: a blob running off the box ends there, not beyond
     blob = cv2.copyMakeBorder(blob.view(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
     dist = cv2.distanceTransform(blob, cv2.DIST_L2, 3)  # (the 3 x 3 chamfer: within 3 % of exact, 5 x faster)
-    m1 = sampler.map1.reshape(-1, 2).take(idx, axis=0).astype(np.float32)
+    # the clipped texels' own fixed-point map entries, moved to the bordered box's origin
+    m1 = (sampler.map1.reshape(-1, 2).take(idx, axis=0) - np.array([x0 - 1, y0 - 1])).astype(np.int16)
     m2 = sampler.map2.reshape(-1).take(idx)
-    x = m1[:, 0] + (m2 & 31).astype(np.float32) / 32.0 - (x0 - 1)
-    y = m1[:, 1] + (m2 >> 5).astype(np.float32) / 32.0 - (y0 - 1)
-    out.reshape(-1)[idx] = cv2.remap(dist, x.reshape(1, -1), y.reshape(1, -1), cv2.INTER_LINEAR,
+    out.reshape(-1)[idx] = cv2.remap(dist, m1.reshape(1, -1, 2), m2.reshape(1, -1), cv2.INTER_LINEAR,
                                      borderMode=cv2.BORDER_CONSTANT, borderValue=0)[0]
     return out
 
