@@ -920,3 +920,42 @@ def test_over_read_shadows_give_way_broad_regions_first():
                                        shadow_shares=shadow_shares)
     assert np.allclose((wts[..., None] * out).sum((0, 1)), paper, rtol=1e-4)
     assert abs(E(out, lamp) / E(true, lamp) - 1.0) < 0.05, E(out, lamp) / E(true, lamp)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_measured_sky_counts_its_unclipped_channels(compiled):
+    """A blue sky (a 25 deg disc) clipped in blue only, its red and green under the clip level,
+    with a white patch in it (8 deg) clipped in all three; its shadow read right. Beside it a
+    white lamp (3 deg, 60 x the clip level) whose shadow is not seen. What the sky adds is its
+    share less all it shows, its unclipped red and green included: the lamp keeps its colour
+    and its light within 5 % in each channel (taking only the sky's clipped channels off its
+    share, the sky took its red and green a second time: the lamp kept 0.42 of its red and 0.22
+    of its green), with the kernels and without."""
+    from probelit.probe.paper import recover_clipped_energy, upward_weights
+
+    h, w = 128, 256
+    d = equirect_directions(w, h)
+    lamp_dir = np.array([0.5, -0.3, 0.81])
+    sky_dir = np.array([-0.3, 0.4, 0.866])
+    lamp = _disc(d, lamp_dir, 3.0)
+    sky = _disc(d, sky_dir, 25.0)
+    patch = _disc(d, sky_dir, 8.0)
+    wts = upward_weights(w, h)
+    true = np.full((h, w, 3), 0.05, np.float32)
+    true[sky] = (0.6, 0.8, 2.5)
+    true[patch] = (1.3, 1.4, 3.0)
+    true[lamp] = 60.0
+    env = np.minimum(true, 1.0)  # the frame clips at 1.0
+    clipped_rgb = true >= 1.0
+    paper = (wts[..., None] * true).sum((0, 1))
+    E = lambda a, m: (wts[m][:, None] * a[m]).sum(0)  # noqa: E731  (3,) +Z irradiance of a mask
+    sky_share = E(true, sky) / paper
+
+    def shadow_shares(dirs, parts=None, point_search=None):
+        return [sky_share if k @ (sky_dir / np.linalg.norm(sky_dir)) > 0.9 else None for k in dirs]
+
+    out, _, _ = recover_clipped_energy(env, clipped_rgb, paper, shadow_shares=shadow_shares, compiled=compiled)
+    assert np.allclose((wts[..., None] * out).sum((0, 1)), paper, rtol=1e-4)
+    kept = E(out, lamp) / E(true, lamp)
+    assert np.all(np.abs(kept - 1.0) < 0.05), kept
+    assert np.all(np.abs(E(out, sky) / E(true, sky) - 1.0) < 0.05), E(out, sky) / E(true, sky)

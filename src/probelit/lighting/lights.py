@@ -26,7 +26,7 @@ import numpy as np
 
 import cv2
 
-from probelit.core.color import luminance
+from probelit.core.color import LUMA_709 as _LUM, luminance
 from probelit.core.envmap import equirect_directions, equirect_solid_angles, resize_equirect
 from probelit.lighting.types import Light
 
@@ -38,8 +38,6 @@ __all__ = [
     "find_lights",
     "upper_hemisphere_energy",
 ]
-
-_LUM = np.array([0.2126, 0.7152, 0.0722], np.float32)
 
 
 @lru_cache(maxsize=8)

@@ -778,8 +778,9 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     - measured, where ``shadow_shares(directions (K, 3), parts) -> K shares ((3,) or scalar)
       or None`` (e.g. the ball's shadow on the paper, :func:`ball_shadow_shares`; ``parts``
       describes each looked-up region as coarse point parts, see its ``sources``) says what
-      share of the floor's irradiance the light in each looked-up region gives; what the
-      measured regions leave goes to the others. (Ignored when no looked-up shadow is even
+      share of the floor's irradiance the light in each looked-up region gives (less all the
+      region shows, its unclipped channels too, is what it adds); what the measured regions
+      leave goes to the others. (Ignored when no looked-up shadow is even
       half as dark as its region's clipped texels alone make it, or every region was looked
       up and together they explain less than a tenth of what is missing: then the shadows were
       not where they should be. Where the measured regions add up to more than is missing, the
@@ -870,7 +871,7 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
     lab = labels.reshape(-1).take(idx) - 1
     grid_dirs, grid_sa = _map_grid(w, h)
     texel_stats = kernels.clipped_texel_stats if compiled else _clipped_texel_stats
-    part, wflat, _sa, full, tex_dirs, part_irr3, omega, cos_sum, dir_sums = texel_stats(
+    part, wflat, _sa, full, tex_dirs, part_irr3, obs_irr3, omega, cos_sum, dir_sums = texel_stats(
         env.reshape(-1, 3), clipped_rgb.reshape(-1, 3), idx, lab, n, wts.reshape(-1), grid_sa, grid_dirs)
     # Where in its region a texel's light is, for the shadow model: the frame's blur (about a
     # pixel) widens a clipped blob by a pixel all round, so a lamp's light sits at its blob's
@@ -921,7 +922,9 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
             # ball_shadow_shares gives (3,) float64 arrays, stacked as they are)
             lit = np.array([share if type(share) is np.ndarray and share.shape == (3,) and share.dtype == np.float64
                             else np.broadcast_to(np.asarray(share, np.float64), (3,)) for _, share in got]) * paper3
-            extra[cs] = np.maximum(lit - part_irr3[cs], 0.0)
+            # (what a region's light adds is its share less all it shows: a blue-clipped sky's
+            # red and green texels are in its shadow too, though not among the texels raised)
+            extra[cs] = np.maximum(lit - obs_irr3[cs], 0.0)
             seen = (luminance(lit.astype(np.float32)) >= 0.5 * part_irr[cs]).tolist()
     measured = np.isfinite(extra[:, 0])
     if measured.any() and (not any(seen) or (
@@ -934,7 +937,7 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
         extra[:] = np.nan
         measured[:] = False
     if shadow_memory is not None:
-        _use_shadow_memory(shadow_memory, extra, measured, part_irr3, paper3, missing3, E_pred, idx, lab, tex_dirs,
+        _use_shadow_memory(shadow_memory, extra, measured, obs_irr3, paper3, missing3, E_pred, idx, lab, tex_dirs,
                            dir_sums, omega, w, h)
     if np.count_nonzero(measured) >= 2:
         _fit_measured_to_paper(extra, measured, missing3, omega, float(size_prior))
@@ -1012,7 +1015,7 @@ def _fit_measured_to_paper(extra: np.ndarray, measured: np.ndarray, missing3: np
     extra[measured] = em - np.minimum(em, share * over[None])
 
 
-def _use_shadow_memory(memory, extra: np.ndarray, measured: np.ndarray, part_irr3: np.ndarray,
+def _use_shadow_memory(memory, extra: np.ndarray, measured: np.ndarray, obs_irr3: np.ndarray,
                        paper3: np.ndarray, missing3: np.ndarray, E_pred: np.ndarray, idx: np.ndarray, lab: np.ndarray,
                        tex_dirs: np.ndarray, dir_sums: np.ndarray, omega: np.ndarray, w: int, h: int) -> None:
     """:func:`recover_clipped_energy`'s use of a ShadowMemory, in place on ``extra`` (n, 3)
@@ -1036,11 +1039,11 @@ def _use_shadow_memory(memory, extra: np.ndarray, measured: np.ndarray, part_irr
         for c in cs.tolist():
             mine = np.flatnonzero(lab == c)
             reps.append(tex_dirs[mine[np.argmax(near[mine])]])
-        shares = (extra[cs] + part_irr3[cs]) / np.maximum(paper3, 1e-12)[None]
+        shares = (extra[cs] + obs_irr3[cs]) / np.maximum(paper3, 1e-12)[None]
         memory.remember(np.array(reps), shares, cs, idx, lab, omega, w, h)
     fill = np.flatnonzero(~measured & np.isfinite(recalled[:, 0]))
     if len(fill):
-        add = np.maximum(recalled[fill] * paper3[None] - part_irr3[fill], 0.0)  # (m, 3)
+        add = np.maximum(recalled[fill] * paper3[None] - obs_irr3[fill], 0.0)  # (m, 3)
         rest = np.maximum(missing3 - extra[measured].sum(0), 0.0)  # (3,) what this frame leaves
         over = lum(add.sum(0)) / max(lum(rest), 1e-12)
         extra[fill] = add / max(over, 1.0)  # (the paper says how much is missing in all)
@@ -1182,17 +1185,19 @@ def _clipped_texel_stats(env, clipped_rgb, idx, lab, n, wts, sa_grid, dirs_grid)
     results to rounding)."""
     # (N, 3) the clipped channels of the clipped texels (0 in the channels that did not clip)
     crgb = clipped_rgb.take(idx, axis=0)
-    part = (env.take(idx, axis=0) * crgb).astype(np.float64)
+    seen = env.take(idx, axis=0).astype(np.float64)
+    part = seen * crgb
     wflat = wts.take(idx).astype(np.float64)
     sa = sa_grid.take(idx)
     tex_dirs = dirs_grid.take(idx, axis=0)
-    # (n, 3) +Z irradiance of each region's clipped channels as observed
+    # (n, 3) +Z irradiance of each region's clipped channels as observed, and of all its channels
     lab3 = (lab[:, None] * 3 + np.arange(3)).reshape(-1)  # (N * 3,) region and channel, for one bincount
     part_irr3 = np.bincount(lab3, (wflat[:, None] * part).reshape(-1), minlength=3 * n).reshape(n, 3)
+    obs_irr3 = np.bincount(lab3, (wflat[:, None] * seen).reshape(-1), minlength=3 * n).reshape(n, 3)
     omega = np.bincount(lab, sa, minlength=n)
     cos_sum = np.bincount(lab, wflat, minlength=n)
     dir_sums = np.stack([np.bincount(lab, tex_dirs[:, i] * sa, minlength=n) for i in range(3)], 1)
-    return part, wflat, sa, crgb.all(axis=1), tex_dirs, part_irr3, omega, cos_sum, dir_sums
+    return part, wflat, sa, crgb.all(axis=1), tex_dirs, part_irr3, obs_irr3, omega, cos_sum, dir_sums
 
 
 def _apply_clipped_gains(out, idx, lab, part, wflat, full, g, missing, max_scale, partial_max_gain) -> np.ndarray:

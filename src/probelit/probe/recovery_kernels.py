@@ -33,8 +33,9 @@ def clipped_texel_stats(env, clipped_rgb, idx, lab, n, wts, sa_grid, dirs_grid):
     Returns ``part`` (N, 3) float64 (the clipped channels' radiance, 0 in the others),
     ``wflat`` (N,) float64 weights, ``sa`` (N,), ``full`` (N,) bool (clipped in all three),
     ``tex_dirs`` (N, 3) float32, and per region ``part_irr3`` (n, 3) (+Z irradiance of the
-    clipped channels), ``omega`` (n,) solid angle, ``cos_sum`` (n,) summed weights and
-    ``dir_sums`` (n, 3) solid-angle-weighted direction sums."""
+    clipped channels), ``obs_irr3`` (n, 3) (+Z irradiance of all channels as observed),
+    ``omega`` (n,) solid angle, ``cos_sum`` (n,) summed weights and ``dir_sums`` (n, 3)
+    solid-angle-weighted direction sums."""
     N = idx.shape[0]
     part = np.zeros((N, 3))
     wflat = np.empty(N)
@@ -42,6 +43,7 @@ def clipped_texel_stats(env, clipped_rgb, idx, lab, n, wts, sa_grid, dirs_grid):
     full = np.empty(N, np.bool_)
     tex_dirs = np.empty((N, 3), np.float32)
     part_irr3 = np.zeros((n, 3))
+    obs_irr3 = np.zeros((n, 3))
     omega = np.zeros(n)
     cos_sum = np.zeros(n)
     dir_sums = np.zeros((n, 3))
@@ -52,8 +54,9 @@ def clipped_texel_stats(env, clipped_rgb, idx, lab, n, wts, sa_grid, dirs_grid):
         wflat[t], sa[t] = wt, s_a
         f = True
         for ch in range(3):
+            v = float(env[i, ch])
+            obs_irr3[c, ch] += wt * v
             if clipped_rgb[i, ch]:
-                v = float(env[i, ch])
                 part[t, ch] = v
                 part_irr3[c, ch] += wt * v
             else:
@@ -63,7 +66,7 @@ def clipped_texel_stats(env, clipped_rgb, idx, lab, n, wts, sa_grid, dirs_grid):
         full[t] = f
         omega[c] += s_a
         cos_sum[c] += wt
-    return part, wflat, sa, full, tex_dirs, part_irr3, omega, cos_sum, dir_sums
+    return part, wflat, sa, full, tex_dirs, part_irr3, obs_irr3, omega, cos_sum, dir_sums
 
 
 @njit(**_JIT)
