@@ -892,6 +892,14 @@ def test_a_lamp_reflected_near_the_rim_is_found_where_it_is():
     assert angle_deg(lighting_from_env(E, work_width=128).lights[0].direction, lamp) < 1.5
 
 
+def _lamp_beside_sky(d: np.ndarray):
+    """The two tests' scene geometry on directions ``d``: a 3 deg lamp and a 25 deg sky disc,
+    apart (lamp direction, sky direction, lamp mask, sky mask)."""
+    lamp_dir = np.array([0.5, -0.3, 0.81])
+    sky_dir = np.array([-0.3, 0.4, 0.866])
+    return lamp_dir, sky_dir, _disc(d, lamp_dir, 3.0), _disc(d, sky_dir, 25.0)
+
+
 def test_over_read_shadows_give_way_broad_regions_first():
     """Two clipped regions, both shadows read: a lamp (a 3 deg disc, 60 x the clip level), its
     share read right, and a broad bright sky (25 deg, 2 x), its share read 40 % too high (a
@@ -903,10 +911,7 @@ def test_over_read_shadows_give_way_broad_regions_first():
 
     h, w = 128, 256
     d = equirect_directions(w, h)
-    lamp_dir = np.array([0.5, -0.3, 0.81])
-    sky_dir = np.array([-0.3, 0.4, 0.866])
-    lamp = _disc(d, lamp_dir, 3.0)
-    sky = _disc(d, sky_dir, 25.0)
+    lamp_dir, sky_dir, lamp, sky = _lamp_beside_sky(d)
     clipped = lamp | sky
     env, true, wts, paper = _clipped_scene(clipped, ((lamp, 60.0), (sky, 2.0)))
     E = lambda a, m: float((wts[m] * a[m][:, 0]).sum())  # noqa: E731
@@ -935,10 +940,7 @@ def test_a_measured_sky_counts_its_unclipped_channels(compiled):
 
     h, w = 128, 256
     d = equirect_directions(w, h)
-    lamp_dir = np.array([0.5, -0.3, 0.81])
-    sky_dir = np.array([-0.3, 0.4, 0.866])
-    lamp = _disc(d, lamp_dir, 3.0)
-    sky = _disc(d, sky_dir, 25.0)
+    lamp_dir, sky_dir, lamp, sky = _lamp_beside_sky(d)
     patch = _disc(d, sky_dir, 8.0)
     wts = upward_weights(w, h)
     true = np.full((h, w, 3), 0.05, np.float32)

@@ -47,6 +47,7 @@ def encode_8bit(linear_rgb: np.ndarray) -> np.ndarray:
 
 
 LUMA_709 = np.array([0.2126, 0.7152, 0.0722], np.float32)  # Rec. 709 luminance weights of linear RGB
+LUMA_709_F64 = LUMA_709.astype(np.float64)  # the same, for float64 sums
 
 
 def luminance(rgb: np.ndarray) -> np.ndarray:

@@ -28,7 +28,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from probelit.core.color import LUMA_709, luminance
+from probelit.core.color import LUMA_709_F64 as _LUM, luminance
 from probelit.core.sh import SH_BAND_FACTORS, sh_basis
 from probelit.lighting.types import Light, Lighting
 
@@ -46,7 +46,6 @@ def _probe_normals() -> np.ndarray:
 _NORMALS = _probe_normals()
 # Luminance irradiance at the 14 normals is one (14, 9) @ (9, 3) @ (3,) product: precomputed.
 _IRR = (sh_basis(_NORMALS) * SH_BAND_FACTORS[None, :]).astype(np.float64)
-_LUM = LUMA_709.astype(np.float64)
 
 
 def _irradiance_lum(sh: np.ndarray) -> np.ndarray:

@@ -32,9 +32,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from probelit.core.color import LUMA_709 as _LUMA
-
-_LUMA64 = _LUMA.astype(np.float64)  # (for the paper's irradiance, kept in float64)
+from probelit.core.color import LUMA_709 as _LUMA, LUMA_709_F64 as _LUMA64
 
 _KERNEL3 = np.ones((3, 3), np.uint8)
 
@@ -264,7 +262,8 @@ class ExposureMemory:
                 k_paper = paper_lum / ref
         k_map, n = self.exposure_of(lum, clipped, seen, clip_lum)
         if k_paper is not None and k_paper > 0:
-            if not self._steps_differ(step_paper, step_map) and (k_map is None or abs(np.log(k_map / k_paper)) <= np.log1p(self.agree)):
+            steps_agree = not self._steps_differ(step_paper, step_map)
+            if steps_agree and (k_map is None or abs(np.log(k_map / k_paper)) <= np.log1p(self.agree)):
                 return k_paper, "paper", n, k_map
             self._allocate(*self._shape)
             return 1.0, "reference", n, k_map
