@@ -756,7 +756,7 @@ def split_at_cores(n: int, labels: np.ndarray, dt_s: np.ndarray, idx: np.ndarray
 
 
 def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np.ndarray, *,
-                           clipped_any: np.ndarray | None = None, size_prior: float = 2.0,
+                           clipped_any: np.ndarray | None = None, size_prior: float = 1.0, fit_power: float = 2.0,
                            min_region_sr: float = 0.01, shadow_shares=None,
                            max_scale: float = 1e5, partial_max_gain: float = 1.0,
                            pixel_density: np.ndarray | None = None, split_cores: bool = True,
@@ -784,7 +784,8 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
       half as dark as its region's clipped texels alone make it, or every region was looked
       up and together they explain less than a tenth of what is missing: then the shadows were
       not where they should be. Where the measured regions add up to more than is missing, the
-      broad ones give way first: :func:`_fit_measured_to_paper`.) ``pixel_density`` (H, W)
+      broad ones give way first: :func:`_fit_measured_to_paper`, by solid angle ** ``fit_power``.)
+      ``pixel_density`` (H, W)
       frame pixels per steradian, where given, places each region's light at its core for
       that shadow model (deeper than a frame pixel from the unclipped: the blur widens a
       clipped blob by about a pixel all round);
@@ -792,6 +793,9 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
       large ones windows or sky, a little over it. Region c is raised in proportion to
       (omega_ref / omega_c) ** ``size_prior`` (regions under ``min_region_sr`` count as that
       size), times its mean d_z squared (a horizon region would need an absurd radiance),
+      so that at the default 1 the regions share by their brightness and height whatever their
+      size, and a small one is raised the more per texel (at 2, as before, the smallest took
+      nearly all: on 220 8-bit frames the 90th percentile of the SH error 10.2 -> 8.4 %),
       sharing what the measured regions leave, after each got ``min_excess`` (0.3) of its
       clipped irradiance: it clipped, so it is over the clip level, and a broad region a
       little over it would otherwise get next to nothing (on the 20 benchmark and held-out
@@ -941,7 +945,7 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
         _use_shadow_memory(shadow_memory, extra, measured, obs_irr3, paper3, missing3, E_pred, idx, lab, tex_dirs,
                            dir_sums, omega, w, h)
     if np.count_nonzero(measured) >= 2:
-        _fit_measured_to_paper(extra, measured, missing3, omega, float(size_prior))
+        _fit_measured_to_paper(extra, measured, missing3, omega, float(fit_power))
     rest = np.maximum(missing3 - extra[measured].sum(0), 0.0)  # (3,) what the others share
     if (~measured).any():
         p = prior_irr[~measured]
