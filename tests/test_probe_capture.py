@@ -420,6 +420,29 @@ def test_a_broad_region_a_little_over_the_clip_keeps_part_of_the_missing_light()
     assert E(out, lamp) > 0.9 * E(true, lamp)
 
 
+def test_a_small_patch_does_not_take_an_unseen_lamps_light_for_its_size():
+    """A lamp 40 x over the clip level and a patch a quarter its solid angle 1.2 x over it, at
+    the same height, dim round both, neither shadow seen: the size prior cannot tell which holds
+    the missing light, but a region's size alone no longer decides it. At the power 2 the patch
+    took four times the lamp's share (the lamp kept 0.18 of its light); at 1 they share alike
+    and the lamp keeps half (0.51), in the kernels and NumPy."""
+    from probelit.probe.paper import recover_clipped_energy
+
+    d = equirect_directions(128, 64)
+    lamp = _disc(d, (0.0, -0.6, 0.8), 8.0)
+    patch = _disc(d, (0.0, 0.6, 0.8), 4.0)
+    clipped = lamp | patch
+    env, true, wts, paper = _clipped_scene(clipped, ((lamp, 40.0), (patch, 1.2)))
+    E = lambda a, m: float((wts[m] * a[m][:, 0]).sum())  # noqa: E731
+    for compiled in (True, False):
+        out, _, _ = recover_clipped_energy(env, np.repeat(clipped[..., None], 3, axis=2), paper, compiled=compiled)
+        assert np.allclose((wts[..., None] * out).sum((0, 1)), paper, rtol=1e-4)
+        assert E(out, lamp) > 0.45 * E(true, lamp)
+        old, _, _ = recover_clipped_energy(env, np.repeat(clipped[..., None], 3, axis=2), paper, size_prior=2.0,
+                                           compiled=compiled)
+        assert E(old, lamp) < 0.25 * E(true, lamp)  # (the power 2, as it was)
+
+
 def test_an_unseen_lamp_and_sun_glow_split_by_their_rims():
     """Two clipped regions of the same size and elevation, neither shadow seen: a lamp 40 x
     over the clip level with a sharp edge over a dim surround, and a sun 3 x over it in its own
