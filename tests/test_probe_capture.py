@@ -433,13 +433,13 @@ def test_a_small_patch_does_not_take_an_unseen_lamps_light_for_its_size():
     patch = _disc(d, (0.0, 0.6, 0.8), 4.0)
     clipped = lamp | patch
     env, true, wts, paper = _clipped_scene(clipped, ((lamp, 40.0), (patch, 1.2)))
+    clipped_rgb = np.repeat(clipped[..., None], 3, axis=2)
     E = lambda a, m: float((wts[m] * a[m][:, 0]).sum())  # noqa: E731
     for compiled in (True, False):
-        out, _, _ = recover_clipped_energy(env, np.repeat(clipped[..., None], 3, axis=2), paper, compiled=compiled)
+        out, _, _ = recover_clipped_energy(env, clipped_rgb, paper, compiled=compiled)
         assert np.allclose((wts[..., None] * out).sum((0, 1)), paper, rtol=1e-4)
         assert E(out, lamp) > 0.45 * E(true, lamp)
-        old, _, _ = recover_clipped_energy(env, np.repeat(clipped[..., None], 3, axis=2), paper, size_prior=2.0,
-                                           compiled=compiled)
+        old, _, _ = recover_clipped_energy(env, clipped_rgb, paper, size_prior=2.0, compiled=compiled)
         assert E(old, lamp) < 0.25 * E(true, lamp)  # (the power 2, as it was)
 
 

@@ -785,10 +785,9 @@ def recover_clipped_energy(env: np.ndarray, clipped_rgb: np.ndarray, paper_E: np
       up and together they explain less than a tenth of what is missing: then the shadows were
       not where they should be. Where the measured regions add up to more than is missing, the
       broad ones give way first: :func:`_fit_measured_to_paper`, by solid angle ** ``fit_power``.)
-      ``pixel_density`` (H, W)
-      frame pixels per steradian, where given, places each region's light at its core for
-      that shadow model (deeper than a frame pixel from the unclipped: the blur widens a
-      clipped blob by about a pixel all round);
+      ``pixel_density`` (H, W) frame pixels per steradian, where given, places each region's
+      light at its core for that shadow model (deeper than a frame pixel from the unclipped:
+      the blur widens a clipped blob by about a pixel all round);
     - otherwise by a size prior: small regions are lamps or the sun, far over the clip level,
       large ones windows or sky, a little over it. Region c is raised in proportion to
       (omega_ref / omega_c) ** ``size_prior`` (regions under ``min_region_sr`` count as that
